@@ -1,0 +1,34 @@
+"""Input checks that turn bad arrays into errors that name the problem."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import NonFiniteError, ShapeError
+
+
+def as_array(value, shape: tuple[int, ...], name: str) -> np.ndarray:
+    """``value`` as a float64 array of exactly ``shape``, finite, or a clear error."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ShapeError(f"{name}: expected a numeric array of shape {shape}, got {type(value).__name__}") from err
+    if arr.shape != tuple(shape):
+        raise ShapeError(f"{name}: expected shape {tuple(shape)}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = np.flatnonzero(~np.isfinite(arr.ravel()))
+        raise NonFiniteError(f"{name}: non-finite value (NaN or inf) at index {bad[:5].tolist()}")
+    return arr
+
+
+def positive(value: float, name: str, error=None) -> float:
+    from .errors import GainError
+
+    error = error or GainError
+    try:
+        f = float(value)
+    except (TypeError, ValueError) as err:
+        raise error(f"{name}: expected a positive number, got {value!r}") from err
+    if not np.isfinite(f) or f <= 0.0:
+        raise error(f"{name}: expected a positive number, got {value!r}")
+    return f

@@ -1,0 +1,96 @@
+"""User assist (gamma = 1): velocity fields phi(xi_1) for the target system (51), (53).
+
+A field is any object with ``__call__(xi_1) -> (phi, dphi)``, phi (m,) and its Jacobian
+dphi = d phi / d xi_1 (m x m); the controller forms phi_dot = dphi xi_1_dot. Remark 5
+asks for a bounded field, so that bounded eta_d keeps xi_d bounded.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from ._checks import as_array, positive
+from ._jit import jitable
+from .errors import RedteleopError
+
+
+@runtime_checkable
+class VelocityField(Protocol):
+    def __call__(self, xi_1: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+@jitable
+def circle_field(r, n, radius, speed, gain, length, eps):
+    """Field in R^3 around a circle (centre at r = 0, unit normal n, given radius):
+    phi = speed t_hat - gain tanh((rho - R)/l) p/rho - gain tanh(h/l) n,
+    with h = n.r, p = r - h n, rho = sqrt(|p|^2 + eps^2), t_hat = (n x p)/rho.
+    Smooth and bounded by speed + 2 gain. Returns (phi, dphi/dr)."""
+    h = n @ r
+    p = r - h * n
+    rho = np.sqrt(p @ p + eps * eps)
+    Pi = np.eye(3) - np.outer(n, n)
+    N = np.zeros((3, 3))
+    N[0, 1] = -n[2]
+    N[0, 2] = n[1]
+    N[1, 0] = n[2]
+    N[1, 2] = -n[0]
+    N[2, 0] = -n[1]
+    N[2, 1] = n[0]
+    t_vec = N @ p
+    f = gain * np.tanh((rho - radius) / length)
+    df = gain / length / np.cosh((rho - radius) / length) ** 2
+    th = np.tanh(h / length)
+    phi = speed * t_vec / rho - f * p / rho - gain * th * n
+    dphi = (speed * (N @ Pi / rho - np.outer(t_vec, p) / rho ** 3)
+            - (df / rho - f / rho ** 2) * np.outer(p, p) / rho - f * Pi / rho
+            - gain / length * (1.0 - th * th) * np.outer(n, n))
+    return phi, dphi
+
+
+class CircleField:
+    """Draws xi_1 onto a circle (a contour to follow) in a plane and circulates along it.
+
+    ``center`` in task coordinates (relative to the master's home end-effector position),
+    ``normal`` of the plane, ``radius`` (m), tangential ``speed`` (m/s), convergence
+    ``gain`` (m/s) over ``length`` (m). For the pose task (m = 6) the field acts on the
+    position and leaves the orientation coordinate alone (phi = 0 there).
+    """
+
+    def __init__(self, center=(0.0, 0.0, 0.0), normal=(1.0, 0.0, 0.0), radius: float = 0.08,
+                 speed: float = 0.05, gain: float = 0.05, length: float = 0.02, m: int = 3):
+        self.center = as_array(center, (3,), "assist center")
+        normal = as_array(normal, (3,), "assist normal")
+        if np.linalg.norm(normal) < 1e-9:
+            raise RedteleopError("assist normal must be a non-zero vector")
+        self.normal = normal / np.linalg.norm(normal)
+        self.radius = positive(radius, "assist radius", RedteleopError)
+        self.speed = float(speed)
+        self.gain = positive(gain, "assist gain", RedteleopError)
+        self.length = positive(length, "assist length", RedteleopError)
+        if m not in (3, 6):
+            raise RedteleopError(f"assist field: m must be 3 or 6, got {m}")
+        self.m = m
+        self._eps = 0.1 * self.radius
+
+    def __call__(self, xi_1):
+        phi3, dphi3 = circle_field(xi_1[:3] - self.center, self.normal, self.radius, self.speed,
+                                   self.gain, self.length, self._eps)
+        if self.m == 3:
+            return phi3, dphi3
+        phi = np.zeros(6)
+        dphi = np.zeros((6, 6))
+        phi[:3] = phi3
+        dphi[:3, :3] = dphi3
+        return phi, dphi
+
+    def contour(self, num: int = 200) -> np.ndarray:
+        """Points of the circle (task coordinates), for plots and the viewer."""
+        a = np.cross(self.normal, [1.0, 0.0, 0.0])
+        if np.linalg.norm(a) < 1e-6:
+            a = np.cross(self.normal, [0.0, 1.0, 0.0])
+        a /= np.linalg.norm(a)
+        b = np.cross(self.normal, a)
+        s = np.linspace(0.0, 2.0 * np.pi, num)
+        return self.center + self.radius * (np.outer(np.cos(s), a) + np.outer(np.sin(s), b))

@@ -1,0 +1,203 @@
+"""The combined 2n-DOF teleoperator model (10)-(17) on two Pinocchio arms."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Literal, Sequence
+
+import numpy as np
+import pinocchio as pin
+from scipy.linalg import block_diag
+
+from ._checks import as_array
+from .coordinates import ROTATION_ANGLE_LIMIT, task_coordinates
+from .errors import RedteleopError, ShapeError, SingularityError
+from .projector import arm_projector
+from .robot import Arm, RobotSpec
+
+TASKS = {"position": 3, "pose": 6}
+
+#: Default delta of Remark 2: the smallest singular value of J_f (units 1/(kg m)) below
+#: which the controller refuses to run. Two Pandas with armature 0.1 sit at ~0.3-1.5 in
+#: their workspace; at 1e-3 J_f^+ gains ~1e3 and the torques are no longer meaningful.
+DEFAULT_DELTA = 1e-3
+
+
+@dataclass
+class ArmTerms:
+    """What Pinocchio gives for one arm at (q, v); the controller's only model input."""
+
+    M: np.ndarray       # inertia with armature (n x n)
+    C: np.ndarray       # Coriolis matrix, M_dot = C + C^T
+    g: np.ndarray       # generalized gravity
+    x: np.ndarray       # task coordinates (m)
+    J: np.ndarray       # task Jacobian (m x n)
+    J_dot: np.ndarray   # its time variation
+    angle: float        # relative rotation angle (pose task), 0 for position
+
+
+@dataclass
+class Snapshot:
+    """Every model quantity at one (q, v), stacked over both arms (2n / 2m rows)."""
+
+    q: np.ndarray
+    v: np.ndarray
+    M: np.ndarray
+    Minv: np.ndarray
+    Mdot: np.ndarray
+    C: np.ndarray
+    g: np.ndarray
+    nle: np.ndarray
+    J: np.ndarray
+    Jdot: np.ndarray
+    x: np.ndarray
+    xdot: np.ndarray
+    theta_f: np.ndarray
+    Jf: np.ndarray
+    Jf_dot: np.ndarray
+    Jf_pinv: np.ndarray
+    Jf_pinv_dot: np.ndarray
+    P: np.ndarray
+    J_phi: np.ndarray
+    sigma_min: float
+
+
+def _placement(value) -> pin.SE3:
+    if value is None:
+        return pin.SE3.Identity()
+    if isinstance(value, pin.SE3):
+        return value
+    arr = np.asarray(value, dtype=float)
+    if arr.shape == (3,):
+        return pin.SE3(np.eye(3), arr)
+    if arr.shape == (4, 4):
+        return pin.SE3(arr)
+    raise ShapeError(f"base placement: expected a pinocchio.SE3, a translation (3,) or a 4x4 matrix, got shape {arr.shape}")
+
+
+class Teleoperator:
+    """Master and slave arms as one 2n-DOF system.
+
+    >>> tele = Teleoperator("panda", "panda")          # names from robots/, or TOML paths
+    >>> snap = tele.compute(tele.q_home, np.zeros(tele.nv))
+
+    ``task``: ``"position"`` (m = 3) or ``"pose"`` (m = 6), see ``redteleop.coordinates``.
+    ``bases``: world placements of the two bases (SE3, translation or 4x4); by default the
+    arms stand side by side, 1.2 m apart along y, master at y = -0.6.
+    ``delta``: the bound of Remark 2 on sigma_min(J_f).
+    """
+
+    def __init__(self, master: str | os.PathLike | RobotSpec = "panda",
+                 slave: str | os.PathLike | RobotSpec = "panda",
+                 task: Literal["position", "pose"] = "position",
+                 bases: Sequence | None = None, delta: float = DEFAULT_DELTA,
+                 frames: Sequence[str | None] = (None, None)):
+        if task not in TASKS:
+            raise RedteleopError(f"unknown task {task!r}: expected one of {sorted(TASKS)}")
+        if bases is None:
+            bases = ((0.0, -0.6, 0.0), (0.0, 0.6, 0.0))
+        if len(bases) != 2:
+            raise ShapeError(f"bases: expected two placements (master, slave), got {len(bases)}")
+        self.task = task
+        self.m = TASKS[task]
+        self.delta = float(delta)
+        self.arms = (Arm(master, _placement(bases[0]), frames[0]),
+                     Arm(slave, _placement(bases[1]), frames[1]))
+        self.master, self.slave = self.arms
+        self.n = tuple(a.n for a in self.arms)
+        self.nv = sum(self.n)
+        self.slices = (slice(0, self.n[0]), slice(self.n[0], self.nv))
+        self.task_slices = (slice(0, self.m), slice(self.m, 2 * self.m))
+        for arm in self.arms:
+            if arm.n < self.m:
+                raise RedteleopError(f"{arm.name} has n = {arm.n} < m = {self.m}: it cannot do the {task} task")
+        self.q_home = np.concatenate([a.q_home for a in self.arms])
+        self._data = tuple(a.create_data() for a in self.arms)
+        self.home_placements = tuple(a.frame_placement(a.q_home) for a in self.arms)
+        self._home_p = tuple(np.array(h.translation) for h in self.home_placements)
+        self._home_R = tuple(np.array(h.rotation) for h in self.home_placements)
+        self.lower = np.concatenate([a.lower for a in self.arms])
+        self.upper = np.concatenate([a.upper for a in self.arms])
+        self.effort_limit = np.concatenate([a.effort_limit for a in self.arms])
+        self.velocity_limit = np.concatenate([a.velocity_limit for a in self.arms])
+
+    # -- per arm ---------------------------------------------------------------------
+    def arm_terms(self, i: int, data: pin.Data, q: np.ndarray, v: np.ndarray) -> ArmTerms:
+        """Pinocchio quantities of arm ``i`` at (q_i, v_i).
+
+        computeCoriolisMatrix also fills the joint placements, Jacobians and their time
+        variation, so the frame Jacobian and its time variation are read straight after it.
+        """
+        arm = self.arms[i]
+        model = arm.model
+        C = pin.computeCoriolisMatrix(model, data, q, v)
+        M = pin.crba(model, data, q)
+        g = pin.computeGeneralizedGravity(model, data, q)
+        J6 = pin.getFrameJacobian(model, data, arm.frame_id, pin.LOCAL_WORLD_ALIGNED)
+        J6_dot = pin.getFrameJacobianTimeVariation(model, data, arm.frame_id, pin.LOCAL_WORLD_ALIGNED)
+        frame = model.frames[arm.frame_id]
+        oMf = data.oMi[frame.parentJoint] * frame.placement
+        x, J, J_dot, angle = task_coordinates(self.task == "pose", np.array(oMf.translation),
+                                              np.array(oMf.rotation), J6, J6_dot, v,
+                                              self._home_p[i], self._home_R[i])
+        return ArmTerms(M=M, C=C, g=g, x=x, J=J, J_dot=J_dot, angle=angle)
+
+    def split(self, vec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return vec[self.slices[0]], vec[self.slices[1]]
+
+    def check_state(self, q, v, name: str = "") -> tuple[np.ndarray, np.ndarray]:
+        q = as_array(q, (self.nv,), f"{name}q")
+        v = as_array(v, (self.nv,), f"{name}v")
+        return q, v
+
+    def check_angle(self, terms: Sequence[ArmTerms]) -> None:
+        for arm, t in zip(self.arms, terms):
+            if t.angle > ROTATION_ANGLE_LIMIT:
+                raise SingularityError(
+                    f"{arm.name}: end-effector rotated {t.angle:.3f} rad from home, beyond "
+                    f"{ROTATION_ANGLE_LIMIT:.3f}: the pose coordinate log3 is singular at pi")
+
+    # -- the snapshot ----------------------------------------------------------------
+    def compute(self, q, v, check: bool = True) -> Snapshot:
+        """All model quantities at (q, v) (stacked, block diagonal).
+
+        Raises SingularityError when sigma_min(J_f) < delta (Remark 2), unless check=False.
+        """
+        q, v = self.check_state(q, v)
+        terms = [self.arm_terms(i, d, *[a[s] for a in (q, v)])
+                 for i, (d, s) in enumerate(zip(self._data, self.slices))]
+        if check:
+            self.check_angle(terms)
+        parts = [arm_projector(t.M, t.C, t.J, t.J_dot) for t in terms]
+        Minv, Mdot, Jf, Jf_dot, Jf_pinv, Jf_pinv_dot, P, J_phi = (
+            block_diag(*[p[k] for p in parts]) for k in range(8))
+        sigma_min = min(p[8] for p in parts)
+        if check and sigma_min < self.delta:
+            raise SingularityError(
+                f"sigma_min(J_f) = {sigma_min:.3g} is below delta = {self.delta:.3g} (Remark 2): "
+                "configuration too close to a singularity", sigma_min, self.delta)
+        M = block_diag(*[t.M for t in terms])
+        C = block_diag(*[t.C for t in terms])
+        g = np.concatenate([t.g for t in terms])
+        J = block_diag(*[t.J for t in terms])
+        return Snapshot(
+            q=q, v=v, M=M, Minv=Minv, Mdot=Mdot, C=C, g=g, nle=C @ v + g,
+            J=J, Jdot=block_diag(*[t.J_dot for t in terms]),
+            x=np.concatenate([t.x for t in terms]), xdot=J @ v, theta_f=M @ v,
+            Jf=Jf, Jf_dot=Jf_dot, Jf_pinv=Jf_pinv, Jf_pinv_dot=Jf_pinv_dot, P=P, J_phi=J_phi,
+            sigma_min=float(sigma_min))
+
+    def random_configuration(self, rng: np.random.Generator, margin: float = 0.05) -> np.ndarray:
+        return np.concatenate([a.random_configuration(rng, margin) for a in self.arms])
+
+    def summary(self) -> str:
+        lines = [f"Teleoperator: task={self.task} (m={self.m}), 2n={self.nv}, delta={self.delta:g}"]
+        for role, arm, h in zip(("master", "slave"), self.arms, self.home_placements):
+            lines.append(f"  {role:6s} {arm.name:6s} n={arm.n} frame={arm.frame} "
+                         f"home EE at {np.round(h.translation, 3).tolist()} "
+                         f"armature={np.round(arm.model.armature, 3).tolist()}")
+        return "\n".join(lines)
+
+    def __repr__(self) -> str:
+        return f"Teleoperator({self.master.name!r}, {self.slave.name!r}, task={self.task!r})"

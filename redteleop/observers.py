@@ -1,0 +1,34 @@
+"""The two RISE-type force observers: joint space (37) and task space (64).
+
+Both have the same form, an integral of the robust integral of the sign of the error:
+
+    F_hat = -(K + 1) [e(t) - e(t0) + int e] - (beta_a + beta_b) int sgn(e)
+
+with e = theta_f_tilde, K = K_s, beta = beta_1 + beta_2 for (37), and e = s_T, K = K_T,
+beta = beta_3 + beta_4 for (64). The integrals are state that the controller owns.
+
+Discrete time: the sgn terms chatter (the estimate error falls roughly like sqrt(dt)), so
+besides the paper's exact sgn there is a documented smooth option, tanh(e / eps) with
+eps > 0 (``Gains.sign_epsilon``); eps = 0 is the paper's law. Explicit integration of the
+integrals is stable only for (K + 1) dt < 2 (``redteleop.controller.check_gains``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._jit import jitable
+
+
+@jitable
+def signum(e, eps):
+    """sgn(e) (eps = 0, the paper) or its smooth stand-in tanh(e / eps) (eps > 0)."""
+    if eps > 0.0:
+        return np.tanh(e / eps)
+    return np.sign(e)
+
+
+@jitable
+def rise_estimate(e, e0, int_e, int_sgn, K, beta):
+    """The estimate (37) / (64) from the error e, its initial value e0 and the integrals."""
+    return -(K + 1.0) * (e - e0 + int_e) - beta * int_sgn

@@ -1,0 +1,44 @@
+"""The J_f = J M^-1 pseudo-inverse structure of one arm, (17), (20)-(28).
+
+J_f, M and everything built on them are block diagonal over the two arms, so each arm is
+handled on its own and the blocks are stacked by the caller (``redteleop.model``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._jit import jitable
+
+
+@jitable
+def arm_projector(M, C, J, J_dot):
+    """Pseudo-inverse structure of one arm.
+
+    M: inertia (n x n, armature included); C: Coriolis matrix, so M_dot = C + C^T;
+    J, J_dot: task Jacobian (m x n) and its time variation.
+
+    Returns (Minv, M_dot, Jf, Jf_dot, Jf_pinv, Jf_pinv_dot, P, J_phi, sigma_min) with
+    Jf = J M^-1 (17), Jf_dot = J_dot M^-1 - Jf M_dot M^-1,
+    Jf_pinv = Jf^T (Jf Jf^T)^-1 (20), P = I - Jf_pinv Jf (23)-(27),
+    d/dt Jf_pinv = Jf_dot^T A^-1 - Jf^T A^-1 (Jf_dot Jf^T + Jf Jf_dot^T) A^-1,
+    J_phi = d/dt(Jf_pinv) Jf + Jf_pinv Jf_dot Jf_pinv Jf (28),
+    sigma_min the smallest singular value of Jf (Remark 2).
+    """
+    n = M.shape[0]
+    L = np.linalg.cholesky(M)
+    Linv = np.linalg.inv(L)  # triangular, well conditioned: M is positive definite
+    Minv = Linv.T @ Linv
+    M_dot = C + C.T
+    Jf = J @ Minv
+    Jf_dot = (J_dot - Jf @ M_dot) @ Minv
+    A = Jf @ Jf.T
+    eig = np.linalg.eigvalsh(A)
+    sigma_min = np.sqrt(max(eig[0], 0.0))
+    Ainv = np.linalg.inv(A)
+    Jf_pinv = Jf.T @ Ainv
+    Jf_pinv_dot = Jf_dot.T @ Ainv - Jf_pinv @ (Jf_dot @ Jf.T + Jf @ Jf_dot.T) @ Ainv
+    JpJ = Jf_pinv @ Jf
+    P = np.eye(n) - JpJ
+    J_phi = Jf_pinv_dot @ Jf + Jf_pinv @ Jf_dot @ JpJ
+    return Minv, M_dot, Jf, Jf_dot, Jf_pinv, Jf_pinv_dot, P, J_phi, sigma_min

@@ -1,0 +1,273 @@
+"""One arm: a robot TOML from ``robots/`` (or the user's own) turned into a reduced
+Pinocchio model with rotor inertia, limits, an end-effector frame and a base placement."""
+
+from __future__ import annotations
+
+import os
+import sys
+import tomllib
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import FrameError, RobotConfigError
+
+_SPEC_KEYS = {"name", "description", "urdf", "model", "limits"}
+_URDF_KEYS = {"example_robot_data", "path", "package_dirs"}
+_MODEL_KEYS = {"locked_joints", "locked_values", "frame", "home", "armature"}
+_LIMIT_KEYS = {"effort", "velocity", "lower", "upper"}
+
+
+def robot_dirs() -> list[Path]:
+    """Where robot names are looked up: $REDTELEOP_ROBOTS (os.pathsep separated), the
+    source checkout's ``robots/``, then the installed ``share/redteleop/robots``."""
+    dirs = [Path(p) for p in os.environ.get("REDTELEOP_ROBOTS", "").split(os.pathsep) if p]
+    dirs.append(Path(__file__).resolve().parent.parent / "robots")
+    dirs.append(Path(sys.prefix) / "share" / "redteleop" / "robots")
+    return dirs
+
+
+def available_robots() -> list[str]:
+    names: set[str] = set()
+    for d in robot_dirs():
+        if d.is_dir():
+            names.update(p.stem for p in d.glob("*.toml"))
+    return sorted(names)
+
+
+def find_robot_file(name_or_path: str | os.PathLike) -> Path:
+    text = str(name_or_path)
+    path = Path(text)
+    if text.endswith(".toml") or os.sep in text:
+        if not path.is_file():
+            raise RobotConfigError(f"robot file not found: {path}")
+        return path
+    for d in robot_dirs():
+        candidate = d / f"{text}.toml"
+        if candidate.is_file():
+            return candidate
+    raise RobotConfigError(
+        f"unknown robot {text!r}: expected one of {available_robots()} or a path to a robot TOML")
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """The parsed robot TOML."""
+
+    name: str
+    file: Path
+    urdf: Path
+    package_dirs: tuple[str, ...]
+    locked_joints: tuple[str, ...]
+    locked_values: tuple[float, ...]
+    frame: str
+    home: np.ndarray
+    armature: np.ndarray
+    limits: dict[str, np.ndarray] = field(default_factory=dict)
+    raw: dict[str, Any] = field(default_factory=dict)
+
+
+def _check_keys(table: dict, allowed: set[str], where: str, file: Path) -> None:
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise RobotConfigError(f"{file}: unknown key(s) {unknown} in {where}; allowed: {sorted(allowed)}")
+
+
+def _vector(value, key: str, file: Path) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise RobotConfigError(f"{file}: {key} must be a list of numbers, got {value!r}") from err
+    if arr.ndim != 1 or not np.all(np.isfinite(arr)):
+        raise RobotConfigError(f"{file}: {key} must be a flat list of finite numbers, got {value!r}")
+    return arr
+
+
+def load_robot_spec(name_or_path: str | os.PathLike) -> RobotSpec:
+    file = find_robot_file(name_or_path)
+    try:
+        raw = tomllib.loads(file.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise RobotConfigError(f"{file}: not valid TOML: {err}") from err
+    _check_keys(raw, _SPEC_KEYS, "the top level", file)
+    urdf_t = raw.get("urdf")
+    model_t = raw.get("model")
+    if not isinstance(urdf_t, dict) or not isinstance(model_t, dict):
+        raise RobotConfigError(f"{file}: needs an [urdf] and a [model] table")
+    _check_keys(urdf_t, _URDF_KEYS, "[urdf]", file)
+    _check_keys(model_t, _MODEL_KEYS, "[model]", file)
+    limits_t = raw.get("limits", {})
+    if not isinstance(limits_t, dict):
+        raise RobotConfigError(f"{file}: limits must be a table ([limits]), got {limits_t!r}")
+    _check_keys(limits_t, _LIMIT_KEYS, "[limits]", file)
+
+    pkg = urdf_t.get("package_dirs", [])
+    if not isinstance(pkg, list) or not all(isinstance(p, str) for p in pkg):
+        raise RobotConfigError(f"{file}: [urdf] package_dirs must be a list of folder names, got {pkg!r}")
+    package_dirs: list[str] = [str(file.parent / p) for p in pkg]
+    if "example_robot_data" in urdf_t:
+        erd_name = urdf_t["example_robot_data"]
+        try:
+            from example_robot_data.robots_loader import ROBOTS
+            import example_robot_data
+        except ImportError as err:  # pragma: no cover
+            raise RobotConfigError("example-robot-data-loaders is not installed") from err
+        loader = ROBOTS.get(erd_name)
+        if loader is None:
+            raise RobotConfigError(f"{file}: example_robot_data = {erd_name!r} is not an example-robot-data robot")
+        sub = f"{loader.path}/{loader.urdf_subpath}/{loader.urdf_filename}"
+        root = Path(example_robot_data.getModelPath(sub))
+        urdf = root / sub
+        package_dirs.append(str(root))
+    elif "path" in urdf_t:
+        if not isinstance(urdf_t["path"], str):
+            raise RobotConfigError(f"{file}: [urdf] path must be a string, got {urdf_t['path']!r}")
+        urdf = Path(urdf_t["path"])
+        if not urdf.is_absolute():
+            urdf = file.parent / urdf
+        package_dirs.append(str(urdf.parent))
+    else:
+        raise RobotConfigError(f"{file}: [urdf] needs example_robot_data = NAME or path = FILE")
+    if not urdf.is_file():
+        raise RobotConfigError(f"{file}: URDF not found: {urdf}")
+
+    for key in ("frame",):
+        if not isinstance(model_t.get(key), str):
+            raise RobotConfigError(f"{file}: [model] {key} must be a string")
+    locked = model_t.get("locked_joints", [])
+    if not isinstance(locked, list) or not all(isinstance(j, str) for j in locked):
+        raise RobotConfigError(f"{file}: [model] locked_joints must be a list of joint names")
+    locked_values = _vector(model_t.get("locked_values", [0.0] * len(locked)), "locked_values", file)
+    if len(locked_values) != len(locked):
+        raise RobotConfigError(f"{file}: locked_values must have one value per locked joint")
+    if "home" not in model_t:
+        raise RobotConfigError(f"{file}: [model] home is required")
+    return RobotSpec(
+        name=str(raw.get("name", file.stem)),
+        file=file.resolve(),
+        urdf=urdf.resolve(),
+        package_dirs=tuple(package_dirs),
+        locked_joints=tuple(locked),
+        locked_values=tuple(float(x) for x in locked_values),
+        frame=model_t["frame"],
+        home=_vector(model_t["home"], "home", file),
+        armature=_vector(model_t.get("armature", []), "armature", file),
+        limits={k: _vector(v, f"limits.{k}", file) for k, v in limits_t.items()},
+        raw=raw,
+    )
+
+
+def _reduce(full: pin.Model, spec: RobotSpec, geoms: list | None = None):
+    ids = []
+    qref = pin.neutral(full)
+    for name, value in zip(spec.locked_joints, spec.locked_values):
+        if not full.existJointName(name):
+            raise FrameError(f"{spec.file}: unknown joint {name!r} in locked_joints; "
+                             f"joints are {list(full.names)[1:]}")
+        jid = full.getJointId(name)
+        ids.append(jid)
+        qref[full.idx_qs[jid]] = value
+    if geoms is None:
+        return pin.buildReducedModel(full, ids, qref) if ids else full.copy()
+    if not ids:
+        return full.copy(), geoms
+    return pin.buildReducedModel(full, geoms, ids, qref)
+
+
+def _place_base(model: pin.Model, base: pin.SE3, geoms: list = ()) -> None:
+    """Move everything attached to the world by ``base`` (fixed-base arms)."""
+    for j in range(1, model.njoints):
+        if model.parents[j] == 0:
+            model.jointPlacements[j] = base * model.jointPlacements[j]
+    for f in model.frames:
+        if f.parentJoint == 0 and f.name != "universe":
+            f.placement = base * f.placement
+    for gm in geoms:
+        for go in gm.geometryObjects:
+            if go.parentJoint == 0:
+                go.placement = base * go.placement
+
+
+class Arm:
+    """One arm of the teleoperator: reduced model, end-effector frame, home, limits.
+
+    ``model`` already includes the rotor inertia (``model.armature``) and the base
+    placement, so every world quantity from it is in the shared world frame.
+    """
+
+    def __init__(self, robot: str | os.PathLike | RobotSpec, base: pin.SE3 | None = None,
+                 frame: str | None = None):
+        self.spec = robot if isinstance(robot, RobotSpec) else load_robot_spec(robot)
+        self.base = pin.SE3.Identity() if base is None else base
+        spec = self.spec
+        try:
+            full = pin.buildModelFromUrdf(str(spec.urdf))
+        except Exception as err:  # Pinocchio raises plain RuntimeError/ValueError
+            raise RobotConfigError(f"{spec.file}: URDF {spec.urdf} does not load: {err}") from err
+        self._full = full
+        model = _reduce(full, spec)
+        _place_base(model, self.base)
+        self.model: pin.Model = model
+        self.name = spec.name
+        self.n = model.nv
+        if model.nq != model.nv:
+            raise RobotConfigError(f"{spec.file}: only revolute/prismatic arms are supported (nq={model.nq}, nv={model.nv})")
+        self.frame = frame or spec.frame
+        if not model.existFrame(self.frame):
+            raise FrameError(f"{spec.name}: unknown frame {self.frame!r}; "
+                             f"end-effector candidates: {[f.name for f in model.frames][-6:]}")
+        self.frame_id = model.getFrameId(self.frame)
+        if len(spec.armature):
+            if len(spec.armature) != self.n:
+                raise RobotConfigError(f"{spec.file}: armature has {len(spec.armature)} values, the arm has n = {self.n}")
+            model.armature[:] = spec.armature
+        for key, attr in (("effort", "effortLimit"), ("velocity", "velocityLimit"),
+                          ("lower", "lowerPositionLimit"), ("upper", "upperPositionLimit")):
+            if key in spec.limits:
+                if len(spec.limits[key]) != self.n:
+                    raise RobotConfigError(f"{spec.file}: limits.{key} needs {self.n} values")
+                getattr(model, attr)[:] = spec.limits[key]
+        if len(spec.home) != self.n:
+            raise RobotConfigError(f"{spec.file}: home has {len(spec.home)} values, the arm has n = {self.n}")
+        self.q_home = spec.home.copy()
+        self.lower = model.lowerPositionLimit.copy()
+        self.upper = model.upperPositionLimit.copy()
+        self.effort_limit = model.effortLimit.copy()
+        self.velocity_limit = model.velocityLimit.copy()
+        if np.any(self.q_home < self.lower) or np.any(self.q_home > self.upper):
+            raise RobotConfigError(f"{spec.file}: home lies outside the joint limits")
+
+    def create_data(self) -> pin.Data:
+        return self.model.createData()
+
+    @cached_property
+    def visual_model(self) -> pin.GeometryModel:
+        """Visual geometry, reduced and placed like ``model`` (loaded on first use)."""
+        geom = pin.buildGeomFromUrdf(self._full, str(self.spec.urdf), pin.GeometryType.VISUAL,
+                                     package_dirs=list(self.spec.package_dirs))
+        _, (geom,) = _reduce(self._full, self.spec, [geom])
+        _place_base(pin.Model(), self.base, [geom])
+        return geom
+
+    def frame_placement(self, q: np.ndarray, frame: str | None = None) -> pin.SE3:
+        data = self.model.createData()
+        pin.framesForwardKinematics(self.model, data, q)
+        fid = self.frame_id if frame is None else self.frame_index(frame)
+        return data.oMf[fid].copy()
+
+    def frame_index(self, frame: str) -> int:
+        if not self.model.existFrame(frame):
+            raise FrameError(f"{self.name}: unknown frame {frame!r}")
+        return self.model.getFrameId(frame)
+
+    def random_configuration(self, rng: np.random.Generator, margin: float = 0.0) -> np.ndarray:
+        lo = self.lower + margin * (self.upper - self.lower)
+        hi = self.upper - margin * (self.upper - self.lower)
+        return rng.uniform(lo, hi)
+
+    def __repr__(self) -> str:
+        return f"Arm({self.name!r}, n={self.n}, frame={self.frame!r})"

@@ -1,0 +1,281 @@
+"""Closed-loop simulation: any controller (``reset``/``step``) against the plant, and the
+``Log`` it returns."""
+
+from __future__ import annotations
+
+import json
+import platform
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import numpy as np
+
+from .errors import DivergenceError, NonFiniteError, RedteleopError, ShapeError
+from .integrator import Plant
+from .model import Teleoperator
+from .task import apply_S
+
+#: Keys every log holds.
+BASE_KEYS = ("t", "q", "v", "tau", "F", "x")
+#: Keys computed from the logged state on first access (and stored by ``save``).
+DERIVED_KEYS = ("F_T", "F_T_bar", "x", "xdot")
+
+
+def versions() -> dict[str, str]:
+    import pinocchio
+    import scipy
+
+    from . import __version__
+
+    out = {"redteleop": __version__, "pinocchio": pinocchio.__version__, "numpy": np.__version__,
+           "scipy": scipy.__version__, "python": platform.python_version()}
+    try:
+        import numba
+
+        out["numba"] = numba.__version__
+    except ImportError:
+        pass
+    return out
+
+
+class Log(Mapping):
+    """Per-step arrays of one run (row k: state at t_k and the torque computed from it),
+    plus ``meta`` (scenario, gains, robot files, versions, seeds).
+
+    Keys: t, q, v, tau, F, x always; the controller's signals (F_hat, F_T_hat, xi_d,
+    e_T, s_T, e_N_dot, g, y_a, sigma_min for the paper's controller); F_T = J_f F and
+    F_T_bar = S J_f F (56), the truths the observers estimate, computed from the logged
+    (q, F) when first read.
+    """
+
+    def __init__(self, arrays: dict[str, np.ndarray], meta: dict[str, Any] | None = None,
+                 tele: Teleoperator | None = None):
+        self._arrays = dict(arrays)
+        self.meta = dict(meta or {})
+        self.tele = tele
+
+    # Mapping
+    def __getitem__(self, key: str) -> np.ndarray:
+        if key not in self._arrays and key in ("F_T", "F_T_bar", "xdot") and "q" in self._arrays:
+            self._derive()
+        return self._arrays[key]
+
+    def __iter__(self) -> Iterator[str]:
+        keys = list(self._arrays)
+        keys += [k for k in ("F_T", "F_T_bar", "xdot") if k not in self._arrays and "F" in self._arrays]
+        return iter(keys)
+
+    def __len__(self) -> int:
+        return len(list(iter(self)))
+
+    def __contains__(self, key) -> bool:
+        return key in self._arrays or (key in ("F_T", "F_T_bar", "xdot") and "F" in self._arrays)
+
+    @property
+    def steps(self) -> int:
+        return len(self._arrays["t"])
+
+    def _teleoperator(self) -> Teleoperator:
+        if self.tele is None:
+            t = self.meta.get("teleoperator")
+            if not t:
+                raise RedteleopError("this log has no teleoperator description to derive F_T from")
+            self.tele = Teleoperator(t["master"], t["slave"], task=t["task"], bases=t["bases"], delta=0.0)
+        return self.tele
+
+    def _derive(self) -> None:
+        """F_T = J_f F and F_T_bar = S F_T (56), x_dot = J v, from the logged (q, v, F)."""
+        tele = self._teleoperator()
+        q, v, F = self._arrays["q"], self._arrays["v"], self._arrays["F"]
+        K = len(q)
+        m = tele.m
+        F_T = np.empty((K, 2 * m))
+        xdot = np.empty((K, 2 * m))
+        data = tuple(a.create_data() for a in tele.arms)
+        for k in range(K):
+            for i, (s, ts) in enumerate(zip(tele.slices, tele.task_slices)):
+                terms = tele.arm_terms(i, data[i], q[k, s], v[k, s])
+                F_T[k, ts] = terms.J @ np.linalg.solve(terms.M, F[k, s])
+                xdot[k, ts] = terms.J @ v[k, s]
+        self._arrays["F_T"] = F_T
+        self._arrays["F_T_bar"] = np.array([apply_S(row) for row in F_T])
+        self._arrays["xdot"] = xdot
+
+    # Files
+    def save(self, path: str | Path) -> Path:
+        """Write an npz with every array (derived ones included) and the metadata."""
+        path = Path(path)
+        if "F" in self._arrays and "F_T_bar" not in self._arrays and self.steps:
+            self._derive()
+        arrays = {k: np.asarray(v) for k, v in self._arrays.items()}
+        meta = json.dumps(self.meta, default=_json_default, sort_keys=True)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "wb") as fh:
+            np.savez_compressed(fh, __meta__=np.array(meta), **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Log":
+        path = Path(path)
+        if not path.is_file():
+            raise RedteleopError(f"log file not found: {path}")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files if k != "__meta__"}
+                meta = json.loads(str(z["__meta__"])) if "__meta__" in z.files else {}
+        except (OSError, ValueError) as err:
+            raise RedteleopError(f"{path}: not a redteleop log ({err})") from err
+        return cls(arrays, meta)
+
+    def __repr__(self) -> str:
+        return f"Log({self.steps} steps, keys={sorted(self._arrays)})"
+
+
+def _json_default(obj):
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
+             dt: float | None = None, operator=None, environment=None, *, t0: float = 0.0,
+             progress: bool | None = None, velocity_factor: float = 3.0, torque_factor: float = 5.0,
+             monitor: Callable[[int, float, np.ndarray], None] | None = None,
+             meta: dict | None = None) -> Log:
+    """Run ``controller`` (any object with ``reset(q0, v0, t0)`` and ``step(t, q, v)``)
+    against the plant for ``duration`` seconds with the semi-implicit Euler step ``dt``.
+
+    The plant evaluates ``operator`` / ``environment`` (``(t, q_i, v_i) -> F_i``); the
+    controller never sees them. The run stops with a :class:`DivergenceError` on a
+    non-finite state, a joint speed above ``velocity_factor`` x the velocity limit or a
+    torque above ``torque_factor`` x the effort limit; any RedteleopError raised during
+    the run (e.g. SingularityError) carries the log up to that step as ``err.log``.
+    ``monitor(k, t, q)`` is called after every step (a live viewer hooks in here).
+    """
+    if dt is None:
+        dt = getattr(controller, "dt", None)
+        if dt is None:
+            raise RedteleopError("simulate: give dt (the controller has no dt attribute)")
+    try:
+        dt = float(dt)
+        duration = float(duration)
+    except (TypeError, ValueError) as err:
+        raise RedteleopError(f"simulate: dt and duration must be numbers ({err})") from err
+    if not np.isfinite(dt) or dt <= 0:
+        raise RedteleopError(f"simulate: dt must be > 0, got {dt}")
+    if not np.isfinite(duration) or duration <= 0:
+        raise RedteleopError(f"simulate: duration must be > 0, got {duration}")
+    cdt = getattr(controller, "dt", None)
+    if cdt is not None and abs(cdt - dt) > 1e-15:
+        raise RedteleopError(f"simulate: dt = {dt:g} differs from the controller's dt = {cdt:g}; "
+                             "the controller integrates its state with its own dt")
+    if v0 is None:
+        v0 = np.zeros(tele.nv)
+    q, v = tele.check_state(q0, v0, "q0/v0: ")
+    q = q.copy()
+    v = v.copy()
+    plant = Plant(tele, operator, environment)
+    steps = int(round(duration / dt))
+    controller.reset(q.copy(), v.copy(), t0)
+    signals = getattr(controller, "signals", None)
+    has_x = hasattr(controller, "last") and signals is not None
+
+    rows: dict[str, np.ndarray] = {}
+    vmax = velocity_factor * tele.velocity_limit
+    tmax = torque_factor * tele.effort_limit
+    if progress is None:
+        progress = steps >= 5000
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=steps, unit="step", desc="simulate", leave=False)
+    chunk = max(steps // 100, 1)
+
+    def log_so_far(k: int) -> Log:
+        return Log({key: arr[:k].copy() for key, arr in rows.items()}, _meta(), tele)
+
+    def _meta() -> dict:
+        out = {"dt": dt, "duration": duration, "t0": t0, "steps": steps,
+               "controller": type(controller).__name__, "versions": versions(),
+               "teleoperator": {"master": str(tele.master.spec.file), "slave": str(tele.slave.spec.file),
+                                "task": tele.task,
+                                "bases": [b.homogeneous.tolist() for b in (tele.master.base, tele.slave.base)]},
+               "robot_files": {a.spec.name: a.spec.file.read_text() for a in tele.arms}}
+        if hasattr(controller, "gains"):
+            g = controller.gains
+            out["gains"] = g.to_dict() if hasattr(g, "to_dict") else str(g)
+        out.update(meta or {})
+        return out
+
+    t = t0
+    k = 0
+    try:
+        for k in range(steps):
+            t = t0 + k * dt
+            tau = np.asarray(controller.step(t, q, v), dtype=float)
+            if tau.shape != (tele.nv,):
+                raise ShapeError(f"controller.step returned shape {tau.shape}, expected ({tele.nv},)")
+            F = plant.force(t, q, v)
+            if k == 0:
+                sig0 = signals() if signals is not None else {}
+                rows = {"t": np.empty(steps), "q": np.empty((steps, tele.nv)), "v": np.empty((steps, tele.nv)),
+                        "tau": np.empty((steps, tele.nv)), "F": np.empty((steps, tele.nv))}
+                for key, val in sig0.items():
+                    rows[key] = np.empty((steps,) + np.shape(val))
+                if "x" not in rows:
+                    rows["x"] = np.empty((steps, 2 * tele.m))
+                sig_keys = tuple(sig0)
+            rows["t"][k] = t
+            rows["q"][k] = q
+            rows["v"][k] = v
+            rows["tau"][k] = tau
+            rows["F"][k] = F
+            if sig_keys:
+                sig = signals()
+                for key in sig_keys:
+                    rows[key][k] = sig[key]
+            if "x" not in sig_keys:
+                rows["x"][k] = np.concatenate([tele.arm_terms(i, plant._data[i], q[s], v[s]).x
+                                               for i, s in enumerate(tele.slices)])
+            if not np.isfinite(tau).all():
+                raise DivergenceError(f"t = {t:.4f} s (step {k}): non-finite torque", step=k, time=t, quantity="tau")
+            over = np.abs(tau) > tmax
+            if over.any():
+                j = int(np.flatnonzero(over)[0])
+                raise DivergenceError(
+                    f"t = {t:.4f} s (step {k}): |tau[{j}]| = {abs(tau[j]):.3g} N m exceeds {torque_factor:g} x "
+                    f"the effort limit {tele.effort_limit[j]:.3g}", step=k, time=t, quantity=f"tau[{j}]")
+            q, v = plant.step(q, v, tau, F, dt)
+            if not (np.isfinite(q).all() and np.isfinite(v).all()):
+                raise DivergenceError(f"t = {t + dt:.4f} s (step {k + 1}): non-finite state", step=k + 1,
+                                      time=t + dt, quantity="q/v")
+            over = np.abs(v) > vmax
+            if over.any():
+                j = int(np.flatnonzero(over)[0])
+                raise DivergenceError(
+                    f"t = {t + dt:.4f} s (step {k + 1}): |v[{j}]| = {abs(v[j]):.3g} rad/s exceeds "
+                    f"{velocity_factor:g} x the velocity limit {tele.velocity_limit[j]:.3g}",
+                    step=k + 1, time=t + dt, quantity=f"v[{j}]")
+            if monitor is not None:
+                monitor(k, t + dt, q)
+            if bar is not None and (k + 1) % chunk == 0:
+                bar.update(chunk)
+    except RedteleopError as err:
+        # keep every complete row (rows before the failing step, plus that step's row if
+        # it was written: the state at the failure is what a user wants to see)
+        done = k + 1 if isinstance(err, DivergenceError) and rows and err.quantity.startswith(("tau", "q", "v")) else k
+        err.log = log_so_far(done) if rows else Log({}, _meta(), tele)
+        if not hasattr(err, "step") or getattr(err, "step", -1) < 0:
+            err.step = k
+            err.time = t
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+    return Log(rows, _meta(), tele)

@@ -1,0 +1,53 @@
+"""Sub-task controller (77)-(83) as functions over arrays. The sub-task functions rho_i
+themselves (joint limits, manipulability, obstacle distance) are in ``redteleop.subtask``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._jit import jitable
+
+
+@jitable
+def activation(rho, grad, hess_v, v, k):
+    """y_i = exp(-k_i rho_i) (77), its gradient and the rate of its gradient.
+
+    grad = d rho / d theta, hess_v = (d^2 rho / d theta^2) theta_dot.
+    Returns (y, dy = dy/dtheta, dy_rate = (d^2 y / d theta^2) theta_dot), where
+    d^2 y / d theta^2 = k^2 y grad grad^T - k y d^2 rho / d theta^2.
+    """
+    y = np.exp(-k * rho)
+    dy = -k * y * grad
+    dy_rate = k * k * y * (grad @ v) * grad - k * y * hess_v
+    return y, dy, dy_rate
+
+
+@jitable
+def smoothstep(t, t0, ramp):
+    """Quintic ramp 0 -> 1 over [t0, t0 + ramp] and its rate; C2, zero slope at both ends."""
+    if ramp <= 0.0:
+        return 1.0, 0.0
+    s = (t - t0) / ramp
+    if s <= 0.0:
+        return 0.0, 0.0
+    if s >= 1.0:
+        return 1.0, 0.0
+    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s)), 30.0 * s * s * (1.0 - s) * (1.0 - s) / ramp
+
+
+@jitable
+def subtask_control(y_a, y_a_dot, dy, dy_rate, Minv, M_dot, K_g, ramp, ramp_dot):
+    """One arm's block of g = -K_g J_s_bar^T y_a (83) and of g_dot.
+
+    y_a = y_a1 + y_a2 (78) and y_a_dot = J_s theta_dot (79) are shared by both arms;
+    dy = (d y_ai / d theta_i)^T, the arm's block of J_s^T (80); dy_rate its rate
+    (nabla^2 y_ai) theta_dot_i; J_s_bar^T = M^-1 J_s^T (81) and d/dt M^-1 = -M^-1 M_dot M^-1.
+    The sub-task starts smoothly: g and g_dot are scaled by a C2 ramp (pitfall 2: at t0
+    theta_f = 0 but g != 0, and K_N P g would kick the wrist).
+    """
+    JsbT = Minv @ dy
+    JsbT_dot = Minv @ (dy_rate - M_dot @ JsbT)
+    g0 = -K_g * JsbT * y_a
+    g0_dot = -K_g * (JsbT_dot * y_a + JsbT * y_a_dot)
+    return ramp * g0, ramp * g0_dot + ramp_dot * g0

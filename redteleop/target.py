@@ -1,0 +1,32 @@
+"""The target system (51)-(53) that generates xi_d = [xi_1; xi_2] from the estimated
+task-space force, with the optional user-assist velocity field phi (gamma = 1).
+
+It is a unit-mass spring-damper in task space, driven by F_T_hat: B_T and C_T set how the
+desired trajectory answers the user's (estimated) push. Its rest point lambda_d = 0 is the
+task origin, the arms' home end-effector poses (``redteleop.coordinates``).
+"""
+
+from __future__ import annotations
+
+from ._jit import jitable
+
+
+@jitable
+def target_velocity(eta_d, gamma, phi):
+    """xi_d_dot = gamma [phi(xi_1); 0] + eta_d (51)."""
+    m = phi.shape[0]
+    xi_dot = eta_d.copy()
+    xi_dot[:m] += gamma * phi
+    return xi_dot
+
+
+@jitable
+def target_acceleration(xi_d, eta_d, Phi, F_T_hat, B_T, C_T, gamma):
+    """eta_d_dot = F_T_hat - B_T eta_d - C_T lambda_d (52), lambda_d (53).
+
+    Phi = int phi(xi_1) dt (m); B_T, C_T are the diagonals (2m). Returns (eta_d_dot, lambda_d).
+    """
+    m = Phi.shape[0]
+    lam = xi_d.copy()
+    lam[:m] -= gamma * Phi
+    return F_T_hat - B_T * eta_d - C_T * lam, lam
