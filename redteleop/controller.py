@@ -38,10 +38,10 @@ class Gains:
     """Gains of (37), (52), (64), (75), (77), (83). Defaults work on two Pandas at
     dt = 1e-3 (and smaller)."""
 
-    Ks: float = 30.0        # (37) proportional-integral gain
+    Ks: float = 50.0        # (37) proportional-integral gain
     beta1: float = 2.0      # (37) sgn gain, Theorem 1 wants beta1 > bound on |F_dot| + |F_ddot|
     beta2: float = 0.5      # (37)
-    K_T: float = 30.0       # (64)
+    K_T: float = 50.0       # (64)
     beta3: float = 2.0      # (64), Theorem 2 wants beta3 > bound on the task-force rates
     beta4: float = 0.5      # (64)
     B_T: float | Sequence[float] = 8.0    # (52) target damping, 1/s (scalar or 2m diagonal)

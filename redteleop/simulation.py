@@ -183,7 +183,6 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
     steps = int(round(duration / dt))
     controller.reset(q.copy(), v.copy(), t0)
     signals = getattr(controller, "signals", None)
-    has_x = hasattr(controller, "last") and signals is not None
 
     rows: dict[str, np.ndarray] = {}
     vmax = velocity_factor * tele.velocity_limit
@@ -207,6 +206,8 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
                                 "task": tele.task,
                                 "bases": [b.homogeneous.tolist() for b in (tele.master.base, tele.slave.base)]},
                "robot_files": {a.spec.name: a.spec.file.read_text() for a in tele.arms}}
+        if hasattr(controller, "backend"):
+            out["backend"] = controller.backend
         if hasattr(controller, "gains"):
             g = controller.gains
             out["gains"] = g.to_dict() if hasattr(g, "to_dict") else str(g)
