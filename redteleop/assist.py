@@ -39,8 +39,9 @@ def circle_field(r, n, radius, speed, gain, length, eps):
     N[2, 0] = -n[1]
     N[2, 1] = n[0]
     t_vec = N @ p
-    f = gain * np.tanh((rho - radius) / length)
-    df = gain / length / np.cosh((rho - radius) / length) ** 2
+    tr = np.tanh((rho - radius) / length)
+    f = gain * tr
+    df = gain / length * (1.0 - tr * tr)
     th = np.tanh(h / length)
     phi = speed * t_vec / rho - f * p / rho - gain * th * n
     dphi = (speed * (N @ Pi / rho - np.outer(t_vec, p) / rho ** 3)
