@@ -3,16 +3,18 @@ redundant arms (RISE force observers, task-space control with a target system an
 assist, null-space and sub-task control), on Pinocchio models."""
 
 from .errors import (DivergenceError, FrameError, GainError, NonFiniteError, RedteleopError,
-                     RobotConfigError, ScenarioError, ShapeError, SingularityError)
+                     ReproducibilityWarning, RobotConfigError, ScenarioError, ShapeError,
+                     SingularityError)
 from .model import Snapshot, Teleoperator
 from .robot import Arm, available_robots, load_robot_spec
 from .controller import Gains, RedundantTeleopController
+from .protocol import Controller
 from .simulation import Log, simulate
 from . import forces
 
 __version__ = "0.1.0"
 
-__all__ = ["Gains", "Log", "RedundantTeleopController", "forces", "simulate", "Arm", "DivergenceError", "FrameError", "GainError", "NonFiniteError",
+__all__ = ["Controller", "ReproducibilityWarning", "Gains", "Log", "RedundantTeleopController", "forces", "simulate", "Arm", "DivergenceError", "FrameError", "GainError", "NonFiniteError",
            "RedteleopError", "RobotConfigError", "ScenarioError", "ShapeError",
            "SingularityError", "Snapshot", "Teleoperator", "available_robots",
            "load_robot_spec", "__version__"]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import NonFiniteError, ShapeError
+from .errors import GainError, NonFiniteError, ShapeError
 
 
 def as_array(value, shape: tuple[int, ...], name: str) -> np.ndarray:
@@ -21,10 +21,8 @@ def as_array(value, shape: tuple[int, ...], name: str) -> np.ndarray:
     return arr
 
 
-def positive(value: float, name: str, error=None) -> float:
-    from .errors import GainError
-
-    error = error or GainError
+def positive(value: float, name: str, error: type[Exception] = GainError) -> float:
+    """``value`` as a finite float > 0, or ``error`` naming it."""
     try:
         f = float(value)
     except (TypeError, ValueError) as err:

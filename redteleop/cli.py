@@ -8,28 +8,29 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from pathlib import Path
 
-import numpy as np
-
-from .errors import DivergenceError, RedteleopError
+from .errors import RedteleopError, ReproducibilityWarning
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="redteleop", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run a scenario and print its summary table")
-    r.add_argument("scenario", nargs="?", default="free-motion", help="scenario name or FILE.toml")
+    r.add_argument("scenario", nargs="?", help="scenario name or FILE.toml (default free-motion)")
     r.add_argument("--duration", type=float, help="simulated time, s")
     r.add_argument("--dt", type=float, help="control and integration step, s")
     r.add_argument("--master", help="master robot (name from robots/ or TOML path)")
     r.add_argument("--slave", help="slave robot")
     r.add_argument("--task", choices=["position", "pose"], help="task coordinates")
     r.add_argument("--sign-epsilon", type=float, help="smooth sgn: tanh(e/eps) (0 = exact sgn, the paper)")
-    r.add_argument("--backend", choices=["auto", "numba", "numpy"], default="auto")
+    r.add_argument("--backend", choices=["auto", "numba", "numpy"],
+                   help="law backend (default auto; with --from, the one the log records)")
     r.add_argument("--out", type=Path, help="write the log (npz)")
     r.add_argument("--plot", type=Path, help="write a multi-panel figure (png)")
-    r.add_argument("--from", dest="from_log", type=Path, help="rerun the scenario recorded in a log")
+    r.add_argument("--from", dest="from_log", type=Path,
+                   help="rerun the scenario a log records (its overrides and backend included)")
     r.add_argument("--live", action="store_true", help="show the run in a meshcat viewer while it runs")
     v = sub.add_parser("view", help="replay a log in meshcat, or write a self-contained HTML replay")
     v.add_argument("log", type=Path)
@@ -39,50 +40,66 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _save(log, path: Path) -> None:
+    try:
+        log.save(path)
+    except OSError as err:  # a path the user gave: bad input, not a bug
+        raise RedteleopError(f"cannot write the log to {path}: {err.strerror or err}") from err
+
+
 def _run(args) -> int:
     from . import scenario as scn
     from .metrics import format_summary, summary
     from .simulation import Log
 
-    if args.from_log is not None:
-        log0 = Log.load(args.from_log)
-        sc = log0.meta.get("scenario")
-        if not sc:
-            raise RedteleopError(f"{args.from_log}: the log records no scenario")
-        scenario = scn.validate(sc)
-    else:
-        scenario = scn.load_scenario(args.scenario)
     gains = {"sign_epsilon": args.sign_epsilon} if args.sign_epsilon is not None else None
-    setup = scn.build(scenario, master=args.master, slave=args.slave, task=args.task, dt=args.dt,
-                      duration=args.duration, gains=gains, backend=args.backend)
+    overrides = dict(master=args.master, slave=args.slave, task=args.task, dt=args.dt,
+                     duration=args.duration, gains=gains)
+    if args.from_log is not None:
+        if args.scenario is not None:
+            raise RedteleopError(f"give a scenario ({args.scenario!r}) or --from LOG, not both")
+        setup = scn.from_log(Log.load(args.from_log), backend=args.backend, **overrides)
+    else:
+        scenario = scn.load_scenario(args.scenario or "free-motion")
+        setup = scn.build(scenario, backend=args.backend or "auto", **overrides)
     monitor = None
     if args.live:
         from .viz import LiveView
 
         monitor = LiveView(setup.tele, scene=setup.scene)
     try:
-        log = scn.run(setup, monitor=monitor)
+        # a progress bar only on a terminal: piped stderr stays one line per error
+        log = scn.run(setup, progress=None if sys.stderr.isatty() else False, monitor=monitor)
     except RedteleopError as err:
-        if args.out is not None and getattr(err, "log", None) is not None and err.log.steps:
-            err.log.save(args.out)
-            print(f"partial log ({err.log.steps} steps) saved to {args.out}", file=sys.stderr)
+        partial = getattr(err, "log", None)
+        if args.out is not None and partial is not None and "t" in partial and partial.steps:
+            try:  # keep the run up to the failing step (never thrown away)
+                _save(partial, args.out)
+                err.saved = (f"partial log ({partial.steps} steps, up to t = {partial['t'][-1]:.4f} s) "
+                             f"saved to {args.out}")
+            except RedteleopError as save_err:  # report both, the run's error first
+                err.saved = f"the partial log was not saved: {save_err}"
         raise
     finally:
         if monitor is not None:
             monitor.close()
     s = summary(log, setup.tele)
     sc = setup.scenario
+    eps = setup.controller.gains.sign_epsilon
     title = (f"scenario {sc.get('name')}: {setup.tele.master.name}/{setup.tele.slave.name}, task={setup.tele.task}, "
-             f"dt={setup.dt:g} s, {setup.duration:g} s, sgn={'tanh eps=' + str(setup.controller.gains.sign_epsilon) if setup.controller.gains.sign_epsilon else 'exact'}, "
+             f"dt={setup.dt:g} s, {setup.duration:g} s, sgn={'tanh eps=' + str(eps) if eps else 'exact'}, "
              f"backend={setup.controller.backend}")
     print(format_summary(s, title))
     if args.out is not None:
-        log.save(args.out)
+        _save(log, args.out)
         print(f"log saved to {args.out}")
     if args.plot is not None:
         from .plots import plot_run
 
-        plot_run(log, setup.tele, args.plot, scene=setup.scene)
+        try:
+            plot_run(log, setup.tele, args.plot, scene=setup.scene)
+        except OSError as err:
+            raise RedteleopError(f"cannot write the figure to {args.plot}: {err.strerror or err}") from err
         print(f"figure saved to {args.plot}")
     return 0
 
@@ -111,13 +128,29 @@ def _list(args) -> int:
     return 0
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Our own warnings (a rerun that may not reproduce its log) as one stderr line."""
+    if issubclass(category, ReproducibilityWarning):
+        print(f"redteleop: warning: {message}", file=sys.stderr)
+    else:
+        _show_warning(message, category, filename, lineno, file, line)
+
+
+_show_warning = warnings.showwarning
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit status (2 for bad input)."""
     args = _parser().parse_args(argv)
     try:
-        return {"run": _run, "view": _view, "list": _list}[args.command](args)
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warning
+            return {"run": _run, "view": _view, "list": _list}[args.command](args)
     except RedteleopError as err:
-        kind = type(err).__name__
-        print(f"redteleop: {kind}: {err}".splitlines()[0], file=sys.stderr)
+        line = f"redteleop: {type(err).__name__}: {err}".splitlines()[0]
+        if getattr(err, "saved", None):
+            line += f"; {err.saved}"
+        print(line, file=sys.stderr)
         return 2
 
 

@@ -25,9 +25,10 @@ import pinocchio as pin
 
 from ._checks import as_array
 from ._jit import HAVE_NUMBA, compile_law, numba_disabled
-from .assist import VelocityField
+from .assist import CircleField, VelocityField
 from .errors import GainError, NonFiniteError, RedteleopError, ShapeError, SingularityError
-from .law import N_SCALAR_GAINS, control_step, state_size
+from .law import (BAD_INPUT, NONFINITE, N_SCALAR_GAINS, ROTATION, SINGULAR, output_size, pack_arm,
+                  pack_constants, state_size, step_kernel)
 from .model import Teleoperator
 from .coordinates import ROTATION_ANGLE_LIMIT
 from .subtask import JointLimits, SubTask
@@ -204,20 +205,67 @@ class RedundantTeleopController:
             raise RedteleopError("backend='numba' needs numba (pip install 'redteleop[fast]')")
         use_numba = HAVE_NUMBA and backend != "numpy" and not (backend == "auto" and numba_disabled())
         self.backend = "numba" if use_numba else "numpy"
-        self._law = _compiled_law() if use_numba else control_step
-        self._data = tuple(a.create_data() for a in tele.arms)
-        self._frames = tuple((a.model.frames[a.frame_id].parentJoint, a.model.frames[a.frame_id].placement)
-                             for a in tele.arms)
-        self._home = tuple((np.array(h.translation), np.array(h.rotation)) for h in tele.home_placements)
-        self._zero_phi = (np.zeros(tele.m), np.zeros((tele.m, tele.m)))
+        self._law = _compiled_law() if use_numba else step_kernel
         self.state = ControllerState(tele.n[0], tele.n[1], tele.m)
         self.last: dict = {}
         self._ready = False
+        # Everything redteleop.law.step_kernel reads, made once: the constants packed into
+        # one vector, the output buffer, and views of each arm's Pinocchio data (eigenpy
+        # maps the Data's own memory, so the compute calls refresh them in place and a step
+        # passes them on without a copy).
+        m = tele.m
+        self._data = tuple(a.create_data() for a in tele.arms)
+        blocks, views, in_kernel, subs = [], [], [], []
+        for arm, data, home, st in zip(tele.arms, self._data, tele.home_placements, self.subtasks):
+            model = arm.model
+            frame = model.frames[arm.frame_id]
+            support = np.zeros(arm.n)  # the columns getFrameJacobian keeps
+            for j in model.supports[frame.parentJoint]:
+                if j > 0:
+                    support[model.joints[j].idx_v:model.joints[j].idx_v + model.joints[j].nv] = 1.0
+            jl = type(st) is JointLimits  # evaluated in the kernel, by the same function
+            in_kernel.append(jl)
+            blocks.append(pack_arm(frame.placement.rotation, frame.placement.translation, home.translation,
+                                   home.rotation, support,
+                                   (st.lower, st.upper, st._scale, st._diag) if jl else None))
+            oMi = data.oMi[frame.parentJoint]
+            subs.append(np.zeros(2 * arm.n + 1))
+            views.append((data.M, data.C, data.g, data.J, data.dJ, oMi.rotation, oMi.translation, subs[-1]))
+        a = self.assist
+        if a is None:
+            mode, circle = 0, None
+        elif type(a) is CircleField and a.m == m:  # the field evaluated in the kernel
+            mode = 1
+            circle = np.concatenate([a.center, a.normal, [a.radius, a.speed, a.gain, a.length, a._eps]])
+        else:
+            mode, circle = 2, None
+        self._assist_mode = mode
+        self._consts = pack_constants(self.dt, tele.task == "pose", tele.delta, ROTATION_ANGLE_LIMIT,
+                                      self._gains_vec, blocks, in_kernel, mode, circle)
+        self._subs = tuple(None if jl else (st, buf) for jl, st, buf in zip(in_kernel, self.subtasks, subs))
+        self._phi = (np.zeros(m), np.zeros((m, m)))
+        n1, n2 = tele.n
+        N, K = n1 + n2, 2 * m
+        self._out = np.zeros(output_size(n1, n2, m))
+        layout, o = [], N
+        for name, size in (("F_hat", N), ("F_T_hat", K), ("e_T", K), ("s_T", K), ("e_N_dot", N),
+                           ("g", N), ("y_a", 0), ("sigma_min", 0), ("x", K), ("xi_d", K)):
+            layout.append((name, o if size == 0 else slice(o, o + size)))
+            o += max(size, 1)
+        self._layout = tuple(layout)
+        self._i_sigma = dict(layout)["sigma_min"]
+        self._i_angle = o
+        self._N = N
+        self._kargs = (*views[0], *views[1], *self._phi)
+        self._pin = tuple((pin.computeCoriolisMatrix, pin.crba, pin.computeGeneralizedGravity, a.model, d, s)
+                          for a, d, s in zip(tele.arms, self._data, tele.slices))
 
     # ------------------------------------------------------------------------------
     def reset(self, q0, v0=None, t0: float = 0.0, xi_d0=None) -> None:
         """Initial conditions: theta_f_hat(t0) = theta_f(t0) (so theta_f_tilde(t0) = 0),
-        xi_d(t0) = xi_d0 (default 0, the target system's rest point: the home poses),
+        xi_d(t0) = xi_d0 (default 0, the target system's rest point: the home poses;
+        "current" starts xi_1 at the master's task coordinates and xi_2 at 0, so that
+        e_1(t0) = 0 and the target system then relaxes toward its rest point),
         eta_d = 0, every integral 0, and s_T(t0) so that F_T_hat(t0) = 0 (64)."""
         tele = self.tele
         if v0 is None:
@@ -232,7 +280,13 @@ class RedundantTeleopController:
         st = self.state
         st.vector[:] = 0.0
         st.theta_f_hat[:] = snap.theta_f
-        st.xi_d[:] = 0.0 if xi_d0 is None else as_array(xi_d0, (2 * tele.m,), "xi_d0")
+        if isinstance(xi_d0, str):
+            if xi_d0 != "current":
+                raise RedteleopError(f"reset: xi_d0 must be an array of {2 * tele.m} values or 'current', got {xi_d0!r}")
+            st.xi_d[:] = 0.0
+            st.xi_d[:tele.m] = snap.x[:tele.m]
+        else:
+            st.xi_d[:] = 0.0 if xi_d0 is None else as_array(xi_d0, (2 * tele.m,), "xi_d0")
         m = tele.m
         xi_dot = st.eta_d.copy()
         if self.assist is not None:
@@ -245,53 +299,56 @@ class RedundantTeleopController:
         st.t0[0] = float(t0)
         self._ready = True
 
-    def _inputs(self, i: int, q: np.ndarray, v: np.ndarray):
-        """Pinocchio's quantities and the sub-task values for arm i (the law's inputs)."""
-        arm = self.tele.arms[i]
-        model, data = arm.model, self._data[i]
-        C = pin.computeCoriolisMatrix(model, data, q, v)
-        M = pin.crba(model, data, q)
-        g = pin.computeGeneralizedGravity(model, data, q)
-        J6 = pin.getFrameJacobian(model, data, arm.frame_id, pin.LOCAL_WORLD_ALIGNED)
-        J6d = pin.getFrameJacobianTimeVariation(model, data, arm.frame_id, pin.LOCAL_WORLD_ALIGNED)
-        joint, placement = self._frames[i]
-        oMf = data.oMi[joint] * placement
-        rho, grad, hess_v = self.subtasks[i].evaluate(q, v)
-        ph, Rh = self._home[i]
-        return (v, M, C, g, J6, J6d, oMf.translation, oMf.rotation, ph, Rh, float(rho), grad, hess_v)
+    def _inputs(self, q: np.ndarray, v: np.ndarray) -> None:
+        """Refresh the kernel's inputs at (q, v): per arm, the three Pinocchio calls the law
+        needs (computeCoriolisMatrix also fills the placements and the joint Jacobians and
+        their time variation, so nothing else is called), the sub-tasks the kernel does not
+        evaluate itself, and a velocity field it does not evaluate itself."""
+        for coriolis, crba, gravity, model, data, s in self._pin:
+            qi = q[s]
+            coriolis(model, data, qi, v[s])
+            crba(model, data, qi)
+            gravity(model, data, qi)
+        for sub, s in zip(self._subs, self.tele.slices):
+            if sub is not None:
+                st, buf = sub
+                n = (len(buf) - 1) // 2
+                rho, grad, hess_v = st.evaluate(q[s], v[s])
+                buf[0] = rho
+                buf[1:n + 1] = grad
+                buf[n + 1:] = hess_v
+        if self._assist_mode == 2:
+            phi, dphi = self.assist(self.state.xi_d[:self.tele.m].copy())
+            self._phi[0][:] = phi
+            self._phi[1][:] = dphi
 
     def step(self, t: float, q, v) -> np.ndarray:
         """Torque (30) at (t, q, v); advances the controller's state by dt."""
         if not self._ready:
             raise RedteleopError("call reset(q0, v0, t0) before step()")
-        tele = self.tele
-        if not (isinstance(q, np.ndarray) and q.dtype == np.float64 and q.shape == (tele.nv,)
-                and isinstance(v, np.ndarray) and v.dtype == np.float64 and v.shape == (tele.nv,)):
-            q, v = tele.check_state(q, v, "step: ")
-        if not (np.isfinite(q).all() and np.isfinite(v).all()):
-            tele.check_state(q, v, "step: ")  # raises NonFiniteError naming the index
-        s1, s2 = tele.slices
-        a1 = self._inputs(0, q[s1], v[s1])
-        a2 = self._inputs(1, q[s2], v[s2])
-        m = tele.m
-        if self.assist is None:
-            phi, dphi = self._zero_phi
-        else:
-            phi, dphi = self.assist(self.state.vector[self.state._slices["xi_d"]][:m].copy())
-        out = self._law(float(t), self.dt, tele.task == "pose", self._gains_vec, self.state.vector,
-                        *a1, *a2, phi, dphi)
-        tau = out[0]
-        self.last = dict(zip(SIGNALS, out[1:11]))
-        sigma = out[8]
-        if sigma < tele.delta:
-            raise SingularityError(f"t = {t:.4f} s: sigma_min(J_f) = {sigma:.3g} is below delta = "
-                                   f"{tele.delta:.3g} (Remark 2)", sigma, tele.delta)
-        if out[11] > ROTATION_ANGLE_LIMIT:
-            raise SingularityError(f"t = {t:.4f} s: end-effector rotated {out[11]:.3f} rad from home, "
-                                   f"the pose coordinate is singular at pi")
-        if not np.isfinite(tau).all():
+        nv = self._N
+        if not (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (nv,) and q.flags.c_contiguous
+                and type(v) is np.ndarray and v.dtype == np.float64 and v.shape == (nv,) and v.flags.c_contiguous):
+            q, v = self.tele.check_state(q, v, "step: ")
+            q, v = np.ascontiguousarray(q), np.ascontiguousarray(v)
+        t = float(t)
+        self._inputs(q, v)
+        status = self._law(t, q, v, self._consts, self.state.vector, self._out, *self._kargs)
+        if status == BAD_INPUT:
+            self.tele.check_state(q, v, "step: ")  # raises NonFiniteError naming the index
+            raise NonFiniteError(f"t = {t:.4f} s: non-finite state")
+        flat = self._out.copy()  # fresh arrays every step: a kept signals() dict stays valid
+        self.last = {name: flat[where] for name, where in self._layout}
+        if status:
+            if status == SINGULAR:
+                sigma, delta = float(flat[self._i_sigma]), self.tele.delta
+                raise SingularityError(f"t = {t:.4f} s: sigma_min(J_f) = {sigma:.3g} is below delta = "
+                                       f"{delta:.3g} (Remark 2)", sigma, delta)
+            if status == ROTATION:
+                raise SingularityError(f"t = {t:.4f} s: end-effector rotated {flat[self._i_angle]:.3f} rad from "
+                                       "home, the pose coordinate is singular at pi")
             raise NonFiniteError(f"t = {t:.4f} s: the control law produced a non-finite torque")
-        return tau
+        return flat[:nv]
 
     def signals(self) -> dict:
         """The paper's signals of the last step (for the log)."""
@@ -302,7 +359,8 @@ _COMPILED = None
 
 
 def _compiled_law():
+    """The step kernel compiled by numba, once per process (and cached on disk)."""
     global _COMPILED
     if _COMPILED is None:
-        _COMPILED = compile_law(control_step)
+        _COMPILED = compile_law(step_kernel)
     return _COMPILED

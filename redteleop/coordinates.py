@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import jitable
+from ._jit import dot, jitable, matmul, matvec, shift_jacobians
 
 #: Largest relative rotation angle (rad) the pose coordinate accepts; beyond it the
 #: coordinate is too close to its singularity at pi.
@@ -68,21 +68,21 @@ def _jlog3_coefficient(t):
 @jitable
 def jlog3(w):
     """Inverse right Jacobian of SO(3) at the rotation vector w (Pinocchio's Jlog3)."""
-    t = np.sqrt(w @ w)
+    t = np.sqrt(dot(w, w))
     c, _ = _jlog3_coefficient(t)
     W = skew(w)
-    return np.eye(3) + 0.5 * W + c * (W @ W)
+    return np.eye(3) + 0.5 * W + c * matmul(W, W)
 
 
 @jitable
 def jlog3_dot(w, w_dot):
     """Time derivative of jlog3(w) along w_dot."""
-    t = np.sqrt(w @ w)
+    t = np.sqrt(dot(w, w))
     c, dc = _jlog3_coefficient(t)
     W = skew(w)
     Wd = skew(w_dot)
-    t_dot = (w @ w_dot) / t if t > 1e-12 else 0.0
-    return 0.5 * Wd + dc * t_dot * (W @ W) + c * (Wd @ W + W @ Wd)
+    t_dot = dot(w, w_dot) / t if t > 1e-12 else 0.0
+    return 0.5 * Wd + dc * t_dot * matmul(W, W) + c * (matmul(Wd, W) + matmul(W, Wd))
 
 
 @jitable
@@ -95,18 +95,18 @@ def task_coordinates(pose, p, R, J6, J6_dot, v, p_home, R_home):
     n = J6.shape[1]
     if not pose:
         return p - p_home, J6[:3].copy(), J6_dot[:3].copy(), 0.0
-    R_rel = R_home.T @ R
+    R_rel = matmul(R_home.T, R)
     w = log3(R_rel)
-    angle = np.sqrt(w @ w)
+    angle = np.sqrt(dot(w, w))
     # omega_local = R^T omega_world; d/dt(R^T Jw) = R^T (Jw_dot - [omega]x Jw).
     Jw = J6[3:]
-    omega = Jw @ v
-    J_loc = R.T @ Jw
-    J_loc_dot = R.T @ (J6_dot[3:] - skew(omega) @ Jw)
+    omega = matvec(Jw, v)
+    J_loc = matmul(R.T, Jw)
+    J_loc_dot = matmul(R.T, J6_dot[3:] - matmul(skew(omega), Jw))
     L = jlog3(w)
-    J_rot = L @ J_loc
-    w_dot = J_rot @ v
-    J_rot_dot = jlog3_dot(w, w_dot) @ J_loc + L @ J_loc_dot
+    J_rot = matmul(L, J_loc)
+    w_dot = matvec(J_rot, v)
+    J_rot_dot = matmul(jlog3_dot(w, w_dot), J_loc) + matmul(L, J_loc_dot)
     x = np.empty(6)
     x[:3] = p - p_home
     x[3:] = w
@@ -117,3 +117,22 @@ def task_coordinates(pose, p, R, J6, J6_dot, v, p_home, R_home):
     J_dot[:3] = J6_dot[:3]
     J_dot[3:] = J_rot_dot
     return x, J, J_dot, angle
+
+
+@jitable
+def frame_jacobians(R_joint, p_joint, R_frame, p_frame, J_world, J_world_dot, support, v):
+    """Placement and LOCAL_WORLD_ALIGNED Jacobian (and its time variation) of a frame fixed
+    on a joint, from what ``pinocchio.computeCoriolisMatrix`` leaves in its data: the
+    joint's world placement (oMi) and the world-frame joint Jacobians data.J, data.dJ.
+
+    (R_frame, p_frame) is the frame's constant placement on the joint; ``support`` is 1 on
+    the columns of the joints that move the frame, 0 elsewhere. A world-frame column is the
+    spatial velocity at the world origin, so at the frame origin p the linear part is
+    J_lin - [p]x J_ang, and its rate adds -[p_dot]x J_ang with p_dot the frame's linear
+    velocity: the same numbers as ``getFrameJacobian`` / ``getFrameJacobianTimeVariation``
+    without two more Pinocchio calls. Returns (p, R, J6, J6_dot), linear rows first.
+    """
+    R = matmul(R_joint, R_frame)
+    p = p_joint + matvec(R_joint, p_frame)
+    J6, J6_dot = shift_jacobians(J_world, J_world_dot, support, p, v)
+    return p, R, J6, J6_dot

@@ -1,4 +1,8 @@
-"""Errors raised by redteleop. Every one is a :class:`RedteleopError`."""
+"""Errors raised by redteleop. Every one is a :class:`RedteleopError`.
+
+An error raised during a closed-loop run (``redteleop.simulate``) also carries where the
+run stopped: ``step``, ``time``, ``quantity`` and ``log``, the run up to that step.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +10,25 @@ from typing import Any
 
 
 class RedteleopError(Exception):
-    """Base class of every error that redteleop raises on purpose."""
+    """Base class of every error that redteleop raises on purpose.
+
+    ``log``, ``step``, ``time`` and ``quantity`` stay at their defaults for bad input;
+    ``simulate`` sets them when the error stops a run, and the message then names the
+    step (and the time, when the original message did not already).
+    """
+
+    log: Any = None
+    step: int = -1
+    time: float = float("nan")
+    quantity: str = ""
+
+    def __str__(self) -> str:
+        # args[0] directly: KeyError subclasses (FrameError) would otherwise quote it
+        msg = str(self.args[0]) if len(self.args) == 1 else Exception.__str__(self)
+        if self.step >= 0 and "step" not in msg:
+            where = f"step {self.step}" if "t = " in msg else f"t = {self.time:.4f} s, step {self.step}"
+            msg = f"{msg} ({where})"
+        return msg
 
 
 class RobotConfigError(RedteleopError, ValueError):
@@ -15,9 +37,6 @@ class RobotConfigError(RedteleopError, ValueError):
 
 class FrameError(RedteleopError, KeyError):
     """Unknown frame or joint name."""
-
-    def __str__(self) -> str:  # KeyError quotes its message; keep it readable
-        return str(self.args[0]) if self.args else ""
 
 
 class ShapeError(RedteleopError, ValueError):
@@ -44,6 +63,7 @@ class SingularityError(RedteleopError):
         super().__init__(message)
         self.sigma_min = sigma_min
         self.delta = delta
+        self.quantity = "sigma_min(J_f)" if sigma_min == sigma_min else "rotation angle"
 
 
 class DivergenceError(RedteleopError):
@@ -56,3 +76,8 @@ class DivergenceError(RedteleopError):
         self.step = step
         self.time = time
         self.quantity = quantity
+
+
+class ReproducibilityWarning(UserWarning):
+    """A rerun (``redteleop run --from``) whose robot files or package versions differ
+    from the ones the log records: the new log may not be bit-identical."""

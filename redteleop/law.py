@@ -1,9 +1,12 @@
 """The whole control law of one step, composed from the parts (one source of truth).
 
-:func:`control_step` runs as numpy code when called directly, and is what
-``redteleop.controller`` compiles with numba for the fast path (``redteleop._jit``). Its
-inputs are only what Pinocchio gives at (q, v), the sub-task and velocity-field values,
-the controller's own state and the gains: never the user or environment forces.
+:func:`control_step` is the law (30) at one (t, q, v). :func:`step_kernel` wraps it with
+what a step also needs (the frame Jacobians from Pinocchio's data, the joint-limit
+sub-task, the circle assist field, the checks) and writes every output into one buffer:
+the controller calls it as numpy code (backend "numpy") or compiled by numba (backend
+"numba", ``redteleop._jit``), the same function either way. Its inputs are only what
+Pinocchio gives at (q, v), the sub-task and velocity-field values, the controller's own
+state and the gains: never the user or environment forces.
 
 State layout (flat, see ``redteleop.controller.ControllerState``), N = n1 + n2, K = 2m:
 theta_f_hat[N], int theta_f_tilde[N], int sgn theta_f_tilde[N], theta_f_tilde(t0)[N],
@@ -18,12 +21,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import jitable
-from .coordinates import task_coordinates
+from ._jit import dot, jitable, matvec
+from .assist import circle_field
+from .coordinates import frame_jacobians, task_coordinates
 from .nullspace import null_control, null_error_rate
 from .observers import rise_estimate, signum
 from .projector import arm_projector
-from .subtask_law import activation, smoothstep, subtask_control
+from .subtask_law import activation, joint_limit_terms, smoothstep, subtask_control
 from .target import target_acceleration, target_velocity
 from .task import task_control, task_errors
 
@@ -97,8 +101,8 @@ def control_step(t, dt, pose, gains, state,
     x2, J2, Jd2, ang2 = task_coordinates(pose, p2, R2, J62, J6d2, v2, ph2, Rh2)
     Minv1, Md1, Jf1, Jfd1, Jfp1, Jfpd1, P1, Jphi1, s1 = arm_projector(M1, C1, J1, Jd1)
     Minv2, Md2, Jf2, Jfd2, Jfp2, Jfpd2, P2, Jphi2, s2 = arm_projector(M2, C2, J2, Jd2)
-    tf1 = M1 @ v1
-    tf2 = M2 @ v2
+    tf1 = matvec(M1, v1)
+    tf2 = matvec(M2, v2)
     theta_f = np.concatenate((tf1, tf2))                                   # (16)
 
     # Joint-space force observer (33), (37).
@@ -108,20 +112,20 @@ def control_step(t, dt, pose, gains, state,
     # Task space: target velocity (51), errors (46)-(48), (45), observer (64),
     # target acceleration (52), (53), control (58), (61).
     x = np.concatenate((x1, x2))
-    x_dot = np.concatenate((J1 @ v1, J2 @ v2))
+    x_dot = np.concatenate((matvec(J1, v1), matvec(J2, v2)))
     xi_dot = target_velocity(eta_d, gamma, phi)
     e_T, e_T_dot, s_T = task_errors(x, x_dot, xi_d, xi_dot)
     F_T_hat = rise_estimate(s_T, sT0, int_sT, int_sgn_T, KT1 - 1.0, beta_T)
     eta_dot, lam = target_acceleration(xi_d, eta_d, Phi, F_T_hat, B_T, C_T, gamma)
-    phi_dot = dphi @ xi_dot[:m]
-    Jfd_tf = np.concatenate((Jfd1 @ tf1, Jfd2 @ tf2))
+    phi_dot = matvec(dphi, xi_dot[:m])
+    Jfd_tf = np.concatenate((matvec(Jfd1, tf1), matvec(Jfd2, tf2)))
     u_T = task_control(Jfd_tf, eta_dot, F_T_hat, phi_dot, gamma, e_T, s_T)
 
     # Sub-task (77)-(83), started with a C2 ramp.
     y1, dy1, dyr1 = activation(rho1, grad1, hv1, v1, k1)
     y2, dy2, dyr2 = activation(rho2, grad2, hv2, v2, k2)
     y_a = y1 + y2
-    y_a_dot = dy1 @ v1 + dy2 @ v2
+    y_a_dot = dot(dy1, v1) + dot(dy2, v2)
     rs, rs_dot = smoothstep(t, t0, ramp_T)
     gs1, gsd1 = subtask_control(y_a, y_a_dot, dy1, dyr1, Minv1, Md1, K_g, rs, rs_dot)
     gs2, gsd2 = subtask_control(y_a, y_a_dot, dy2, dyr2, Minv2, Md2, K_g, rs, rs_dot)
@@ -132,10 +136,10 @@ def control_step(t, dt, pose, gains, state,
     eN2 = null_error_rate(P2, gs2, tf2)
     uN1 = null_control(jphi_on * Jphi1, gs1, gsd1, tf1, eN1, F_hat[:n1], K_N)
     uN2 = null_control(jphi_on * Jphi2, gs2, gsd2, tf2, eN2, F_hat[n1:], K_N)
-    u1 = Jfp1 @ u_T[:m] + P1 @ uN1
-    u2 = Jfp2 @ u_T[m:] + P2 @ uN2
+    u1 = matvec(Jfp1, u_T[:m]) + matvec(P1, uN1)
+    u2 = matvec(Jfp2, u_T[m:]) + matvec(P2, uN2)
     u = np.concatenate((u1, u2))
-    tau = np.concatenate((u1 + g1 - C1.T @ v1, u2 + g2 - C2.T @ v2))
+    tau = np.concatenate((u1 + g1 - matvec(C1.T, v1), u2 + g2 - matvec(C2.T, v2)))
 
     xi_d_now = xi_d.copy()
     # Advance the controller's integrals by dt (explicit Euler, the plant's step).
@@ -150,3 +154,171 @@ def control_step(t, dt, pose, gains, state,
 
     return (tau, F_hat, F_T_hat, e_T, s_T, np.concatenate((eN1, eN2)),
             np.concatenate((gs1, gs2)), y_a, min(s1, s2), x, xi_d_now, max(ang1, ang2))
+
+
+# -- the step kernel: one call per control step ----------------------------------------
+#: Head of the constants vector of :func:`step_kernel`: dt, pose (0/1), delta (Remark 2),
+#: largest rotation angle, joint-limit sub-task in the kernel (master, slave: 0/1), assist
+#: mode (0 none, 1 circle field in the kernel, 2 phi given by the caller).
+N_HEAD = 7
+#: Circle field parameters: center (3), normal (3), radius, speed, gain, length, eps.
+N_CIRCLE = 11
+#: Kernel status codes.
+OK, BAD_INPUT, SINGULAR, ROTATION, NONFINITE = 0, 1, 2, 3, 4
+
+
+@jitable
+def gains_size(m):
+    return N_SCALAR_GAINS + 4 * m
+
+
+@jitable
+def arm_constants_size(n):
+    return 24 + 5 * n
+
+
+@jitable
+def output_size(n1, n2, m):
+    """tau, F_hat, F_T_hat, e_T, s_T, e_N_dot, g, y_a, sigma_min, x, xi_d, angle."""
+    return 4 * (n1 + n2) + 5 * (2 * m) + 3
+
+
+def pack_arm(R_frame, p_frame, p_home, R_home, support, joint_limits=None) -> np.ndarray:
+    """One arm's block of the constants vector: the end-effector frame's placement on its
+    joint, the home placement, the support mask and the joint-limit sub-task's
+    (lower, upper, scale, hess_diag) (zeros when the sub-task is not the kernel's)."""
+    n = len(support)
+    jl = np.zeros((4, n)) if joint_limits is None else np.asarray(joint_limits, dtype=float)
+    return np.concatenate([np.asarray(R_frame, dtype=float).ravel(), p_frame, p_home,
+                           np.asarray(R_home, dtype=float).ravel(), support, jl.ravel()])
+
+
+def pack_constants(dt, pose, delta, angle_limit, gains, arms, jl_in_kernel, assist_mode,
+                   circle=None) -> np.ndarray:
+    """The constants vector of :func:`step_kernel` (packed once, at construction)."""
+    head = [float(dt), 1.0 if pose else 0.0, float(delta), float(angle_limit),
+            1.0 if jl_in_kernel[0] else 0.0, 1.0 if jl_in_kernel[1] else 0.0, float(assist_mode)]
+    circle = np.zeros(N_CIRCLE) if circle is None else np.asarray(circle, dtype=float)
+    assert len(head) == N_HEAD and circle.shape == (N_CIRCLE,)
+    return np.concatenate([head, circle, gains, arms[0], arms[1]])
+
+
+@jitable
+def _arm_block(consts, o, n):
+    R_frame = consts[o:o + 9].reshape((3, 3))
+    p_frame = consts[o + 9:o + 12]
+    p_home = consts[o + 12:o + 15]
+    R_home = consts[o + 15:o + 24].reshape((3, 3))
+    o += 24
+    support = consts[o:o + n]
+    lower = consts[o + n:o + 2 * n]
+    upper = consts[o + 2 * n:o + 3 * n]
+    scale = consts[o + 3 * n:o + 4 * n]
+    hess_diag = consts[o + 4 * n:o + 5 * n]
+    return R_frame, p_frame, p_home, R_home, support, lower, upper, scale, hess_diag
+
+
+@jitable
+def circle_assist(xi_1, circle, m):
+    """``redteleop.assist.CircleField`` at xi_1 (the same field, evaluated in the kernel):
+    it acts on the position, phi = 0 on the orientation coordinate of the pose task."""
+    phi3, dphi3 = circle_field(xi_1[:3] - circle[0:3], circle[3:6], circle[6], circle[7],
+                               circle[8], circle[9], circle[10])
+    phi = np.zeros(m)
+    dphi = np.zeros((m, m))
+    phi[:3] = phi3
+    dphi[:3, :3] = dphi3
+    return phi, dphi
+
+
+@jitable
+def step_kernel(t, q, v, consts, state, out,
+                M1, C1, g1, Jw1, Jwd1, Rj1, pj1, sub1,
+                M2, C2, g2, Jw2, Jwd2, Rj2, pj2, sub2, phi_in, dphi_in):
+    """One control step: the torque (30) and the signals into ``out``, the state advanced.
+
+    Per arm i, straight from Pinocchio's data after computeCoriolisMatrix, crba and
+    computeGeneralizedGravity at (q_i, v_i): M_i, C_i, g_i, the world joint Jacobians
+    Jw_i = data.J and Jwd_i = data.dJ, the parent joint's placement (Rj_i, pj_i);
+    sub_i = [rho, grad, hess_v] of the sub-task when the kernel does not evaluate it
+    itself; phi_in, dphi_in the velocity field when the caller evaluates it.
+
+    Returns a status: OK, BAD_INPUT (non-finite q or v: nothing computed, state kept),
+    SINGULAR (sigma_min(J_f) < delta, Remark 2), ROTATION (pose coordinate near pi) or
+    NONFINITE (non-finite torque); ``out`` holds the step's values in every case but
+    BAD_INPUT.
+    """
+    if not (np.isfinite(q).all() and np.isfinite(v).all()):
+        return BAD_INPUT
+    n1 = M1.shape[0]
+    n2 = M2.shape[0]
+    N = n1 + n2
+    dt = consts[0]
+    pose = consts[1] > 0.5
+    m = 6 if pose else 3
+    K = 2 * m
+    o = N_HEAD
+    circle = consts[o:o + N_CIRCLE]
+    o += N_CIRCLE
+    gains = consts[o:o + gains_size(m)]
+    o += gains_size(m)
+    Rf1, pf1, ph1, Rh1, sup1, lo1, hi1, sc1, hd1 = _arm_block(consts, o, n1)
+    o += arm_constants_size(n1)
+    Rf2, pf2, ph2, Rh2, sup2, lo2, hi2, sc2, hd2 = _arm_block(consts, o, n2)
+
+    q1 = q[:n1]
+    v1 = v[:n1]
+    q2 = q[n1:]
+    v2 = v[n1:]
+    p1, R1, J61, J6d1 = frame_jacobians(Rj1, pj1, Rf1, pf1, Jw1, Jwd1, sup1, v1)
+    p2, R2, J62, J6d2 = frame_jacobians(Rj2, pj2, Rf2, pf2, Jw2, Jwd2, sup2, v2)
+    if consts[4] > 0.5:
+        rho1, grad1, hv1 = joint_limit_terms(q1, v1, lo1, hi1, sc1, hd1)
+    else:
+        rho1, grad1, hv1 = sub1[0], sub1[1:n1 + 1], sub1[n1 + 1:2 * n1 + 1]
+    if consts[5] > 0.5:
+        rho2, grad2, hv2 = joint_limit_terms(q2, v2, lo2, hi2, sc2, hd2)
+    else:
+        rho2, grad2, hv2 = sub2[0], sub2[1:n2 + 1], sub2[n2 + 1:2 * n2 + 1]
+    if consts[6] > 0.5 and consts[6] < 1.5:
+        xo = 4 * N
+        phi, dphi = circle_assist(state[xo:xo + m], circle, m)
+    else:
+        phi, dphi = phi_in, dphi_in
+
+    tau, F_hat, F_T_hat, e_T, s_T, e_N, gs, y_a, sigma, x, xi_d, angle = control_step(
+        t, dt, pose, gains, state,
+        v1, M1, C1, g1, J61, J6d1, p1, R1, ph1, Rh1, rho1, grad1, hv1,
+        v2, M2, C2, g2, J62, J6d2, p2, R2, ph2, Rh2, rho2, grad2, hv2,
+        phi, dphi)
+
+    o = 0
+    out[o:o + N] = tau
+    o += N
+    out[o:o + N] = F_hat
+    o += N
+    out[o:o + K] = F_T_hat
+    o += K
+    out[o:o + K] = e_T
+    o += K
+    out[o:o + K] = s_T
+    o += K
+    out[o:o + N] = e_N
+    o += N
+    out[o:o + N] = gs
+    o += N
+    out[o] = y_a
+    out[o + 1] = sigma
+    o += 2
+    out[o:o + K] = x
+    o += K
+    out[o:o + K] = xi_d
+    o += K
+    out[o] = angle
+    if sigma < consts[2]:
+        return SINGULAR
+    if angle > consts[3]:
+        return ROTATION
+    if not np.isfinite(tau).all():
+        return NONFINITE
+    return OK

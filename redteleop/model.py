@@ -101,7 +101,12 @@ class Teleoperator:
             raise ShapeError(f"bases: expected two placements (master, slave), got {len(bases)}")
         self.task = task
         self.m = TASKS[task]
-        self.delta = float(delta)
+        try:
+            self.delta = float(delta)
+        except (TypeError, ValueError) as err:
+            raise RedteleopError(f"delta (Remark 2) must be a number >= 0, got {delta!r}") from err
+        if not np.isfinite(self.delta) or self.delta < 0:
+            raise RedteleopError(f"delta (Remark 2) must be a finite number >= 0, got {delta!r}")
         self.arms = (Arm(master, _placement(bases[0]), frames[0]),
                      Arm(slave, _placement(bases[1]), frames[1]))
         self.master, self.slave = self.arms

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import jitable
+from ._jit import eigvalsh_min, jitable, matmul, spd_inverse
 
 
 @jitable
@@ -26,19 +26,20 @@ def arm_projector(M, C, J, J_dot):
     sigma_min the smallest singular value of Jf (Remark 2).
     """
     n = M.shape[0]
-    L = np.linalg.cholesky(M)
-    Linv = np.linalg.inv(L)  # triangular, well conditioned: M is positive definite
-    Minv = Linv.T @ Linv
+    Minv = spd_inverse(M)  # Cholesky: M is positive definite (armature included)
     M_dot = C + C.T
-    Jf = J @ Minv
-    Jf_dot = (J_dot - Jf @ M_dot) @ Minv
-    A = Jf @ Jf.T
-    eig = np.linalg.eigvalsh(A)
-    sigma_min = np.sqrt(max(eig[0], 0.0))
-    Ainv = np.linalg.inv(A)
-    Jf_pinv = Jf.T @ Ainv
-    Jf_pinv_dot = Jf_dot.T @ Ainv - Jf_pinv @ (Jf_dot @ Jf.T + Jf @ Jf_dot.T) @ Ainv
-    JpJ = Jf_pinv @ Jf
+    Jf = matmul(J, Minv)
+    Jf_dot = matmul(J_dot - matmul(Jf, M_dot), Minv)
+    JfT = Jf.T
+    A = matmul(Jf, JfT)
+    sigma_min = np.sqrt(max(eigvalsh_min(A), 0.0))
+    Ainv = spd_inverse(A)
+    Jf_pinv = matmul(JfT, Ainv)
+    B = matmul(Jf_dot, JfT)  # Jf_dot Jf^T; its transpose is Jf Jf_dot^T
+    Jf_pinv_dot = matmul(Jf_dot.T, Ainv) - matmul(matmul(Jf_pinv, B + B.T), Ainv)
+    JpJ = matmul(Jf_pinv, Jf)
     P = np.eye(n) - JpJ
-    J_phi = Jf_pinv_dot @ Jf + Jf_pinv @ Jf_dot @ JpJ
+    # (28) grouped as (Jf_pinv_dot + Jf_pinv (Jf_dot Jf_pinv)) Jf: the same product with
+    # m x m inner factors instead of n x n ones
+    J_phi = matmul(Jf_pinv_dot + matmul(Jf_pinv, matmul(Jf_dot, Jf_pinv)), Jf)
     return Minv, M_dot, Jf, Jf_dot, Jf_pinv, Jf_pinv_dot, P, J_phi, sigma_min

@@ -224,6 +224,9 @@ class Arm:
         if len(spec.armature):
             if len(spec.armature) != self.n:
                 raise RobotConfigError(f"{spec.file}: armature has {len(spec.armature)} values, the arm has n = {self.n}")
+            if np.any(spec.armature < 0):
+                raise RobotConfigError(f"{spec.file}: [model] armature must be >= 0 (rotor inertia), "
+                                       f"got {spec.armature.tolist()}")
             model.armature[:] = spec.armature
         for key, attr in (("effort", "effortLimit"), ("velocity", "velocityLimit"),
                           ("lower", "lowerPositionLimit"), ("upper", "upperPositionLimit")):
@@ -238,8 +241,28 @@ class Arm:
         self.upper = model.upperPositionLimit.copy()
         self.effort_limit = model.effortLimit.copy()
         self.velocity_limit = model.velocityLimit.copy()
-        if np.any(self.q_home < self.lower) or np.any(self.q_home > self.upper):
-            raise RobotConfigError(f"{spec.file}: home lies outside the joint limits")
+        self._check_limits()
+
+    def _check_limits(self) -> None:
+        """Limits the run checks against (joint range, divergence envelope) must make sense."""
+        file = self.spec.file
+        names = list(self.model.names)[1:]
+        for key, values in (("effort", self.effort_limit), ("velocity", self.velocity_limit)):
+            bad = np.flatnonzero(~(np.isfinite(values) & (values > 0)))
+            if bad.size:
+                j = int(bad[0])
+                raise RobotConfigError(f"{file}: {key} limit of joint {j} ({names[j]}) must be a positive number, "
+                                       f"got {values[j]:g}; set [limits] {key}")
+        bad = np.flatnonzero(~(self.lower < self.upper))
+        if bad.size:
+            j = int(bad[0])
+            raise RobotConfigError(f"{file}: joint {j} ({names[j]}) has lower limit {self.lower[j]:g} >= upper "
+                                   f"limit {self.upper[j]:g}; set [limits] lower / upper")
+        bad = np.flatnonzero((self.q_home < self.lower) | (self.q_home > self.upper))
+        if bad.size:
+            j = int(bad[0])
+            raise RobotConfigError(f"{file}: [model] home of joint {j} ({names[j]}) is {self.q_home[j]:g}, "
+                                   f"outside its limits [{self.lower[j]:g}, {self.upper[j]:g}]")
 
     def create_data(self) -> pin.Data:
         return self.model.createData()

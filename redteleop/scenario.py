@@ -8,8 +8,11 @@ overrides. :func:`build` turns it into live objects; :func:`run` simulates it.
 from __future__ import annotations
 
 import copy
+import functools
+import math
 import tomllib
-from dataclasses import dataclass, field, fields
+import warnings
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -17,106 +20,153 @@ import numpy as np
 
 from .assist import CircleField
 from .controller import Gains, RedundantTeleopController
-from .errors import GainError, RedteleopError, ScenarioError
+from .errors import FrameError, ReproducibilityWarning, RobotConfigError, ScenarioError
 from .forces import FreeSpace, SoftWall, SpringOperator
 from .model import TASKS, Teleoperator
+from .robot import find_robot_file
 from .subtask import JointLimits, Manipulability, NoSubTask, ObstacleDistance
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
+DEFAULT_DT = 1e-3        # s, when a scenario gives no dt
+DEFAULT_DURATION = 5.0   # s, when a scenario gives no duration
 
 _NUM = (int, float)
 _VEC = "vector"
-# key: (type, constraint) per table; "vector" means a list of numbers
+# key: type or constraint per table. str/int/dict: that type; a tuple: one of its values;
+# "pos" > 0, "nonneg" >= 0, "num": finite numbers; "vec3": 3 numbers; "dir3": 3 numbers,
+# not all zero; "vector": a list of numbers; "vec_or_num": a number or a list of numbers;
+# "pairs": [[joint_index, fraction], ...]; "bool": true/false; "pos_or_vec": a positive
+# number or a list of positive numbers; "pos_pair": two positive numbers.
 SCHEMA: dict[str, dict[str, Any]] = {
-    "": {"name": str, "description": str, "master": str, "slave": str, "task": str,
+    "": {"name": str, "description": str, "master": str, "slave": str, "task": tuple(TASKS),
          "duration": "pos", "dt": "pos", "seed": int,
          "initial": dict, "operator": dict, "environment": dict, "subtask": dict,
          "assist": dict, "gains": dict, "limits": dict},
     "initial": {"master_offset": "vec_or_num", "slave_offset": "vec_or_num",
-                "master_near_limit": "pairs", "slave_near_limit": "pairs", "xi_d0": _VEC},
+                "master_near_limit": "pairs", "slave_near_limit": "pairs", "xi_d0": "vec_or_current"},
     "operator": {"type": ("spring", "none"), "stiffness": "pos", "damping": "nonneg",
                  "offset": "vec3", "amplitude": "vec3", "frequency": "vec3", "phase": "vec3",
                  "ramp": "nonneg"},
-    "environment": {"type": ("wall", "none"), "point_offset": "vec3", "normal": "vec3",
+    "environment": {"type": ("wall", "none"), "point_offset": "vec3", "normal": "dir3",
                     "stiffness": "pos", "damping": "nonneg", "eps": "pos"},
     "subtask": {"type": ("joint-limits", "manipulability", "obstacle", "none"),
                 "arm": ("master", "slave", "both"), "frame": str, "center_offset": "vec3",
                 "radius": "pos"},
-    "assist": {"type": ("circle", "none"), "center": "vec3", "normal": "vec3", "radius": "pos",
+    "assist": {"type": ("circle", "none"), "center": "vec3", "normal": "dir3", "radius": "pos",
                "speed": "num", "gain": "pos", "length": "pos"},
     "limits": {"velocity_factor": "pos", "torque_factor": "pos", "delta": "nonneg"},
+    # the ranges check_gains enforces, checked here so the message names the scenario key
+    "gains": {"Ks": "pos", "beta1": "pos", "beta2": "pos", "K_T": "pos", "beta3": "pos",
+              "beta4": "pos", "B_T": "pos_or_vec", "C_T": "pos_or_vec", "K_N": "pos",
+              "K_g": "nonneg", "k": "pos_pair", "sign_epsilon": "nonneg", "subtask_ramp": "nonneg",
+              "observers": "bool", "jphi_term": "bool"},
 }
+
+_EXPECT = {"pos": "a positive number", "nonneg": "a number >= 0", "num": "a number",
+           "vec3": "a list of 3 numbers", "dir3": "a list of 3 numbers, not all zero",
+           _VEC: "a list of numbers", "vec_or_num": "a number or a list of numbers",
+           "pairs": "a list of [joint_index, fraction] pairs with -1 < fraction < 1",
+           "bool": "true or false", "pos_or_vec": "a positive number or a list of positive numbers",
+           "pos_pair": "a list of 2 positive numbers",
+           "vec_or_current": "a list of 2m numbers or \"current\""}
 
 
 def available_scenarios() -> list[str]:
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
 
 
-def _check_value(table: str, key: str, value, kind) -> None:
-    where = f"[{table}] {key}" if table else key
-    ok = True
-    expect = ""
+def _number(x) -> bool:
+    """A finite int or float, not a bool (TOML allows nan, inf and huge integers)."""
+    if isinstance(x, bool) or not isinstance(x, _NUM):
+        return False
+    try:
+        return math.isfinite(x)
+    except OverflowError:  # an int beyond float range
+        return False
+
+
+def _numbers(x, length: int | None = None) -> bool:
+    return isinstance(x, list) and all(_number(e) for e in x) and (length is None or len(x) == length)
+
+
+def _ok(value, kind) -> bool:
     if kind is str:
-        ok, expect = isinstance(value, str), "a string"
-    elif kind is int:
-        ok, expect = isinstance(value, int) and not isinstance(value, bool), "an integer"
-    elif kind is dict:
-        ok, expect = isinstance(value, dict), "a table"
-    elif isinstance(kind, tuple):
-        ok, expect = value in kind, f"one of {list(kind)}"
-    elif kind in ("pos", "nonneg", "num"):
-        expect = {"pos": "a positive number", "nonneg": "a number >= 0", "num": "a number"}[kind]
-        ok = isinstance(value, _NUM) and not isinstance(value, bool) and np.isfinite(value)
-        if ok and kind == "pos":
-            ok = value > 0
-        if ok and kind == "nonneg":
-            ok = value >= 0
-    elif kind in ("vec3", _VEC, "vec_or_num"):
-        expect = {"vec3": "a list of 3 numbers", _VEC: "a list of numbers",
-                  "vec_or_num": "a number or a list of numbers"}[kind]
-        if kind == "vec_or_num" and isinstance(value, _NUM) and not isinstance(value, bool):
-            ok = bool(np.isfinite(value))
+        return isinstance(value, str)
+    if kind is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if kind is dict:
+        return isinstance(value, dict)
+    if isinstance(kind, tuple):
+        return isinstance(value, str) and value in kind
+    if kind == "bool":
+        return isinstance(value, bool)
+    if kind == "num":
+        return _number(value)
+    if kind == "pos":
+        return _number(value) and value > 0
+    if kind == "nonneg":
+        return _number(value) and value >= 0
+    if kind == "vec3":
+        return _numbers(value, 3)
+    if kind == "dir3":
+        return _numbers(value, 3) and any(e != 0 for e in value)
+    if kind == _VEC:
+        return _numbers(value)
+    if kind == "vec_or_num":
+        return _number(value) or _numbers(value)
+    if kind == "vec_or_current":
+        return value == "current" or _numbers(value)
+    if kind == "pos_or_vec":
+        return (_number(value) and value > 0) or (_numbers(value) and len(value) > 0 and min(value) > 0)
+    if kind == "pos_pair":
+        return _numbers(value, 2) and min(value) > 0
+    if kind == "pairs":
+        return isinstance(value, list) and all(
+            isinstance(p, list) and len(p) == 2 and isinstance(p[0], int) and not isinstance(p[0], bool)
+            and _number(p[1]) and -1.0 < p[1] < 1.0 for p in value)
+    raise AssertionError(f"unknown schema kind {kind!r}")  # pragma: no cover - a bug in SCHEMA
+
+
+def _check_value(table: str, key: str, value, kind) -> None:
+    if not _ok(value, kind):
+        where = f"[{table}] {key}" if table else key
+        if kind in (str, int, dict):
+            expect = {str: "a string", int: "an integer", dict: "a table"}[kind]
+        elif isinstance(kind, tuple):
+            expect = f"one of {list(kind)}"
         else:
-            ok = (isinstance(value, list) and all(isinstance(x, _NUM) and not isinstance(x, bool) and np.isfinite(x)
-                                                  for x in value))
-            if ok and kind == "vec3":
-                ok = len(value) == 3
-    elif kind == "pairs":
-        expect = "a list of [joint_index, fraction] pairs"
-        ok = isinstance(value, list) and all(
-            isinstance(p, list) and len(p) == 2 and isinstance(p[0], int) and isinstance(p[1], _NUM)
-            and -1.0 < p[1] < 1.0 for p in value)
-    if not ok:
-        raise ScenarioError(f"scenario key {where}: expected {expect}, got {value!r}")
+            expect = _EXPECT[kind]
+        shown = repr(value)
+        shown = shown if len(shown) <= 60 else shown[:57] + "..."
+        raise ScenarioError(f"scenario key {where}: expected {expect}, got {shown}")
 
 
 def validate(raw: dict) -> dict:
-    """Check every key and value of a scenario; raise ScenarioError naming the key."""
+    """Check every key and value of a scenario; raise ScenarioError naming the key and
+    what was expected. Returns ``raw`` unchanged."""
     if not isinstance(raw, dict):
-        raise ScenarioError("a scenario is a TOML table")
+        raise ScenarioError(f"a scenario is a TOML table (a dict), got {type(raw).__name__}")
     for key, value in raw.items():
         if key not in SCHEMA[""]:
             raise ScenarioError(f"unknown scenario key {key!r}; known: {sorted(SCHEMA[''])}")
         _check_value("", key, value, SCHEMA[""][key])
-    if "task" in raw and raw["task"] not in TASKS:
-        raise ScenarioError(f"scenario key task: expected one of {sorted(TASKS)}, got {raw['task']!r}")
-    for table in ("initial", "operator", "environment", "subtask", "assist", "limits"):
+    for table in SCHEMA:
+        if not table:
+            continue
         for key, value in raw.get(table, {}).items():
             if key not in SCHEMA[table]:
                 raise ScenarioError(f"unknown scenario key [{table}] {key!r}; known: {sorted(SCHEMA[table])}")
             _check_value(table, key, value, SCHEMA[table][key])
-    gain_names = {f.name: f for f in fields(Gains)}
-    for key, value in raw.get("gains", {}).items():
-        if key not in gain_names:
-            raise ScenarioError(f"unknown scenario key [gains] {key!r}; known: {sorted(gain_names)}")
-        if key in ("observers", "jphi_term"):
-            if not isinstance(value, bool):
-                raise ScenarioError(f"scenario key [gains] {key}: expected true or false, got {value!r}")
-        elif key in ("B_T", "C_T", "k"):
-            if not (isinstance(value, _NUM) or (isinstance(value, list) and all(isinstance(x, _NUM) for x in value))):
-                raise ScenarioError(f"scenario key [gains] {key}: expected a number or a list of numbers, got {value!r}")
-        elif not isinstance(value, _NUM) or isinstance(value, bool) or not np.isfinite(value):
-            raise ScenarioError(f"scenario key [gains] {key}: expected a number, got {value!r}")
+    # lengths fixed by the task dimension m
+    m = TASKS[raw.get("task", "position")]
+    for table, key in (("gains", "B_T"), ("gains", "C_T"), ("initial", "xi_d0")):
+        value = raw.get(table, {}).get(key)
+        if isinstance(value, list) and len(value) != 2 * m:
+            raise ScenarioError(f"scenario key [{table}] {key}: expected {2 * m} values (2 m, "
+                                f"task {raw.get('task', 'position')!r}), got {len(value)}")
+    dt, duration = raw.get("dt", DEFAULT_DT), raw.get("duration", DEFAULT_DURATION)
+    if duration < dt:
+        raise ScenarioError(f"scenario key duration: expected at least one step dt = {dt:g} s, got {duration:g} s")
     return raw
 
 
@@ -131,11 +181,16 @@ def load_scenario(name_or_path: str | Path) -> dict:
     elif not path.is_file():
         raise ScenarioError(f"scenario file not found: {path}")
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as err:
         raise ScenarioError(f"{path}: not valid TOML: {err}") from err
+    except (UnicodeDecodeError, OSError) as err:
+        raise ScenarioError(f"{path}: cannot read the scenario file: {err}") from err
     raw.setdefault("name", path.stem)
-    return validate(raw)
+    try:
+        return validate(raw)
+    except ScenarioError as err:
+        raise ScenarioError(f"{path}: {err}") from None
 
 
 @dataclass
@@ -165,6 +220,8 @@ def _offset(value, arm, key) -> np.ndarray:
 
 
 def initial_configuration(tele: Teleoperator, initial: dict) -> np.ndarray:
+    """q0: home plus ``[initial]`` offsets and near-limit placements; refuses a q0 outside
+    the joint limits, naming the arm, the joint and the key to change."""
     q0 = tele.q_home.copy()
     for i, role in enumerate(("master", "slave")):
         arm, s = tele.arms[i], tele.slices[i]
@@ -175,27 +232,45 @@ def initial_configuration(tele: Teleoperator, initial: dict) -> np.ndarray:
                 raise ScenarioError(f"scenario key [initial] {role}_near_limit: joint index {j} out of range 0..{arm.n - 1}")
             span = arm.upper[j] - arm.lower[j]
             q[j] = arm.lower[j] + frac * span if frac >= 0 else arm.upper[j] + frac * span
+        outside = np.flatnonzero((q < arm.lower) | (q > arm.upper))
+        if outside.size:
+            j = int(outside[0])
+            raise ScenarioError(
+                f"scenario key [initial] {role}_offset: {role} ({arm.name}) joint {j} starts at q = {q[j]:.4f}, "
+                f"outside its joint limits [{arm.lower[j]:.4f}, {arm.upper[j]:.4f}] (home {arm.q_home[j]:.4f})")
         q0[s] = q
     return q0
 
 
-def build(scenario: dict, *, master: str | None = None, slave: str | None = None,
-          task: str | None = None, dt: float | None = None, duration: float | None = None,
-          gains: dict | None = None, backend: str = "auto") -> Setup:
-    """Live objects of a (validated) scenario, with optional overrides."""
+def _overridden(scenario: dict, master, slave, task, dt, duration, gains) -> dict:
     sc = copy.deepcopy(scenario)
     for key, value in (("master", master), ("slave", slave), ("task", task), ("dt", dt), ("duration", duration)):
         if value is not None:
             sc[key] = value
     if gains:
         sc.setdefault("gains", {}).update(gains)
-    validate(sc)
+    return validate(sc)
+
+
+def build(scenario: dict, *, master: str | None = None, slave: str | None = None,
+          task: str | None = None, dt: float | None = None, duration: float | None = None,
+          gains: dict | None = None, backend: str = "auto") -> Setup:
+    """Live objects of a scenario, with optional overrides (validated after they apply).
+
+    ``Setup.scenario`` is the scenario with the overrides in it, so a log of the run
+    records what actually ran."""
+    sc = _overridden(scenario, master, slave, task, dt, duration, gains)
     limits = sc.get("limits", {})
     tele_kwargs = {}
     if "delta" in limits:
         tele_kwargs["delta"] = limits["delta"]
-    tele = Teleoperator(sc.get("master", "panda"), sc.get("slave", "panda"), task=sc.get("task", "position"),
-                        **tele_kwargs)
+    robots = []
+    for role in ("master", "slave"):
+        try:
+            robots.append(find_robot_file(sc.get(role, "panda")))
+        except RobotConfigError as err:
+            raise RobotConfigError(f"scenario key {role}: {err}") from None
+    tele = Teleoperator(*robots, task=sc.get("task", "position"), **tele_kwargs)
     m = tele.m
     scene: dict = {}
 
@@ -211,9 +286,8 @@ def build(scenario: dict, *, master: str | None = None, slave: str | None = None
     if env_t.get("type", "none") == "wall":
         home = tele.home_placements[1].translation
         point = home + np.asarray(env_t.get("point_offset", [0.05, 0.0, 0.0]), dtype=float)
-        kw = {k: v for k, v in env_t.items() if k not in ("type", "point_offset")}
-        environment = SoftWall(tele.slave, point=point, normal=env_t.get("normal", [-1.0, 0.0, 0.0]),
-                               **{k: v for k, v in kw.items() if k != "normal"})
+        kw = {k: v for k, v in env_t.items() if k not in ("type", "point_offset", "normal")}
+        environment = SoftWall(tele.slave, point=point, normal=env_t.get("normal", [-1.0, 0.0, 0.0]), **kw)
         scene["wall"] = {"point": environment.point, "normal": environment.normal}
     else:
         environment = FreeSpace(tele.slave)
@@ -232,7 +306,10 @@ def build(scenario: dict, *, master: str | None = None, slave: str | None = None
             frame = st_t.get("frame")
             if frame is None:
                 raise ScenarioError("scenario key [subtask] frame: required for type = 'obstacle'")
-            home_p = arm.frame_placement(arm.q_home, frame).translation
+            try:
+                home_p = arm.frame_placement(arm.q_home, frame).translation
+            except FrameError as err:
+                raise FrameError(f"scenario key [subtask] frame: {err}") from None
             center = home_p + np.asarray(st_t.get("center_offset", [0.0, 0.0, 0.1]), dtype=float)
             obstacle = ObstacleDistance(arm, frame, center, st_t.get("radius", 0.05))
             subtasks.append(obstacle)
@@ -247,44 +324,73 @@ def build(scenario: dict, *, master: str | None = None, slave: str | None = None
         assist = CircleField(m=m, **kw)
         scene["contour"] = tele.home_placements[0].translation + assist.contour()
 
-    try:
-        gains_obj = Gains.from_dict(sc.get("gains", {}))
-    except (GainError, TypeError) as err:
-        raise ScenarioError(f"scenario [gains]: {err}") from err
-    step = float(sc.get("dt", 1e-3))
+    # validate() checked every gain's type and range; what is left for GainError is the
+    # stability of explicit integration at this dt (check_gains, pitfall 4)
+    gains_obj = Gains.from_dict(sc.get("gains", {}))
+    step = float(sc.get("dt", DEFAULT_DT))
     controller = RedundantTeleopController(tele, step, gains_obj, subtask=tuple(subtasks), assist=assist,
                                            backend=backend)
-    init = sc.get("initial", {})
-    if "xi_d0" in init and len(init["xi_d0"]) != 2 * m:
-        raise ScenarioError(f"scenario key [initial] xi_d0: expected {2 * m} values, got {len(init['xi_d0'])}")
-    q0 = initial_configuration(tele, init)
+    q0 = initial_configuration(tele, sc.get("initial", {}))
     return Setup(scenario=sc, tele=tele, controller=controller, operator=operator, environment=environment,
-                 q0=q0, duration=float(sc.get("duration", 5.0)), dt=step,
+                 q0=q0, duration=float(sc.get("duration", DEFAULT_DURATION)), dt=step,
                  velocity_factor=float(limits.get("velocity_factor", 3.0)),
                  torque_factor=float(limits.get("torque_factor", 5.0)), scene=scene)
 
 
 def run(setup: Setup, progress: bool | None = None, monitor=None):
-    """Simulate a built scenario; the log's meta records the scenario."""
+    """Simulate a built scenario; the log's meta records the scenario (overrides applied)
+    and its seed. Running the same setup again gives the same log."""
     from .simulation import simulate
 
-    init = setup.scenario.get("initial", {})
-    xi0 = init.get("xi_d0")
+    xi0 = setup.scenario.get("initial", {}).get("xi_d0")
     ctrl = setup.controller
     if xi0 is not None:
-        # reset() is called by simulate; wrap to pass xi_d0 through
-        base_reset = ctrl.reset
-        ctrl.reset = lambda q0, v0=None, t0=0.0: base_reset(q0, v0, t0, xi_d0=xi0)
-    scene_meta = {k: (v if k != "hand" else None) for k, v in setup.scene.items() if k != "hand"}
-    return simulate(setup.tele, ctrl, setup.q0, None, setup.duration, setup.dt, setup.operator,
-                    setup.environment, progress=progress, monitor=monitor,
-                    velocity_factor=setup.velocity_factor, torque_factor=setup.torque_factor,
-                    meta={"scenario": setup.scenario, "scene": scene_meta, "seed": setup.scenario.get("seed", 0)})
+        # simulate calls reset(q0, v0, t0); pass xi_d0 through for this run only
+        ctrl.reset = functools.partial(type(ctrl).reset, ctrl, xi_d0=xi0)
+    scene_meta = {k: v for k, v in setup.scene.items() if k != "hand"}
+    try:
+        return simulate(setup.tele, ctrl, setup.q0, None, setup.duration, setup.dt, setup.operator,
+                        setup.environment, progress=progress, monitor=monitor,
+                        velocity_factor=setup.velocity_factor, torque_factor=setup.torque_factor,
+                        meta={"scenario": setup.scenario, "scene": scene_meta,
+                              "seed": setup.scenario.get("seed", 0)})
+    finally:
+        if xi0 is not None:
+            del ctrl.reset  # back to the class's method
 
 
-def from_log(log) -> Setup:
-    """Rebuild the setup a log was made with (``redteleop run --from``, the viewer)."""
+def _check_recorded(log) -> None:
+    """Warn when the robot files or package versions differ from the ones ``log``
+    records: the rerun may then not reproduce it bit for bit."""
+    from .simulation import versions
+
+    recorded = set(log.meta.get("robot_files", {}).values())
+    for role, file in log.meta.get("teleoperator", {}).items():
+        if role not in ("master", "slave") or not recorded:
+            continue
+        path = Path(file)
+        if path.is_file() and path.read_text() not in recorded:
+            warnings.warn(f"{role} robot file {path} differs from the one the log records; the rerun may differ",
+                          ReproducibilityWarning, stacklevel=3)
+    now = versions()
+    for pkg, ver in log.meta.get("versions", {}).items():
+        if now.get(pkg) != ver:
+            have = f"{pkg} {now[pkg]}" if pkg in now else f"{pkg} is not installed"
+            warnings.warn(f"{have}, the log was made with {pkg} {ver}; the rerun may differ",
+                          ReproducibilityWarning, stacklevel=3)
+
+
+def from_log(log, *, backend: str | None = None, **overrides) -> Setup:
+    """Rebuild the setup a log was made with (``redteleop run --from``): its scenario with
+    the overrides it ran with, on the backend it ran on (``backend`` or ``overrides`` of
+    :func:`build` change that, and the new log records the change)."""
     sc = log.meta.get("scenario")
-    if not sc:
-        raise ScenarioError("this log records no scenario")
-    return build(validate(copy.deepcopy(sc)))
+    if not sc or not isinstance(sc, dict):
+        raise ScenarioError("this log records no scenario to rerun")
+    try:
+        validate(sc)
+    except ScenarioError as err:
+        raise ScenarioError(f"the scenario this log records is not valid: {err}") from None
+    _check_recorded(log)
+    backend = backend or log.meta.get("backend", "auto")
+    return build(copy.deepcopy(sc), backend=backend, **overrides)

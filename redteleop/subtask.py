@@ -17,6 +17,7 @@ import pinocchio as pin
 from ._checks import as_array
 from .errors import FrameError, RedteleopError
 from .robot import Arm
+from .subtask_law import joint_limit_terms
 
 
 @runtime_checkable
@@ -74,10 +75,9 @@ class JointLimits(_Base):
         self._diag = -2.0 * self._scale
 
     def evaluate(self, q, v):
-        a = q - self.lower
-        b = self.upper - q
-        rho = float(self._scale @ (a * b))
-        return rho, self._scale * (b - a), self._diag * v
+        # The same function the compiled controller evaluates in its kernel.
+        rho, grad, hess_v = joint_limit_terms(q, v, self.lower, self.upper, self._scale, self._diag)
+        return float(rho), grad, hess_v
 
     def margin(self, q) -> np.ndarray:
         """Distance of each joint to its nearest limit, as a fraction of its range."""

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import jitable
+from ._jit import dot, jitable, matvec
 
 
 @jitable
@@ -19,7 +19,7 @@ def activation(rho, grad, hess_v, v, k):
     """
     y = np.exp(-k * rho)
     dy = -k * y * grad
-    dy_rate = k * k * y * (grad @ v) * grad - k * y * hess_v
+    dy_rate = k * k * y * dot(grad, v) * grad - k * y * hess_v
     return y, dy, dy_rate
 
 
@@ -46,8 +46,18 @@ def subtask_control(y_a, y_a_dot, dy, dy_rate, Minv, M_dot, K_g, ramp, ramp_dot)
     The sub-task starts smoothly: g and g_dot are scaled by a C2 ramp (pitfall 2: at t0
     theta_f = 0 but g != 0, and K_N P g would kick the wrist).
     """
-    JsbT = Minv @ dy
-    JsbT_dot = Minv @ (dy_rate - M_dot @ JsbT)
+    JsbT = matvec(Minv, dy)
+    JsbT_dot = matvec(Minv, dy_rate - matvec(M_dot, JsbT))
     g0 = -K_g * JsbT * y_a
     g0_dot = -K_g * (JsbT_dot * y_a + JsbT * y_a_dot)
     return ramp * g0, ramp * g0_dot + ramp_dot * g0
+
+
+@jitable
+def joint_limit_terms(q, v, lower, upper, scale, hess_diag):
+    """Joint-limit sub-task rho = sum_j scale_j (q_j - lo_j)(hi_j - q_j), its gradient and
+    (constant, diagonal) Hessian times v: ``redteleop.subtask.JointLimits`` (scale_j =
+    4 / (n span_j^2), hess_diag = -2 scale). Returns (rho, grad, hess_v)."""
+    a = q - lower
+    b = upper - q
+    return dot(scale, a * b), scale * (b - a), hess_diag * v

@@ -1,0 +1,75 @@
+"""What :func:`redteleop.simulate` needs from a controller: ``reset`` and ``step``.
+
+Any object with these two methods runs in the simulation; no base class is needed
+(``typing.Protocol`` is structural). The paper's controller
+(:class:`~redteleop.controller.RedundantTeleopController`), the baselines of
+:mod:`redteleop.baselines` and a user's own class all satisfy it::
+
+    class GravityOnly:
+        def __init__(self, tele):
+            self.tele = tele
+            self.data = [arm.create_data() for arm in tele.arms]
+        def reset(self, q0, v0=None, t0=0.0):
+            pass
+        def step(self, t, q, v):
+            return np.concatenate([pin.computeGeneralizedGravity(a.model, d, q[s])
+                                   for a, d, s in zip(self.tele.arms, self.data, self.tele.slices)])
+
+    isinstance(GravityOnly(tele), redteleop.Controller)   # True
+    log = redteleop.simulate(tele, GravityOnly(tele), tele.q_home, dt=1e-3, duration=1.0)
+
+Optional extras, read by ``simulate`` when present:
+
+- ``signals() -> dict[str, array]``: extra per-step arrays to log, read right after each
+  ``step`` (fixed keys and shapes over a run). A ``Protocol`` cannot mark a method
+  optional, so it is not part of :class:`Controller`; :class:`HasSignals` checks it.
+  If the dict holds ``"x"`` it replaces the plant's task coordinates in the log, so it
+  must follow the same convention (relative to each arm's home end-effector).
+- ``dt``: the controller's own step; ``simulate`` refuses a different ``dt``.
+
+The controller only ever receives (t, q, v): the operator and environment forces stay
+inside the plant (the paper's forces are unmeasurable, (14)).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from .errors import RedteleopError
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A torque controller of the 2n-DOF teleoperator (master then slave)."""
+
+    def reset(self, q0: np.ndarray, v0: np.ndarray | None = None, t0: float = 0.0) -> None:
+        """Initial state at t0 (called once by ``simulate`` before the first step)."""
+        ...
+
+    def step(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The joint torques (2n,) at (t, q, v); advances any internal state by one step."""
+        ...
+
+
+@runtime_checkable
+class HasSignals(Protocol):
+    """The optional part: a controller that logs extra per-step arrays."""
+
+    def signals(self) -> dict:
+        """The arrays of the last step, by name."""
+        ...
+
+
+def check_controller(obj) -> Controller:
+    """``obj`` if it has callable ``reset`` and ``step``, else a RedteleopError naming what
+    is missing (``isinstance`` only checks that the attributes exist)."""
+    missing = [name for name in ("reset", "step") if not callable(getattr(obj, name, None))]
+    if missing:
+        raise RedteleopError(f"{type(obj).__name__} is not a controller: it has no callable "
+                             f"{' or '.join(missing)} (see redteleop.Controller)")
+    signals = getattr(obj, "signals", None)
+    if signals is not None and not callable(signals):
+        raise RedteleopError(f"{type(obj).__name__}.signals must be a method returning a dict")
+    return obj

@@ -1,0 +1,260 @@
+"""Property tests (hypothesis): the projector identities (23)-(27) at random (q, v); the
+scenario parser on random files, valid and invalid; short closed-loop runs under random
+smooth operator forces (Assumption 2) stay finite."""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+import redteleop
+from redteleop import RedteleopError, ScenarioError
+from redteleop import scenario as scn
+from redteleop.model import TASKS
+
+SETTINGS = settings(deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+
+# -- (a) model identities --------------------------------------------------------------------
+
+TELES = {combo: redteleop.Teleoperator(combo[0], combo[1], task=combo[2])
+         for combo in (("panda", "panda", "position"), ("panda", "xarm7", "pose"))}
+MARGIN = 0.02
+SIGMA_MIN = 1e-2      # skip draws this close to a singularity (the identities lose digits there)
+TOL = 1e-9            # residual / max(1, kappa), kappa = ||J_f^+|| ||J_f||
+
+
+@st.composite
+def states(draw, tele):
+    u = np.array(draw(st.lists(st.floats(0.0, 1.0), min_size=tele.nv, max_size=tele.nv)))
+    lo = tele.lower + MARGIN * (tele.upper - tele.lower)
+    hi = tele.upper - MARGIN * (tele.upper - tele.lower)
+    v = np.array(draw(st.lists(st.floats(-3.0, 3.0), min_size=tele.nv, max_size=tele.nv)))
+    return lo + u * (hi - lo), v
+
+
+@pytest.mark.parametrize("combo", list(TELES), ids=["-".join(c) for c in TELES])
+def test_projector_identities(combo):
+    tele = TELES[combo]
+
+    @settings(SETTINGS, max_examples=50)
+    @given(states(tele))
+    def check(state):
+        q, v = state
+        snap = tele.compute(q, v, check=False)
+        assume(snap.sigma_min > SIGMA_MIN)
+        Jf, Jp, P, Jphi = snap.Jf, snap.Jf_pinv, snap.P, snap.J_phi
+        kappa = max(1.0, np.linalg.norm(Jf) * np.linalg.norm(Jp))
+        # J_phi = d/dt(Jf+) Jf + Jf+ Jf_dot Jf+ Jf (28) can cancel to ~0 (e.g. one arm at
+        # rest): measure the residual against the size of its terms, not of J_phi
+        nrm = np.linalg.norm
+        scale_phi = max(nrm(snap.Jf_pinv_dot) * nrm(Jf) + nrm(Jp) ** 2 * nrm(snap.Jf_dot) * nrm(Jf), 1e-300)
+        residuals = {
+            "(21) Jf Jf+ = I": np.linalg.norm(Jf @ Jp - np.eye(2 * tele.m)),
+            "(23) P P = P": np.linalg.norm(P @ P - P),
+            "(24) P^T = P": np.linalg.norm(P.T - P),
+            "(25) Jf P = 0": np.linalg.norm(Jf @ P) / np.linalg.norm(Jf),
+            "(26) P Jf+ = 0": np.linalg.norm(P @ Jp) / np.linalg.norm(Jp),
+            "(27) P J_phi = J_phi": np.linalg.norm(P @ Jphi - Jphi) / scale_phi,
+        }
+        bad = {k: r / kappa for k, r in residuals.items() if not r / kappa < TOL}
+        assert not bad, f"at q = {q.tolist()}, v = {v.tolist()}: {bad}"
+        # the null space the identities describe is not empty (n > m) and P projects onto it
+        assert np.isclose(np.trace(P), tele.nv - 2 * tele.m, atol=1e-8)
+
+    check()
+
+
+# -- (b) the scenario parser -----------------------------------------------------------------
+
+def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return "nan" if math.isnan(value) else repr(value)  # repr: inf, -inf, 1e-06 are TOML
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, str):
+        return '"' + value + '"'  # the alphabet below needs no escapes
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(type(value))
+
+
+def to_toml(scenario: dict) -> str:
+    top = [f"{k} = {_toml_value(v)}" for k, v in scenario.items() if not isinstance(v, dict)]
+    tables = [f"[{k}]\n" + "\n".join(f"{kk} = {_toml_value(vv)}" for kk, vv in v.items())
+              for k, v in scenario.items() if isinstance(v, dict)]
+    return "\n".join(top) + "\n\n" + "\n\n".join(tables) + "\n"
+
+
+TEXT = st.text(alphabet="abcdefghijklmnopqrstuvwxyz-_ 0123456789", max_size=12)
+FINITE = st.floats(-1e3, 1e3, allow_nan=False)
+POS = st.one_of(st.floats(1e-6, 1e3), st.integers(1, 1000))
+
+
+def valid_value(kind, m: int):
+    """Values the schema accepts, per kind (m: the task dimension for 2m-vectors)."""
+    if kind is str:
+        return TEXT
+    if kind is int:
+        return st.integers(-2 ** 40, 2 ** 40)
+    if isinstance(kind, tuple):
+        return st.sampled_from(kind)
+    return {
+        "pos": POS,
+        "nonneg": st.one_of(st.just(0), st.floats(0.0, 1e3)),
+        "num": FINITE,
+        "vec3": st.lists(FINITE, min_size=3, max_size=3),
+        "dir3": st.lists(FINITE, min_size=3, max_size=3).filter(lambda x: any(e != 0 for e in x)),
+        "vector": st.lists(FINITE, min_size=2 * m, max_size=2 * m),  # xi_d0: 2m values
+        "vec_or_current": st.one_of(st.just("current"), st.lists(FINITE, min_size=2 * m, max_size=2 * m)),
+        "vec_or_num": st.one_of(FINITE, st.lists(FINITE, max_size=8)),
+        "pairs": st.lists(st.tuples(st.integers(0, 6), st.floats(-0.99, 0.99)).map(list), max_size=3),
+        "bool": st.booleans(),
+        "pos_or_vec": st.one_of(POS, st.lists(st.floats(1e-3, 1e3), min_size=2 * m, max_size=2 * m)),
+        "pos_pair": st.lists(st.floats(1e-3, 1e3), min_size=2, max_size=2),
+    }[kind]
+
+
+BAD = st.sampled_from  # shorthand
+INVALID = {
+    str: BAD([3, 1.5, True, [1.0]]),
+    int: BAD([1.5, "1", True, [1]]),
+    dict: BAD([3, "table", [1.0]]),
+    "pos": BAD([0, -1, -1e-9, 0.0, math.nan, math.inf, "1", True, [1.0]]),
+    "nonneg": BAD([-1, -1e-9, math.nan, -math.inf, "0", False, [0.0]]),
+    "num": BAD([math.nan, math.inf, "1", True, [1.0]]),
+    "vec3": BAD([[1.0, 2.0], [1.0, 2.0, 3.0, 4.0], [1.0, "a", 2.0], [1.0, math.nan, 0.0], 1.0, "x", [True, 0.0, 0.0]]),
+    "dir3": BAD([[0.0, 0.0, 0.0], [0, 0, 0], [1.0, 2.0], "x"]),
+    "vector": BAD([1.0, "x", [1.0, "a"], [math.inf], [0.0]]),  # [0.0]: the wrong length for 2m
+    "vec_or_current": BAD([1.0, "x", "Current", [1.0, "a"], [math.inf], [0.0]]),
+    "vec_or_num": BAD(["x", [1.0, "a"], math.nan, [math.inf], True]),
+    "pairs": BAD([[[1, 1.0]], [[1, -1.0]], [[1.5, 0.1]], [[True, 0.1]], [1, 2], "x", [[1]], [[1, math.nan]]]),
+    "bool": BAD([1, 0, "true", 1.0]),
+    "pos_or_vec": BAD([0, -1.0, math.nan, "x", [], [1.0, -1.0, 1.0, 1.0, 1.0, 1.0], [1.0, 2.0]]),
+    "pos_pair": BAD([1.0, [1.0], [1.0, 0.0], [1.0, 2.0, 3.0], ["a", 1.0]]),
+}
+
+
+def invalid_value(kind):
+    if isinstance(kind, tuple):
+        return st.one_of(TEXT.filter(lambda s: s not in kind), BAD([1, 1.0, True]))
+    return INVALID[kind]
+
+
+@st.composite
+def valid_scenarios(draw) -> dict:
+    task = draw(st.sampled_from(sorted(TASKS)))
+    m = TASKS[task]
+    sc: dict = {"task": task}
+    for key, kind in scn.SCHEMA[""].items():
+        if key == "task" or kind is dict or not draw(st.booleans()):
+            continue
+        sc[key] = draw(valid_value(kind, m))
+    dt, duration = sc.get("dt", scn.DEFAULT_DT), sc.get("duration", scn.DEFAULT_DURATION)
+    if duration < dt:  # the one rule across keys: at least one step
+        sc["duration"], sc["dt"] = dt, duration
+    for table, schema in scn.SCHEMA.items():
+        if not table or not draw(st.booleans()):
+            continue
+        keys = draw(st.lists(st.sampled_from(sorted(schema)), unique=True, max_size=len(schema)))
+        sc[table] = {k: draw(valid_value(schema[k], m)) for k in keys}
+    return sc
+
+
+@settings(SETTINGS, max_examples=60)
+@given(valid_scenarios())
+def test_valid_scenario_files_load(sc):
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "random.toml"
+        path.write_text(to_toml(sc))
+        loaded = scn.load_scenario(path)
+    assert loaded == {"name": "random", **sc}
+
+
+@st.composite
+def invalid_scenarios(draw):
+    """A valid scenario with one key made bad: (scenario, the key's text in the message)."""
+    sc = draw(valid_scenarios())
+    table = draw(st.sampled_from(list(scn.SCHEMA)))
+    how = draw(st.sampled_from(["unknown key", "bad value"]))
+    if how == "unknown key":
+        key = draw(st.sampled_from(["colour", "Dt", "gain", "stifness", "x"]))
+        value = draw(FINITE)
+        where = f"'{key}'"
+    else:
+        key = draw(st.sampled_from(sorted(scn.SCHEMA[table])))
+        value = draw(invalid_value(scn.SCHEMA[table][key]))
+        where = f"[{table}] {key}" if table else f"scenario key {key}"
+    if table:
+        target = sc.get(table)
+        target = dict(target) if isinstance(target, dict) else {}
+        target[key] = value
+        sc[table] = target
+        if how == "unknown key":
+            where = f"[{table}] {where}"
+    else:
+        sc[key] = value
+    return sc, where
+
+
+@settings(SETTINGS, max_examples=120)
+@given(invalid_scenarios())
+def test_invalid_scenario_files_name_the_key(case):
+    sc, where = case
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "random.toml"
+        path.write_text(to_toml(sc))
+        with pytest.raises(ScenarioError) as err:  # never another exception type
+            scn.load_scenario(path)
+    assert where in str(err.value), (where, str(err.value))
+
+
+@settings(SETTINGS, max_examples=60)
+@given(st.dictionaries(st.one_of(TEXT, st.sampled_from(sorted(scn.SCHEMA[""]))),
+                       st.one_of(st.none(), st.booleans(), st.integers(), st.floats(), TEXT,
+                                 st.lists(st.floats(), max_size=4),
+                                 st.dictionaries(TEXT, st.floats(), max_size=3)),
+                       max_size=6))
+def test_validate_raises_only_scenario_errors(raw):
+    """Arbitrary dicts (values TOML cannot even hold, such as None) are accepted or refused
+    with a ScenarioError, never a crash."""
+    try:
+        assert scn.validate(raw) is raw
+    except ScenarioError:
+        pass
+
+
+# -- (c) short closed-loop runs under random smooth operator forces (Assumption 2) -------------
+
+BASE = scn.load_scenario("free-motion")
+
+
+@settings(SETTINGS, max_examples=6)
+@given(stiffness=st.floats(20.0, 300.0), damping=st.floats(5.0, 40.0),
+       amplitude=st.lists(st.floats(0.0, 0.08), min_size=3, max_size=3),
+       frequency=st.lists(st.floats(0.0, 0.5), min_size=3, max_size=3),
+       phase=st.lists(st.floats(0.0, 2 * math.pi), min_size=3, max_size=3),
+       offset=st.lists(st.floats(-0.05, 0.05), min_size=3, max_size=3),
+       ramp=st.floats(0.05, 1.0))
+def test_closed_loop_stays_finite(stiffness, damping, amplitude, frequency, phase, offset, ramp):
+    operator = dict(type="spring", stiffness=stiffness, damping=damping, amplitude=amplitude,
+                    frequency=frequency, phase=phase, offset=offset, ramp=ramp)
+    setup = scn.build({**BASE, "operator": operator}, duration=0.3, dt=1e-3)
+    try:
+        log, stopped = scn.run(setup), None
+    except RedteleopError as err:  # a refusal naming the step is allowed; a NaN is not
+        log, stopped = err.log, err
+        assert log is not None and err.step >= 0, err
+    assert log.steps > 0
+    for key in ("q", "v", "tau", "F", "F_hat", "F_T_hat", "x", "xi_d", "e_T", "sigma_min"):
+        assert np.isfinite(log[key]).all(), key
+    if stopped is None:
+        assert log.steps == 300
+        assert np.all(np.abs(log["tau"]) <= setup.torque_factor * setup.tele.effort_limit)
