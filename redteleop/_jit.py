@@ -6,9 +6,10 @@ installed, ``numba.extending.register_jitable`` also lets compiled code call it,
 composed step (``redteleop.law.step_kernel``) is compiled once (:func:`compile_law`) into
 the fast path without a second copy of the law.
 
-The law's small-matrix algebra goes through the primitives below (:func:`matmul`,
-:func:`matvec`, :func:`dot`, :func:`spd_inverse`, :func:`eigvalsh_min`, and the
-kinematic :func:`shift_jacobians`). From Python they
+The law's small-matrix algebra goes through the primitives below (:func:`matmul` and its
+fused :func:`sub_matmul`, :func:`add_matmul`, :func:`sym`, :func:`matvec`,
+:func:`sub_matvec`, :func:`bmv`, :func:`dot`, :func:`spd_inverse`, :func:`eigvalsh_min`,
+and the kinematic :func:`shift_jacobians`). From Python they
 are numpy (one call each, numpy's per-call overhead is the cost); inside compiled code
 ``numba.extending.overload`` swaps in plain loops, because numba's own ``@`` and
 ``np.linalg`` go through BLAS/LAPACK wrappers whose set-up costs more than the 7 x 7
@@ -26,6 +27,9 @@ import numpy as np
 
 try:  # numba is optional (extra "fast")
     import numba
+    from numba.core import cgutils as _cgutils
+    from numba.core import types as _types
+    from numba.extending import intrinsic as _intrinsic
     from numba.extending import overload as _overload
     from numba.extending import register_jitable as _register_jitable
 
@@ -57,14 +61,45 @@ def matmul(A, B):
     return A @ B
 
 
+def sub_matmul(X, A, B):
+    """X - A @ B for 2-D arrays."""
+    return X - A @ B
+
+
+def add_matmul(X, A, B):
+    """X + A @ B for 2-D arrays."""
+    return X + A @ B
+
+
+def sym(X):
+    """X + X^T for a square X."""
+    return X + X.T
+
+
 def matvec(A, x):
     """A @ x for a 2-D A and a 1-D x."""
     return A @ x
 
 
+def sub_matvec(x, A, y):
+    """x - A @ y for a 2-D A and 1-D x, y."""
+    return x - A @ y
+
+
+def all_finite(x):
+    """No NaN and no infinity in the 1-D x."""
+    return bool(np.isfinite(x).all())
+
+
 def dot(x, y):
     """x . y for 1-D arrays."""
     return x @ y
+
+
+def bmv(A1, A2, x):
+    """blkdiag(A1, A2) @ x: a block-diagonal matrix of the two arms on a stacked vector."""
+    k = A1.shape[1]
+    return np.concatenate((A1 @ x[:k], A2 @ x[k:]))
 
 
 def spd_inverse(A):
@@ -99,36 +134,89 @@ def shift_jacobians(J, J_dot, support, p, v):
 
 
 if HAVE_NUMBA:
-    @_overload(matmul, jit_options={"fastmath": False})
-    def _matmul_loops(A, B):
-        def impl(A, B):
-            n, p = A.shape
-            m = B.shape[1]
-            out = np.empty((n, m))
-            for i in range(n):
-                j = 0
-                while j + 4 <= m:  # four independent sums: the adds pipeline
-                    s0 = 0.0
-                    s1 = 0.0
-                    s2 = 0.0
-                    s3 = 0.0
-                    for k in range(p):
-                        a = A[i, k]
-                        s0 += a * B[k, j]
-                        s1 += a * B[k, j + 1]
-                        s2 += a * B[k, j + 2]
-                        s3 += a * B[k, j + 3]
+    @_register_jitable
+    def _gemm(X, c, A, B):
+        # X + c A B (X None: c A B), four independent sums per pass so the adds pipeline
+        n, p = A.shape
+        m = B.shape[1]
+        out = np.empty((n, m))
+        for i in range(n):
+            j = 0
+            while j + 4 <= m:
+                s0 = 0.0
+                s1 = 0.0
+                s2 = 0.0
+                s3 = 0.0
+                for k in range(p):
+                    a = A[i, k]
+                    s0 += a * B[k, j]
+                    s1 += a * B[k, j + 1]
+                    s2 += a * B[k, j + 2]
+                    s3 += a * B[k, j + 3]
+                if X is None:
                     out[i, j] = s0
                     out[i, j + 1] = s1
                     out[i, j + 2] = s2
                     out[i, j + 3] = s3
-                    j += 4
-                while j < m:
-                    s = 0.0
-                    for k in range(p):
-                        s += A[i, k] * B[k, j]
+                else:
+                    out[i, j] = X[i, j] + c * s0
+                    out[i, j + 1] = X[i, j + 1] + c * s1
+                    out[i, j + 2] = X[i, j + 2] + c * s2
+                    out[i, j + 3] = X[i, j + 3] + c * s3
+                j += 4
+            while j < m:
+                s = 0.0
+                for k in range(p):
+                    s += A[i, k] * B[k, j]
+                if X is None:
                     out[i, j] = s
-                    j += 1
+                else:
+                    out[i, j] = X[i, j] + c * s
+                j += 1
+        return out
+
+    @_overload(matmul, jit_options={"fastmath": False})
+    def _matmul_loops(A, B):
+        return lambda A, B: _gemm(None, 1.0, A, B)
+
+    @_overload(sub_matmul, jit_options={"fastmath": False})
+    def _sub_matmul_loops(X, A, B):
+        return lambda X, A, B: _gemm(X, -1.0, A, B)
+
+    @_overload(add_matmul, jit_options={"fastmath": False})
+    def _add_matmul_loops(X, A, B):
+        return lambda X, A, B: _gemm(X, 1.0, A, B)
+
+    @_overload(sym, jit_options={"fastmath": False})
+    def _sym_loops(X):
+        def impl(X):
+            n = X.shape[0]
+            out = np.empty((n, n))
+            for i in range(n):
+                for j in range(n):
+                    out[i, j] = X[i, j] + X[j, i]
+            return out
+        return impl
+
+    @_overload(all_finite, jit_options={"fastmath": False})
+    def _all_finite_loop(x):
+        def impl(x):
+            for i in range(x.shape[0]):
+                if not np.isfinite(x[i]):
+                    return False
+            return True
+        return impl
+
+    @_overload(sub_matvec, jit_options={"fastmath": False})
+    def _sub_matvec_loops(x, A, y):
+        def impl(x, A, y):
+            n, p = A.shape
+            out = np.empty(n)
+            for i in range(n):
+                s = 0.0
+                for k in range(p):
+                    s += A[i, k] * y[k]
+                out[i] = x[i] - s
             return out
         return impl
 
@@ -145,6 +233,25 @@ if HAVE_NUMBA:
             return out
         return impl
 
+    @_overload(bmv, jit_options={"fastmath": False})
+    def _bmv_loops(A1, A2, x):
+        def impl(A1, A2, x):
+            n1, k1 = A1.shape
+            n2, k2 = A2.shape
+            out = np.empty(n1 + n2)
+            for i in range(n1):
+                s = 0.0
+                for k in range(k1):
+                    s += A1[i, k] * x[k]
+                out[i] = s
+            for i in range(n2):
+                s = 0.0
+                for k in range(k2):
+                    s += A2[i, k] * x[k1 + k]
+                out[n1 + i] = s
+            return out
+        return impl
+
     @_overload(dot, jit_options={"fastmath": False})
     def _dot_loops(x, y):
         def impl(x, y):
@@ -156,39 +263,49 @@ if HAVE_NUMBA:
 
     @_overload(spd_inverse, jit_options={"fastmath": False})
     def _spd_inverse_loops(A):
+        # One buffer X: the Cholesky factor L in its lower triangle, then L^-1 over it
+        # (column j of L^-1 needs only columns >= j of L), then L^-T L^-1 row by row
+        # (row i reads columns >= i of L^-1 and writes the upper triangle and, once
+        # column i is no longer needed, its mirror). The reciprocals of the pivots are
+        # kept, so there is one division per column.
         def impl(A):
             n = A.shape[0]
-            L = np.zeros((n, n))
+            X = np.empty((n, n))
+            r = np.empty(n)
             for j in range(n):                     # Cholesky, lower triangle of A
                 s = A[j, j]
                 for k in range(j):
-                    s -= L[j, k] * L[j, k]
+                    s -= X[j, k] * X[j, k]
                 if not s > 0.0:                    # not positive definite (or NaN)
                     return np.full((n, n), np.nan)
                 d = np.sqrt(s)
-                L[j, j] = d
+                X[j, j] = d
+                r[j] = 1.0 / d
                 for i in range(j + 1, n):
                     s = A[i, j]
                     for k in range(j):
-                        s -= L[i, k] * L[j, k]
-                    L[i, j] = s / d
-            Li = np.zeros((n, n))                  # L^-1, lower triangular
-            for j in range(n):
-                Li[j, j] = 1.0 / L[j, j]
+                        s -= X[i, k] * X[j, k]
+                    X[i, j] = s * r[j]
+            for j in range(n):                     # L^-1, column by column
+                X[j, j] = r[j]
                 for i in range(j + 1, n):
                     s = 0.0
                     for k in range(j, i):
-                        s -= L[i, k] * Li[k, j]
-                    Li[i, j] = s / L[i, i]
-            out = np.empty((n, n))                 # L^-T L^-1, symmetric
-            for i in range(n):
-                for j in range(i, n):
+                        s += X[i, k] * X[k, j]
+                    X[i, j] = -s * r[i]
+            for i in range(n):                     # L^-T L^-1
+                for j in range(i + 1, n):
                     s = 0.0
                     for k in range(j, n):
-                        s += Li[k, i] * Li[k, j]
-                    out[i, j] = s
-                    out[j, i] = s
-            return out
+                        s += X[k, i] * X[k, j]
+                    X[i, j] = s
+                s = 0.0
+                for k in range(i, n):
+                    s += X[k, i] * X[k, i]
+                X[i, i] = s
+                for j in range(i + 1, n):
+                    X[j, i] = X[i, j]
+            return X
         return impl
 
     @_overload(shift_jacobians, jit_options={"fastmath": False})
@@ -225,79 +342,141 @@ if HAVE_NUMBA:
             return J6, J6d
         return impl
 
-    @_overload(eigvalsh_min, jit_options={"fastmath": False})
+    @_register_jitable
     def _eigvalsh_min_jacobi(A):
-        # Cyclic Jacobi: for the 3 x 3 / 6 x 6 A = J_f J_f^T it converges in a few sweeps
-        # and is as accurate as LAPACK's syevd (more, for the small eigenvalues).
+        # Cyclic Jacobi: as accurate as LAPACK's syevd (more, for small eigenvalues).
+        n = A.shape[0]
+        a = np.empty((n, n))
+        for i in range(n):
+            for j in range(n):
+                a[i, j] = A[i, j]
+        for _sweep in range(30):
+            rotated = False
+            for p in range(n - 1):
+                for q in range(p + 1, n):
+                    apq = a[p, q]
+                    app = a[p, p]
+                    aqq = a[q, q]
+                    # negligible next to the diagonal: the eigenvalues move by
+                    # O(apq^2 / gap), below rounding (also ends the loop on NaN)
+                    if not abs(apq) > 1e-18 * (abs(app) + abs(aqq)):
+                        continue
+                    rotated = True
+                    theta = (aqq - app) / (2.0 * apq)
+                    if abs(theta) > 1e150:
+                        t = 0.5 / theta
+                    else:
+                        t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                        if theta < 0.0:
+                            t = -t
+                    c = 1.0 / np.sqrt(t * t + 1.0)
+                    s = t * c
+                    for k in range(n):
+                        akp = a[k, p]
+                        akq = a[k, q]
+                        a[k, p] = c * akp - s * akq
+                        a[k, q] = s * akp + c * akq
+                    for k in range(n):
+                        apk = a[p, k]
+                        aqk = a[q, k]
+                        a[p, k] = c * apk - s * aqk
+                        a[q, k] = s * apk + c * aqk
+            if not rotated:
+                break
+        lo = a[0, 0]
+        for p in range(1, n):
+            if a[p, p] < lo:
+                lo = a[p, p]
+        return lo
+
+    @_register_jitable
+    def _eigvalsh_min_3(A):
+        # Closed form (trigonometric) for the smallest root, then the Rayleigh quotient
+        # of the null vector of A - lam I (a cross product of two of its rows): exact to
+        # rounding unless lam is (nearly) a double eigenvalue, where Jacobi takes over.
+        a00, a01, a02 = A[0, 0], A[0, 1], A[0, 2]
+        a11, a12, a22 = A[1, 1], A[1, 2], A[2, 2]
+        p1 = a01 * a01 + a02 * a02 + a12 * a12
+        if p1 == 0.0:
+            return min(a00, min(a11, a22))
+        q = (a00 + a11 + a22) / 3.0
+        b00, b11, b22 = a00 - q, a11 - q, a22 - q
+        p = np.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1) / 6.0)
+        det = (b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02)
+               + a02 * (a01 * a12 - b11 * a02))
+        r = 0.5 * det / (p * p * p)
+        r = min(1.0, max(-1.0, r))
+        lam = q + 2.0 * p * np.cos(np.arccos(r) / 3.0 + 2.0943951023931957)
+        r0 = (a00 - lam, a01, a02)
+        r1 = (a01, a11 - lam, a12)
+        r2 = (a02, a12, a22 - lam)
+        best = -1.0
+        x0 = x1 = x2 = 0.0
+        for u, w in ((r0, r1), (r0, r2), (r1, r2)):
+            c0 = u[1] * w[2] - u[2] * w[1]
+            c1 = u[2] * w[0] - u[0] * w[2]
+            c2 = u[0] * w[1] - u[1] * w[0]
+            nc = c0 * c0 + c1 * c1 + c2 * c2
+            if nc > best:
+                best, x0, x1, x2 = nc, c0, c1, c2
+        scale = (r0[0] * r0[0] + r0[1] * r0[1] + r0[2] * r0[2] + r1[0] * r1[0] + r1[1] * r1[1]
+                 + r1[2] * r1[2] + r2[0] * r2[0] + r2[1] * r2[1] + r2[2] * r2[2])
+        if not best > 1e-12 * scale * scale:
+            return _eigvalsh_min_jacobi(A)
+        Ax0 = a00 * x0 + a01 * x1 + a02 * x2
+        Ax1 = a01 * x0 + a11 * x1 + a12 * x2
+        Ax2 = a02 * x0 + a12 * x1 + a22 * x2
+        return (x0 * Ax0 + x1 * Ax1 + x2 * Ax2) / best
+
+    @_overload(eigvalsh_min, jit_options={"fastmath": False})
+    def _eigvalsh_min_loops(A):
         def impl(A):
-            n = A.shape[0]
-            a = np.empty((n, n))
-            for i in range(n):
-                for j in range(n):
-                    a[i, j] = A[i, j]
-            for _sweep in range(30):
-                rotated = False
-                for p in range(n - 1):
-                    for q in range(p + 1, n):
-                        apq = a[p, q]
-                        app = a[p, p]
-                        aqq = a[q, q]
-                        # negligible next to the diagonal: the eigenvalues move by
-                        # O(apq^2 / gap), below rounding (also ends the loop on NaN)
-                        if not abs(apq) > 1e-18 * (abs(app) + abs(aqq)):
-                            continue
-                        rotated = True
-                        theta = (aqq - app) / (2.0 * apq)
-                        if abs(theta) > 1e150:
-                            t = 0.5 / theta
-                        else:
-                            t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
-                            if theta < 0.0:
-                                t = -t
-                        c = 1.0 / np.sqrt(t * t + 1.0)
-                        s = t * c
-                        for k in range(n):
-                            akp = a[k, p]
-                            akq = a[k, q]
-                            a[k, p] = c * akp - s * akq
-                            a[k, q] = s * akp + c * akq
-                        for k in range(n):
-                            apk = a[p, k]
-                            aqk = a[q, k]
-                            a[p, k] = c * apk - s * aqk
-                            a[q, k] = s * apk + c * aqk
-                if not rotated:
-                    break
-            lo = a[0, 0]
-            for p in range(1, n):
-                if a[p, p] < lo:
-                    lo = a[p, p]
-            return lo
+            if A.shape[0] == 3:
+                return _eigvalsh_min_3(A)
+            return _eigvalsh_min_jacobi(A)
         return impl
 
 
+    @_intrinsic
+    def address_as_voidptr(typingctx, address):
+        """The integer ``address`` as a void pointer, for ``numba.carray``/``farray``
+        views of memory that the caller keeps alive."""
+        if not isinstance(address, _types.Integer):
+            return None
+
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], _cgutils.voidptr_t)
+
+        return _types.voidptr(address), codegen
+else:  # pragma: no cover
+    address_as_voidptr = None
+
+
 # -- compilation and its on-disk cache -------------------------------------------------
-def _cache_dir() -> str:
-    """A cache folder keyed by the law's sources, so an edit never runs stale code.
+def _cache_dir(modules=_LAW_MODULES) -> str:
+    """A cache folder keyed by the sources of the compiled code, so an edit never runs
+    stale code.
 
     numba's own cache only watches the file of the compiled function, not the files of the
     functions it inlines; keying the folder by all of them closes that gap.
     """
     here = Path(__file__).parent
     digest = hashlib.sha256()
-    for name in _LAW_MODULES:
+    for name in modules:
         digest.update((here / name).read_bytes())
     digest.update(numba.__version__.encode())
     base = os.environ.get("XDG_CACHE_HOME", str(Path.home() / ".cache"))
     return str(Path(base) / "redteleop" / f"numba-{digest.hexdigest()[:16]}")
 
 
-def compile_law(func: Callable) -> Callable:
-    """Compile ``func`` with numba (cached on disk); return it unchanged without numba."""
+def compile_law(func: Callable, modules: tuple[str, ...] = _LAW_MODULES) -> Callable:
+    """Compile ``func`` with numba (cached on disk, in a folder keyed by ``modules``, the
+    package files its code comes from); return it unchanged without numba. Compilation
+    itself waits for the first call."""
     if not HAVE_NUMBA or numba_disabled():
         return func
     old = numba.config.CACHE_DIR
-    numba.config.CACHE_DIR = _cache_dir()
+    numba.config.CACHE_DIR = _cache_dir(modules)
     try:
         return numba.njit(cache=True, fastmath=False, nogil=True)(func)
     finally:

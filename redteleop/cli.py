@@ -36,6 +36,8 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("log", type=Path)
     v.add_argument("--html", type=Path, help="write a standalone HTML animation instead of opening a viewer")
     v.add_argument("--speed", type=float, default=1.0)
+    v.add_argument("--meshes", choices=["visual", "collision"], default="visual",
+                   help="visual meshes (~30 MB HTML for 8 s of two Pandas) or the lighter collision ones")
     sub.add_parser("list", help="list the shipped scenarios and robots")
     return p
 
@@ -66,7 +68,7 @@ def _run(args) -> int:
     if args.live:
         from .viz import LiveView
 
-        monitor = LiveView(setup.tele, scene=setup.scene)
+        monitor = LiveView(setup.tele, scene=setup.scene, controller=setup.controller, open=True, wait=True)
     try:
         # a progress bar only on a terminal: piped stderr stays one line per error
         log = scn.run(setup, progress=None if sys.stderr.isatty() else False, monitor=monitor)
@@ -110,7 +112,7 @@ def _view(args) -> int:
 
     log = Log.load(args.log)
     if args.html is not None:
-        viz.write_html_replay(log, args.html)
+        viz.write_html_replay(log, args.html, meshes=args.meshes)
         print(f"replay written to {args.html}")
         return 0
     viz.replay(log, speed=args.speed)

@@ -27,8 +27,9 @@ from ._checks import as_array
 from ._jit import HAVE_NUMBA, compile_law, numba_disabled
 from .assist import CircleField, VelocityField
 from .errors import GainError, NonFiniteError, RedteleopError, ShapeError, SingularityError
-from .law import (BAD_INPUT, NONFINITE, N_SCALAR_GAINS, ROTATION, SINGULAR, output_size, pack_arm,
-                  pack_constants, state_size, step_kernel)
+from .coordinates import frame_jacobians
+from .law import (BAD_INPUT, INPUT_LAYOUT, NONFINITE, N_SCALAR_GAINS, ROTATION, SINGULAR, output_size,
+                  pack_arm, pack_constants, state_size, step_kernel)
 from .model import Teleoperator
 from .coordinates import ROTATION_ANGLE_LIMIT
 from .subtask import JointLimits, SubTask
@@ -207,7 +208,8 @@ class RedundantTeleopController:
         self.backend = "numba" if use_numba else "numpy"
         self._law = _compiled_law() if use_numba else step_kernel
         self.state = ControllerState(tele.n[0], tele.n[1], tele.m)
-        self.last: dict = {}
+        self._flat = None  # the last step's output vector (tau, then the signals)
+        self._last: dict | None = {}
         self._ready = False
         # Everything redteleop.law.step_kernel reads, made once: the constants packed into
         # one vector, the output buffer, and views of each arm's Pinocchio data (eigenpy
@@ -241,8 +243,9 @@ class RedundantTeleopController:
             mode, circle = 2, None
         self._assist_mode = mode
         self._consts = pack_constants(self.dt, tele.task == "pose", tele.delta, ROTATION_ANGLE_LIMIT,
-                                      self._gains_vec, blocks, in_kernel, mode, circle)
-        self._subs = tuple(None if jl else (st, buf) for jl, st, buf in zip(in_kernel, self.subtasks, subs))
+                                      self._gains_vec, blocks, in_kernel, mode, tele.n, circle)
+        # the sub-tasks evaluated in Python, their slice and buffer
+        self._subs = tuple((st, s, buf) for jl, st, s, buf in zip(in_kernel, self.subtasks, tele.slices, subs) if not jl)
         self._phi = (np.zeros(m), np.zeros((m, m)))
         n1, n2 = tele.n
         N, K = n1 + n2, 2 * m
@@ -256,9 +259,30 @@ class RedundantTeleopController:
         self._i_sigma = dict(layout)["sigma_min"]
         self._i_angle = o
         self._N = N
-        self._kargs = (*views[0], *views[1], *self._phi)
         self._pin = tuple((pin.computeCoriolisMatrix, pin.crba, pin.computeGeneralizedGravity, a.model, d, s)
                           for a, d, s in zip(tele.arms, self._data, tele.slices))
+        # The views must be live (refreshed by the compute calls): check them once against
+        # Pinocchio's own frame Jacobians on a fresh Data.
+        q, v = tele.q_home, np.linspace(0.1, 0.3, tele.nv)
+        self._inputs(q, v)
+        for arm, vw, blk, s in zip(tele.arms, views, blocks, tele.slices):
+            ref = arm.create_data()
+            pin.computeCoriolisMatrix(arm.model, ref, q[s], v[s])
+            J6 = pin.getFrameJacobian(arm.model, ref, arm.frame_id, pin.LOCAL_WORLD_ALIGNED)
+            Rf, pf = blk[:9].reshape(3, 3), blk[9:12]
+            mine = frame_jacobians(vw[5], vw[6], Rf, pf, vw[3], vw[4], blk[24:24 + arm.n], v[s])[2]
+            if not (np.allclose(vw[0], pin.crba(arm.model, ref, q[s]), atol=1e-12) and np.allclose(mine, J6, atol=1e-12)):
+                raise RedteleopError("this Pinocchio build does not expose its Data as live numpy views; "
+                                     "the controller needs them (pinocchio >= 3 with eigenpy >= 3)")
+        if use_numba:  # the compiled kernel reads the inputs in place, at these addresses
+            arrays = (*views[0], *views[1], *self._phi)
+            for arr, column_major in zip(arrays, INPUT_LAYOUT):
+                if not (arr.flags.f_contiguous if column_major else arr.flags.c_contiguous) or arr.dtype != np.float64:
+                    raise RedteleopError("unexpected memory layout of a Pinocchio view")
+            self._kargs = (np.array([arr.ctypes.data for arr in arrays], dtype=np.int64),)
+            self._keep = arrays  # the memory those addresses point to
+        else:
+            self._kargs = (*views[0], *views[1], *self._phi)
 
     # ------------------------------------------------------------------------------
     def reset(self, q0, v0=None, t0: float = 0.0, xi_d0=None) -> None:
@@ -309,14 +333,12 @@ class RedundantTeleopController:
             coriolis(model, data, qi, v[s])
             crba(model, data, qi)
             gravity(model, data, qi)
-        for sub, s in zip(self._subs, self.tele.slices):
-            if sub is not None:
-                st, buf = sub
-                n = (len(buf) - 1) // 2
-                rho, grad, hess_v = st.evaluate(q[s], v[s])
-                buf[0] = rho
-                buf[1:n + 1] = grad
-                buf[n + 1:] = hess_v
+        for st, s, buf in self._subs:
+            n = (len(buf) - 1) // 2
+            rho, grad, hess_v = st.evaluate(q[s], v[s])
+            buf[0] = rho
+            buf[1:n + 1] = grad
+            buf[n + 1:] = hess_v
         if self._assist_mode == 2:
             phi, dphi = self.assist(self.state.xi_d[:self.tele.m].copy())
             self._phi[0][:] = phi
@@ -337,8 +359,9 @@ class RedundantTeleopController:
         if status == BAD_INPUT:
             self.tele.check_state(q, v, "step: ")  # raises NonFiniteError naming the index
             raise NonFiniteError(f"t = {t:.4f} s: non-finite state")
-        flat = self._out.copy()  # fresh arrays every step: a kept signals() dict stays valid
-        self.last = {name: flat[where] for name, where in self._layout}
+        flat = self._out.copy()  # fresh every step: a kept signals() dict stays valid
+        self._flat = flat
+        self._last = None  # `last` is built from flat when first read
         if status:
             if status == SINGULAR:
                 sigma, delta = float(flat[self._i_sigma]), self.tele.delta
@@ -349,6 +372,17 @@ class RedundantTeleopController:
                                        "home, the pose coordinate is singular at pi")
             raise NonFiniteError(f"t = {t:.4f} s: the control law produced a non-finite torque")
         return flat[:nv]
+
+    @property
+    def last(self) -> dict:
+        """The signals of the last step (SIGNALS), as arrays of their own."""
+        if self._last is None:
+            self._last = {name: self._flat[where] for name, where in self._layout}
+        return self._last
+
+    @last.setter
+    def last(self, value: dict) -> None:
+        self._last = value
 
     def signals(self) -> dict:
         """The paper's signals of the last step (for the log)."""
@@ -362,5 +396,7 @@ def _compiled_law():
     """The step kernel compiled by numba, once per process (and cached on disk)."""
     global _COMPILED
     if _COMPILED is None:
-        _COMPILED = compile_law(step_kernel)
+        from .law import step_kernel_at
+
+        _COMPILED = compile_law(step_kernel_at)
     return _COMPILED

@@ -94,7 +94,7 @@ def task_coordinates(pose, p, R, J6, J6_dot, v, p_home, R_home):
     """
     n = J6.shape[1]
     if not pose:
-        return p - p_home, J6[:3].copy(), J6_dot[:3].copy(), 0.0
+        return p - p_home, J6[:3], J6_dot[:3], 0.0
     R_rel = matmul(R_home.T, R)
     w = log3(R_rel)
     angle = np.sqrt(dot(w, w))

@@ -14,6 +14,7 @@ import numpy as np
 import pinocchio as pin
 
 from ._checks import as_array, positive
+from ._jit import compile_law, dot, jitable, matvec
 from .errors import ScenarioError
 from .robot import Arm
 
@@ -30,7 +31,8 @@ class FreeSpace:
         return np.zeros(self.n)
 
 
-def _ramp(t: float, duration: float) -> float:
+@jitable
+def _ramp(t, duration):
     """C2 quintic ramp 0 -> 1 over [0, duration]."""
     if duration <= 0.0 or t >= duration:
         return 1.0
@@ -38,18 +40,78 @@ def _ramp(t: float, duration: float) -> float:
     return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
 
 
+@jitable
+def spring_hand(t, c):
+    """The hand target of :class:`SpringOperator` at t; c = its constants vector
+    [stiffness, damping, ramp, start, offset, amplitude, 2 pi frequency, phase, sin(phase)]."""
+    r = _ramp(t, c[2])
+    wave = c[9:12] * (np.sin(c[12:15] * t + c[15:18]) - c[18:21])
+    return c[3:6] + r * (c[6:9] + wave)
+
+
+@jitable
+def spring_force(t, p, J6, v, c, out):
+    """F_H = J^T (K (p_hand(t) - p) - D p_dot) into ``out``; p_dot = J v, J the linear
+    rows of J6."""
+    J = J6[:3]
+    f = c[0] * (spring_hand(t, c) - p) - c[1] * matvec(J, v)
+    out[:] = matvec(J.T, f)
+
+
+@jitable
+def wall_force(p, J6, v, c, out):
+    """The :class:`SoftWall` force J^T (f n) into ``out``; c = [stiffness, damping, eps,
+    point, normal]."""
+    J = J6[:3]
+    n = c[6:9]
+    z = -dot(n, p - c[3:6]) / c[2]
+    softplus = np.logaddexp(0.0, z)
+    sigmoid = 0.5 * (1.0 + np.tanh(0.5 * z))
+    f = c[0] * c[2] * softplus - c[1] * sigmoid * dot(n, matvec(J, v))
+    out[:] = matvec(J.T, f * n)
+
+
+_spring_force = compile_law(spring_force, ("_jit.py", "forces.py"))
+_wall_force = compile_law(wall_force, ("_jit.py", "forces.py"))
+
+
 class _PointForce:
+    """A force at one frame of an arm. Subclasses pack their parameters into one vector
+    (``_pack``) for the force function; it is packed again whenever an attribute is set,
+    and the parameter arrays are read-only, so an in-place change cannot go unnoticed."""
+
     def __init__(self, arm: Arm, frame: str | None = None):
         self.arm = arm
         self.frame_id = arm.frame_id if frame is None else arm.frame_index(frame)
         self.data = arm.create_data()
+        # computeFrameJacobian also places the frame: read its position from this view
+        self._p = self.data.oMf[self.frame_id].translation
+
+    def __setattr__(self, name, value):
+        if isinstance(value, np.ndarray) and not name.startswith("_"):
+            value = np.array(value)  # our own copy, frozen
+            value.setflags(write=False)
+        object.__setattr__(self, name, value)
+        object.__setattr__(self, "_c", None)
+
+    def _constants(self) -> np.ndarray:
+        if self._c is None:
+            object.__setattr__(self, "_c", self._pack())
+        return self._c
+
+    def __call__(self, t, q, v):
+        out = np.empty(self.arm.n)
+        self._into(t, q, v, out)
+        return out
+
+    def _jacobian(self, q):
+        """The frame's 6 x n LOCAL_WORLD_ALIGNED Jacobian at q (one Pinocchio call); after
+        it ``self._p`` holds the frame's world position."""
+        return pin.computeFrameJacobian(self.arm.model, self.data, q, self.frame_id, pin.LOCAL_WORLD_ALIGNED)
 
     def _point(self, q, v):
-        model, data = self.arm.model, self.data
-        pin.forwardKinematics(model, data, q, v)
-        pin.updateFramePlacement(model, data, self.frame_id)
-        J = pin.computeFrameJacobian(model, data, q, self.frame_id, pin.LOCAL_WORLD_ALIGNED)[:3]
-        return data.oMf[self.frame_id].translation.copy(), J, J @ v
+        J = self._jacobian(q)[:3]
+        return self._p.copy(), J, J @ v
 
 
 class SpringOperator(_PointForce):
@@ -75,15 +137,15 @@ class SpringOperator(_PointForce):
         self.start = (arm.frame_placement(arm.q_home).translation.copy() if start is None
                       else as_array(start, (3,), "operator start"))
 
-    def hand(self, t: float) -> np.ndarray:
-        r = _ramp(t, self.ramp)
-        wave = self.amplitude * (np.sin(2 * np.pi * self.frequency * t + self.phase) - np.sin(self.phase))
-        return self.start + r * (self.offset + wave)
+    def _pack(self) -> np.ndarray:
+        return np.concatenate([[self.stiffness, self.damping, self.ramp], self.start, self.offset,
+                               self.amplitude, 2 * np.pi * self.frequency, self.phase, np.sin(self.phase)])
 
-    def __call__(self, t, q, v):
-        p, J, pd = self._point(q, v)
-        f = self.stiffness * (self.hand(t) - p) - self.damping * pd
-        return J.T @ f
+    def hand(self, t: float) -> np.ndarray:
+        return spring_hand(float(t), self._constants())
+
+    def _into(self, t, q, v, out):
+        _spring_force(float(t), self._p, self._jacobian(q), v, self._constants(), out)
 
 
 class SoftWall(_PointForce):
@@ -112,9 +174,11 @@ class SoftWall(_PointForce):
         sigmoid = 0.5 * (1.0 + np.tanh(0.5 * z))
         return self.stiffness * self.eps * softplus - self.damping * sigmoid * (self.normal @ pd)
 
-    def __call__(self, t, q, v):
-        p, J, pd = self._point(q, v)
-        return J.T @ (self.normal_force(p, pd) * self.normal)
+    def _pack(self) -> np.ndarray:
+        return np.concatenate([[self.stiffness, self.damping, self.eps], self.point, self.normal])
+
+    def _into(self, t, q, v, out):
+        _wall_force(self._p, self._jacobian(q), v, self._constants(), out)
 
 
 class Sum:

@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from ._jit import compile_law, jitable
+from .errors import ShapeError
 from .forces import FreeSpace
 from .model import Teleoperator
 
@@ -22,6 +24,34 @@ def semi_implicit_euler(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.n
     return pin.integrate(model, q, dt * v_next), v_next, a
 
 
+@jitable
+def euler_update(q, v, a1, a2, tau, tau_max, dt, v_max, q_next, v_next):
+    """The arithmetic of :func:`semi_implicit_euler` for both arms at once, for arms whose
+    joints are all Euclidean (revolute, prismatic: Pinocchio's integrate is then q + dt v,
+    the same sum), and the simulation's checks around it. First the torque: if some
+    |tau_j| > tau_max_j (or NaN) return 1 and integrate nothing; then v_next = v + dt a,
+    q_next = q + dt v_next in place, and return 2 if the new state is not finite or some
+    |v_next_j| > v_max_j, else 0."""
+    if not np.all(np.abs(tau) <= tau_max):
+        return 1
+    n1 = a1.shape[0]
+    v_next[:n1] = v[:n1] + dt * a1
+    v_next[n1:] = v[n1:] + dt * a2
+    q_next[:] = q + dt * v_next
+    if not (np.all(np.abs(v_next) <= v_max) and np.all(np.isfinite(q_next))):
+        return 2
+    return 0
+
+
+_euler_update = compile_law(euler_update, ("_jit.py", "integrator.py"))
+
+
+def _euclidean(model: pin.Model) -> bool:
+    """Every joint's configuration is its coordinates (nq = nv, no unbounded revolute, no
+    free-flyer): q (+) dv = q + dv."""
+    return model.nq == model.nv and all(j.nq == j.nv for j in model.joints)
+
+
 class Plant:
     """Master and slave under T + F, with F = [F_H; F_E] from the force models."""
 
@@ -29,22 +59,54 @@ class Plant:
         self.tele = tele
         self.forces = (operator or FreeSpace(tele.master), environment or FreeSpace(tele.slave))
         self._data = tuple(a.create_data() for a in tele.arms)
+        # The models that exert a force (FreeSpace is zero: never called), each with the
+        # fast entry point of the shipped models (``_into``: the force written in place).
+        self._active = tuple((f, getattr(f, "_into", None), s, arm.n)
+                             for f, s, arm in zip(self.forces, tele.slices, tele.arms) if type(f) is not FreeSpace)
+        # Euclidean arms: one compiled update reading the accelerations from each Data's
+        # ddq (eigenpy views, refreshed in place by aba).
+        self._fast = all(_euclidean(a.model) for a in tele.arms)
+        self._ddq = tuple(d.ddq for d in self._data)
+        self._aba = tuple((a.model, d, s) for a, d, s in zip(tele.arms, self._data, tele.slices))
+        self._inf = np.full(tele.nv, np.inf)
+
+    def force_into(self, t: float, q: np.ndarray, v: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """F = [F_H; F_E] at (t, q, v) (14) written into ``out``; the rows of force-free
+        arms (FreeSpace) are left as they are (zero, for a zeroed ``out``)."""
+        for f, into, s, n in self._active:
+            if into is not None:
+                into(t, q[s], v[s], out[s])
+                continue
+            Fi = f(t, q[s], v[s])
+            if not (type(Fi) is np.ndarray and Fi.shape == (n,)):
+                Fi = np.asarray(Fi, dtype=float)
+                if Fi.shape != (n,):
+                    arm = self.tele.arms[0 if s.start == 0 else 1]
+                    raise ShapeError(f"force model {f!r} on {arm.name} returned shape {Fi.shape}, expected ({n},)")
+            out[s] = Fi
+        return out
 
     def force(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """F = [F_H; F_E] at (t, q, v) (14)."""
-        parts = []
-        for f, s, arm in zip(self.forces, self.tele.slices, self.tele.arms):
-            Fi = np.asarray(f(t, q[s], v[s]), dtype=float)
-            if Fi.shape != (arm.n,):
-                from .errors import ShapeError
-                raise ShapeError(f"force model {f!r} on {arm.name} returned shape {Fi.shape}, expected ({arm.n},)")
-            parts.append(Fi)
-        return np.concatenate(parts)
+        return self.force_into(t, q, v, np.zeros(self.tele.nv))
 
     def step(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, F: np.ndarray, dt: float):
         """Advance (q, v) by dt under T = tau and the force F (already evaluated)."""
-        q_next = np.empty_like(q)
-        v_next = np.empty_like(v)
-        for arm, data, s in zip(self.tele.arms, self._data, self.tele.slices):
-            q_next[s], v_next[s], _ = semi_implicit_euler(arm.model, data, q[s], v[s], tau[s] + F[s], dt)
+        q_next, v_next = np.empty_like(q), np.empty_like(v)
+        self.advance(q, v, tau, F, dt, self._inf, self._inf, q_next, v_next)
         return q_next, v_next
+
+    def advance(self, q, v, tau, F, dt: float, v_max, tau_max, q_next, v_next) -> int:
+        """:meth:`step` into (q_next, v_next) with the simulation's checks: 0 done; 1 a
+        torque is non-finite or above ``tau_max`` (nothing integrated); 2 the new state is
+        non-finite or a joint speed is above ``v_max``."""
+        u = tau + F
+        if self._fast:
+            for model, data, s in self._aba:
+                pin.aba(model, data, q[s], v[s], u[s])
+            return _euler_update(q, v, self._ddq[0], self._ddq[1], tau, tau_max, dt, v_max, q_next, v_next)
+        if not np.all(np.abs(tau) <= tau_max):
+            return 1
+        for model, data, s in self._aba:
+            q_next[s], v_next[s], _ = semi_implicit_euler(model, data, q[s], v[s], u[s], dt)
+        return 0 if np.isfinite(q_next).all() and np.all(np.abs(v_next) <= v_max) else 2

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import dot, jitable, matvec
+from ._jit import HAVE_NUMBA, address_as_voidptr, all_finite, bmv, dot, jitable, matvec, numba
 from .assist import circle_field
 from .coordinates import frame_jacobians, task_coordinates
 from .nullspace import null_control, null_error_rate
@@ -40,22 +40,22 @@ def state_size(n1, n2, m):
 
 
 @jitable
-def control_step(t, dt, pose, gains, state,
-                 v1, M1, C1, g1, J61, J6d1, p1, R1, ph1, Rh1, rho1, grad1, hv1,
-                 v2, M2, C2, g2, J62, J6d2, p2, R2, ph2, Rh2, rho2, grad2, hv2,
-                 phi, dphi):
-    """Torque (30) at (t, q, v) and the state advanced by dt (in place).
+def control_step(t, dt, pose, gains, state, out, v, g_grav,
+                 M1, C1, J61, J6d1, p1, R1, ph1, Rh1,
+                 M2, C2, J62, J6d2, p2, R2, ph2, Rh2,
+                 rho1, grad1, hv1, rho2, grad2, hv2, phi, dphi):
+    """Torque (30) at (t, q, v) and the paper's signals, written into ``out`` (layout of
+    :func:`output_size`); the state advanced by dt in place. Returns (sigma_min, angle).
 
-    Per arm i: v_i, Pinocchio's M_i (armature included), Coriolis matrix C_i, gravity g_i,
-    frame Jacobian J6_i and its time variation (LOCAL_WORLD_ALIGNED), frame placement
-    (p_i, R_i), home placement (ph_i, Rh_i), and the sub-task value rho_i, gradient grad_i
-    and Hessian-times-velocity hv_i. phi, dphi: velocity field and its Jacobian at xi_1.
-
-    Returns (tau, F_hat, F_T_hat, e_T, s_T, e_N_dot, g, y_a, sigma_min, x, xi_d, angle_max).
+    v and g_grav are stacked over both arms. Per arm i: Pinocchio's M_i (armature
+    included) and Coriolis matrix C_i, the frame Jacobian J6_i and its time variation
+    (LOCAL_WORLD_ALIGNED), the frame placement (p_i, R_i), the home placement (ph_i, Rh_i),
+    and the sub-task value rho_i, gradient grad_i and Hessian-times-velocity hv_i. phi,
+    dphi: velocity field and its Jacobian at xi_1. Every stacked matrix of the paper is
+    block diagonal, blkdiag(A_1, A_2), and is applied as such (``bmv``).
     """
-    n1 = v1.shape[0]
-    n2 = v2.shape[0]
-    N = n1 + n2
+    n1 = M1.shape[0]
+    N = v.shape[0]
     m = phi.shape[0]
     K = 2 * m
     Kf1 = gains[0]
@@ -97,13 +97,11 @@ def control_step(t, dt, pose, gains, state,
     t0 = state[o]
 
     # Model: task coordinates (4)-(9) and the J_f structure (17), (20)-(28), per arm.
-    x1, J1, Jd1, ang1 = task_coordinates(pose, p1, R1, J61, J6d1, v1, ph1, Rh1)
-    x2, J2, Jd2, ang2 = task_coordinates(pose, p2, R2, J62, J6d2, v2, ph2, Rh2)
+    x1, J1, Jd1, ang1 = task_coordinates(pose, p1, R1, J61, J6d1, v[:n1], ph1, Rh1)
+    x2, J2, Jd2, ang2 = task_coordinates(pose, p2, R2, J62, J6d2, v[n1:], ph2, Rh2)
     Minv1, Md1, Jf1, Jfd1, Jfp1, Jfpd1, P1, Jphi1, s1 = arm_projector(M1, C1, J1, Jd1)
     Minv2, Md2, Jf2, Jfd2, Jfp2, Jfpd2, P2, Jphi2, s2 = arm_projector(M2, C2, J2, Jd2)
-    tf1 = matvec(M1, v1)
-    tf2 = matvec(M2, v2)
-    theta_f = np.concatenate((tf1, tf2))                                   # (16)
+    theta_f = bmv(M1, M2, v)                                               # (16)
 
     # Joint-space force observer (33), (37).
     tf_tilde = theta_f_hat - theta_f
@@ -112,37 +110,57 @@ def control_step(t, dt, pose, gains, state,
     # Task space: target velocity (51), errors (46)-(48), (45), observer (64),
     # target acceleration (52), (53), control (58), (61).
     x = np.concatenate((x1, x2))
-    x_dot = np.concatenate((matvec(J1, v1), matvec(J2, v2)))
+    x_dot = bmv(J1, J2, v)
     xi_dot = target_velocity(eta_d, gamma, phi)
     e_T, e_T_dot, s_T = task_errors(x, x_dot, xi_d, xi_dot)
     F_T_hat = rise_estimate(s_T, sT0, int_sT, int_sgn_T, KT1 - 1.0, beta_T)
     eta_dot, lam = target_acceleration(xi_d, eta_d, Phi, F_T_hat, B_T, C_T, gamma)
     phi_dot = matvec(dphi, xi_dot[:m])
-    Jfd_tf = np.concatenate((matvec(Jfd1, tf1), matvec(Jfd2, tf2)))
-    u_T = task_control(Jfd_tf, eta_dot, F_T_hat, phi_dot, gamma, e_T, s_T)
+    u_T = task_control(bmv(Jfd1, Jfd2, theta_f), eta_dot, F_T_hat, phi_dot, gamma, e_T, s_T)
 
     # Sub-task (77)-(83), started with a C2 ramp.
-    y1, dy1, dyr1 = activation(rho1, grad1, hv1, v1, k1)
-    y2, dy2, dyr2 = activation(rho2, grad2, hv2, v2, k2)
+    y1, dy1, dyr1 = activation(rho1, grad1, hv1, v[:n1], k1)
+    y2, dy2, dyr2 = activation(rho2, grad2, hv2, v[n1:], k2)
     y_a = y1 + y2
-    y_a_dot = dot(dy1, v1) + dot(dy2, v2)
+    y_a_dot = dot(dy1, v[:n1]) + dot(dy2, v[n1:])
     rs, rs_dot = smoothstep(t, t0, ramp_T)
     gs1, gsd1 = subtask_control(y_a, y_a_dot, dy1, dyr1, Minv1, Md1, K_g, rs, rs_dot)
     gs2, gsd2 = subtask_control(y_a, y_a_dot, dy2, dyr2, Minv2, Md2, K_g, rs, rs_dot)
+    g = np.concatenate((gs1, gs2))
+    g_dot = np.concatenate((gsd1, gsd2))
 
     # Null space (71), (75), the auxiliary input (50) and the torque (30):
-    # T = u + (N - M_dot) theta_dot = u + g - C^T theta_dot.
-    eN1 = null_error_rate(P1, gs1, tf1)
-    eN2 = null_error_rate(P2, gs2, tf2)
-    uN1 = null_control(jphi_on * Jphi1, gs1, gsd1, tf1, eN1, F_hat[:n1], K_N)
-    uN2 = null_control(jphi_on * Jphi2, gs2, gsd2, tf2, eN2, F_hat[n1:], K_N)
-    u1 = matvec(Jfp1, u_T[:m]) + matvec(P1, uN1)
-    u2 = matvec(Jfp2, u_T[m:]) + matvec(P2, uN2)
-    u = np.concatenate((u1, u2))
-    tau = np.concatenate((u1 + g1 - matvec(C1.T, v1), u2 + g2 - matvec(C2.T, v2)))
+    # T = u + (N - M_dot) theta_dot = u + g(q) - C^T theta_dot.
+    w = g - theta_f
+    e_N_dot = null_error_rate(P1, P2, w)
+    u_N = null_control(Jphi1, Jphi2, w, jphi_on, g_dot, e_N_dot, F_hat, K_N)
+    u = bmv(Jfp1, Jfp2, u_T) + bmv(P1, P2, u_N)
+    out[:N] = u + g_grav - bmv(C1.T, C2.T, v)
 
-    xi_d_now = xi_d.copy()
-    # Advance the controller's integrals by dt (explicit Euler, the plant's step).
+    # The signals of the step, then the controller's integrals advanced by dt (explicit
+    # Euler, the plant's step).
+    o = N
+    out[o:o + N] = F_hat
+    o += N
+    out[o:o + K] = F_T_hat
+    o += K
+    out[o:o + K] = e_T
+    o += K
+    out[o:o + K] = s_T
+    o += K
+    out[o:o + N] = e_N_dot
+    o += N
+    out[o:o + N] = g
+    o += N
+    out[o] = y_a
+    out[o + 1] = min(s1, s2)
+    o += 2
+    out[o:o + K] = x
+    o += K
+    out[o:o + K] = xi_d
+    o += K
+    out[o] = max(ang1, ang2)
+
     theta_f_hat += dt * (u + F_hat)                                        # (32)
     int_tf += dt * tf_tilde
     int_sgn_f += dt * signum(tf_tilde, eps)
@@ -151,16 +169,14 @@ def control_step(t, dt, pose, gains, state,
     Phi += dt * phi
     int_sT += dt * s_T
     int_sgn_T += dt * signum(s_T, eps)
-
-    return (tau, F_hat, F_T_hat, e_T, s_T, np.concatenate((eN1, eN2)),
-            np.concatenate((gs1, gs2)), y_a, min(s1, s2), x, xi_d_now, max(ang1, ang2))
+    return min(s1, s2), max(ang1, ang2)
 
 
 # -- the step kernel: one call per control step ----------------------------------------
 #: Head of the constants vector of :func:`step_kernel`: dt, pose (0/1), delta (Remark 2),
 #: largest rotation angle, joint-limit sub-task in the kernel (master, slave: 0/1), assist
-#: mode (0 none, 1 circle field in the kernel, 2 phi given by the caller).
-N_HEAD = 7
+#: mode (0 none, 1 circle field in the kernel, 2 phi given by the caller), n1, n2.
+N_HEAD = 9
 #: Circle field parameters: center (3), normal (3), radius, speed, gain, length, eps.
 N_CIRCLE = 11
 #: Kernel status codes.
@@ -194,10 +210,11 @@ def pack_arm(R_frame, p_frame, p_home, R_home, support, joint_limits=None) -> np
 
 
 def pack_constants(dt, pose, delta, angle_limit, gains, arms, jl_in_kernel, assist_mode,
-                   circle=None) -> np.ndarray:
+                   n, circle=None) -> np.ndarray:
     """The constants vector of :func:`step_kernel` (packed once, at construction)."""
     head = [float(dt), 1.0 if pose else 0.0, float(delta), float(angle_limit),
-            1.0 if jl_in_kernel[0] else 0.0, 1.0 if jl_in_kernel[1] else 0.0, float(assist_mode)]
+            1.0 if jl_in_kernel[0] else 0.0, 1.0 if jl_in_kernel[1] else 0.0, float(assist_mode),
+            float(n[0]), float(n[1])]
     circle = np.zeros(N_CIRCLE) if circle is None else np.asarray(circle, dtype=float)
     assert len(head) == N_HEAD and circle.shape == (N_CIRCLE,)
     return np.concatenate([head, circle, gains, arms[0], arms[1]])
@@ -248,7 +265,7 @@ def step_kernel(t, q, v, consts, state, out,
     NONFINITE (non-finite torque); ``out`` holds the step's values in every case but
     BAD_INPUT.
     """
-    if not (np.isfinite(q).all() and np.isfinite(v).all()):
+    if not (all_finite(q) and all_finite(v)):
         return BAD_INPUT
     n1 = M1.shape[0]
     n2 = M2.shape[0]
@@ -286,39 +303,44 @@ def step_kernel(t, q, v, consts, state, out,
     else:
         phi, dphi = phi_in, dphi_in
 
-    tau, F_hat, F_T_hat, e_T, s_T, e_N, gs, y_a, sigma, x, xi_d, angle = control_step(
-        t, dt, pose, gains, state,
-        v1, M1, C1, g1, J61, J6d1, p1, R1, ph1, Rh1, rho1, grad1, hv1,
-        v2, M2, C2, g2, J62, J6d2, p2, R2, ph2, Rh2, rho2, grad2, hv2,
-        phi, dphi)
-
-    o = 0
-    out[o:o + N] = tau
-    o += N
-    out[o:o + N] = F_hat
-    o += N
-    out[o:o + K] = F_T_hat
-    o += K
-    out[o:o + K] = e_T
-    o += K
-    out[o:o + K] = s_T
-    o += K
-    out[o:o + N] = e_N
-    o += N
-    out[o:o + N] = gs
-    o += N
-    out[o] = y_a
-    out[o + 1] = sigma
-    o += 2
-    out[o:o + K] = x
-    o += K
-    out[o:o + K] = xi_d
-    o += K
-    out[o] = angle
+    sigma, angle = control_step(
+        t, dt, pose, gains, state, out, v, np.concatenate((g1, g2)),
+        M1, C1, J61, J6d1, p1, R1, ph1, Rh1,
+        M2, C2, J62, J6d2, p2, R2, ph2, Rh2,
+        rho1, grad1, hv1, rho2, grad2, hv2, phi, dphi)
     if sigma < consts[2]:
         return SINGULAR
     if angle > consts[3]:
         return ROTATION
-    if not np.isfinite(tau).all():
+    if not all_finite(out[:N]):
         return NONFINITE
     return OK
+
+
+#: The inputs of :func:`step_kernel` that :func:`step_kernel_at` reads in place, in order:
+#: per arm M, C, g, data.J, data.dJ, the joint rotation and translation, the sub-task
+#: buffer; then phi, dphi. True: column-major (Pinocchio's Eigen matrices).
+INPUT_LAYOUT = ((True, True, False, True, True, True, False, False) * 2) + (False, False)
+
+if HAVE_NUMBA:
+    def step_kernel_at(t, q, v, consts, state, out, addresses):
+        """:func:`step_kernel` on its array inputs read in place at ``addresses`` (an
+        int64 vector, see :data:`INPUT_LAYOUT`): Pinocchio's data and the controller's
+        buffers, whose memory lives as long as the controller. It spares the compiled
+        call the unboxing of 18 arrays (about 0.1 us each) at every step."""
+        n1 = int(consts[7])
+        n2 = int(consts[8])
+        m = 6 if consts[1] > 0.5 else 3
+        f8 = np.float64
+        a = addresses
+        return step_kernel(
+            t, q, v, consts, state, out,
+            numba.farray(address_as_voidptr(a[0]), (n1, n1), f8), numba.farray(address_as_voidptr(a[1]), (n1, n1), f8),
+            numba.carray(address_as_voidptr(a[2]), (n1,), f8), numba.farray(address_as_voidptr(a[3]), (6, n1), f8),
+            numba.farray(address_as_voidptr(a[4]), (6, n1), f8), numba.farray(address_as_voidptr(a[5]), (3, 3), f8),
+            numba.carray(address_as_voidptr(a[6]), (3,), f8), numba.carray(address_as_voidptr(a[7]), (2 * n1 + 1,), f8),
+            numba.farray(address_as_voidptr(a[8]), (n2, n2), f8), numba.farray(address_as_voidptr(a[9]), (n2, n2), f8),
+            numba.carray(address_as_voidptr(a[10]), (n2,), f8), numba.farray(address_as_voidptr(a[11]), (6, n2), f8),
+            numba.farray(address_as_voidptr(a[12]), (6, n2), f8), numba.farray(address_as_voidptr(a[13]), (3, 3), f8),
+            numba.carray(address_as_voidptr(a[14]), (3,), f8), numba.carray(address_as_voidptr(a[15]), (2 * n2 + 1,), f8),
+            numba.carray(address_as_voidptr(a[16]), (m,), f8), numba.carray(address_as_voidptr(a[17]), (m, m), f8))

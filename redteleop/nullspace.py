@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
-from ._jit import jitable, matvec
+from ._jit import bmv, jitable
 
 
 @jitable
-def null_error_rate(P, g, theta_f):
-    """e_N_dot = P (g - theta_f) (71)."""
-    return matvec(P, g - theta_f)
+def null_error_rate(P1, P2, w):
+    """e_N_dot = P (g - theta_f) (71), P = blkdiag(P_1, P_2), w = g - theta_f."""
+    return bmv(P1, P2, w)
 
 
 @jitable
-def null_control(J_phi, g, g_dot, theta_f, e_N_dot, F_hat, K_N):
-    """u_N = -J_phi (g - theta_f) + g_dot + K_N e_N_dot - F_hat (75)."""
-    return -matvec(J_phi, g - theta_f) + g_dot + K_N * e_N_dot - F_hat
+def null_control(J_phi1, J_phi2, w, jphi_on, g_dot, e_N_dot, F_hat, K_N):
+    """u_N = -J_phi (g - theta_f) + g_dot + K_N e_N_dot - F_hat (75), J_phi =
+    blkdiag(J_phi_1, J_phi_2), w = g - theta_f; ``jphi_on`` = 0 drops the J_phi term (an
+    ablation)."""
+    return g_dot + K_N * e_N_dot - F_hat - jphi_on * bmv(J_phi1, J_phi2, w)

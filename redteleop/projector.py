@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import eigvalsh_min, jitable, matmul, spd_inverse
+from ._jit import add_matmul, eigvalsh_min, jitable, matmul, spd_inverse, sub_matmul, sym
 
 
 @jitable
@@ -27,19 +27,17 @@ def arm_projector(M, C, J, J_dot):
     """
     n = M.shape[0]
     Minv = spd_inverse(M)  # Cholesky: M is positive definite (armature included)
-    M_dot = C + C.T
-    Jf = matmul(J, Minv)
-    Jf_dot = matmul(J_dot - matmul(Jf, M_dot), Minv)
-    JfT = Jf.T
-    A = matmul(Jf, JfT)
+    M_dot = sym(C)                                                         # C + C^T
+    Jf = matmul(J, Minv)                                                   # (17)
+    Jf_dot = matmul(sub_matmul(J_dot, Jf, M_dot), Minv)
+    A = matmul(Jf, Jf.T)
     sigma_min = np.sqrt(max(eigvalsh_min(A), 0.0))
     Ainv = spd_inverse(A)
-    Jf_pinv = matmul(JfT, Ainv)
-    B = matmul(Jf_dot, JfT)  # Jf_dot Jf^T; its transpose is Jf Jf_dot^T
-    Jf_pinv_dot = matmul(Jf_dot.T, Ainv) - matmul(matmul(Jf_pinv, B + B.T), Ainv)
-    JpJ = matmul(Jf_pinv, Jf)
-    P = np.eye(n) - JpJ
-    # (28) grouped as (Jf_pinv_dot + Jf_pinv (Jf_dot Jf_pinv)) Jf: the same product with
-    # m x m inner factors instead of n x n ones
-    J_phi = matmul(Jf_pinv_dot + matmul(Jf_pinv, matmul(Jf_dot, Jf_pinv)), Jf)
+    Jf_pinv = matmul(Jf.T, Ainv)                                           # (20)
+    P = sub_matmul(np.eye(n), Jf_pinv, Jf)
+    B = matmul(Jf_dot, Jf.T)  # Jf_dot Jf^T; its transpose is Jf Jf_dot^T
+    Jf_pinv_dot = matmul(sub_matmul(Jf_dot.T, Jf_pinv, sym(B)), Ainv)
+    # (28) grouped as (Jf_pinv_dot + Jf_pinv (Jf_dot Jf_pinv)) Jf, with Jf_dot Jf_pinv =
+    # B A^-1: the same product through m x m factors instead of n x n ones
+    J_phi = matmul(add_matmul(Jf_pinv_dot, Jf_pinv, matmul(B, Ainv)), Jf)
     return Minv, M_dot, Jf, Jf_dot, Jf_pinv, Jf_pinv_dot, P, J_phi, sigma_min

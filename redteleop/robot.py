@@ -122,7 +122,8 @@ def load_robot_spec(name_or_path: str | os.PathLike) -> RobotSpec:
         sub = f"{loader.path}/{loader.urdf_subpath}/{loader.urdf_filename}"
         root = Path(example_robot_data.getModelPath(sub))
         urdf = root / sub
-        package_dirs.append(str(root))
+        # package://example-robot-data/robots/... URIs resolve from its share/ folder
+        package_dirs += [str(root), str(root.resolve().parent.parent)]
     elif "path" in urdf_t:
         if not isinstance(urdf_t["path"], str):
             raise RobotConfigError(f"{file}: [urdf] path must be a string, got {urdf_t['path']!r}")
@@ -267,14 +268,26 @@ class Arm:
     def create_data(self) -> pin.Data:
         return self.model.createData()
 
-    @cached_property
-    def visual_model(self) -> pin.GeometryModel:
-        """Visual geometry, reduced and placed like ``model`` (loaded on first use)."""
-        geom = pin.buildGeomFromUrdf(self._full, str(self.spec.urdf), pin.GeometryType.VISUAL,
-                                     package_dirs=list(self.spec.package_dirs))
+    def _geometry(self, kind: pin.GeometryType) -> pin.GeometryModel:
+        try:
+            geom = pin.buildGeomFromUrdf(self._full, str(self.spec.urdf), kind,
+                                         package_dirs=list(self.spec.package_dirs))
+        except ValueError as err:  # Pinocchio: "Mesh package://... could not be found"
+            raise RobotConfigError(f"{self.spec.file}: {kind.name.lower()} meshes of {self.spec.urdf} "
+                                   f"do not load: {err}") from err
         _, (geom,) = _reduce(self._full, self.spec, [geom])
         _place_base(pin.Model(), self.base, [geom])
         return geom
+
+    @cached_property
+    def visual_model(self) -> pin.GeometryModel:
+        """Visual geometry, reduced and placed like ``model`` (loaded on first use)."""
+        return self._geometry(pin.GeometryType.VISUAL)
+
+    @cached_property
+    def collision_model(self) -> pin.GeometryModel:
+        """Collision geometry (lighter meshes), reduced and placed like ``model``."""
+        return self._geometry(pin.GeometryType.COLLISION)
 
     def frame_placement(self, q: np.ndarray, frame: str | None = None) -> pin.SE3:
         data = self.model.createData()

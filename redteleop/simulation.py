@@ -11,6 +11,7 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
+from .controller import RedundantTeleopController
 from .errors import DivergenceError, NonFiniteError, RedteleopError, ShapeError
 from .integrator import Plant
 from .model import Teleoperator
@@ -142,6 +143,14 @@ def _json_default(obj):
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
+def _flat_signals(controller) -> bool:
+    """Whether ``controller`` is the paper's controller, whose step leaves all its signals
+    in one vector (``_flat``, laid out by ``_layout``) that the log copies in one go."""
+    cls = type(controller)
+    return (isinstance(controller, RedundantTeleopController) and cls.step is RedundantTeleopController.step
+            and cls.signals is RedundantTeleopController.signals)
+
+
 def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
              dt: float | None = None, operator=None, environment=None, *, t0: float = 0.0,
              progress: bool | None = None, velocity_factor: float = 3.0, torque_factor: float = 5.0,
@@ -177,14 +186,12 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
     if v0 is None:
         v0 = np.zeros(tele.nv)
     q, v = tele.check_state(q0, v0, "q0/v0: ")
-    q = q.copy()
-    v = v.copy()
     plant = Plant(tele, operator, environment)
     steps = int(round(duration / dt))
     controller.reset(q.copy(), v.copy(), t0)
     signals = getattr(controller, "signals", None)
 
-    rows: dict[str, np.ndarray] = {}
+    nv = tele.nv
     vmax = velocity_factor * tele.velocity_limit
     tmax = torque_factor * tele.effort_limit
     if progress is None:
@@ -195,6 +202,29 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
 
         bar = tqdm(total=steps, unit="step", desc="simulate", leave=False)
     chunk = max(steps // 100, 1)
+
+    # The log: one row per step (row k: the state at t_k and what was computed from it).
+    # The plant writes each new state straight into the next row, the force models write
+    # into the force row, and the paper's controller leaves its torque and all its
+    # signals in one vector per step, logged by one copy.
+    Qs, Vs = np.empty((steps + 1, nv)), np.empty((steps + 1, nv))
+    Qs[0], Vs[0] = q, v
+    T, FF = np.empty(steps), np.zeros((steps, nv))
+    rows: dict[str, np.ndarray] = {"t": T, "q": Qs[:steps], "v": Vs[:steps]}
+    flat = _flat_signals(controller)
+    SIG = TAU = None
+    if flat:
+        SIG = np.empty((steps, controller._out.size))
+        rows["tau"] = SIG[:, :nv]
+        rows["F"] = FF
+        for key, where in controller._layout:
+            rows[key] = SIG[:, where]
+    else:
+        rows["tau"] = TAU = np.empty((steps, nv))
+        rows["F"] = FF
+    sig_keys: tuple = ()
+    need_x = not flat
+    step, force_into, advance = controller.step, plant.force_into, plant.advance
 
     def log_so_far(k: int) -> Log:
         return Log({key: arr[:k].copy() for key, arr in rows.items()}, _meta(), tele)
@@ -216,49 +246,52 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
 
     t = t0
     k = 0
+    q, v = Qs[0], Vs[0]
     try:
         for k in range(steps):
             t = t0 + k * dt
-            tau = np.asarray(controller.step(t, q, v), dtype=float)
-            if tau.shape != (tele.nv,):
-                raise ShapeError(f"controller.step returned shape {tau.shape}, expected ({tele.nv},)")
-            F = plant.force(t, q, v)
-            if k == 0:
-                sig0 = signals() if signals is not None else {}
-                rows = {"t": np.empty(steps), "q": np.empty((steps, tele.nv)), "v": np.empty((steps, tele.nv)),
-                        "tau": np.empty((steps, tele.nv)), "F": np.empty((steps, tele.nv))}
-                for key, val in sig0.items():
-                    rows[key] = np.empty((steps,) + np.shape(val))
-                if "x" not in rows:
-                    rows["x"] = np.empty((steps, 2 * tele.m))
-                sig_keys = tuple(sig0)
-            rows["t"][k] = t
-            rows["q"][k] = q
-            rows["v"][k] = v
-            rows["tau"][k] = tau
-            rows["F"][k] = F
-            if sig_keys:
-                sig = signals()
-                for key in sig_keys:
-                    rows[key][k] = sig[key]
-            if "x" not in sig_keys:
+            tau = step(t, q, v)
+            if not (type(tau) is np.ndarray and tau.dtype == np.float64 and tau.shape == (nv,)):
+                tau = np.asarray(tau, dtype=float)
+                if tau.shape != (nv,):
+                    raise ShapeError(f"controller.step returned shape {tau.shape}, expected ({nv},)")
+            F = force_into(t, q, v, FF[k])
+            T[k] = t
+            if SIG is not None:
+                SIG[k] = controller._flat  # tau and the signals
+            else:
+                if k == 0:
+                    sig0 = signals() if signals is not None else {}
+                    for key, val in sig0.items():
+                        rows[key] = np.empty((steps,) + np.shape(val))
+                    if "x" not in rows:
+                        rows["x"] = np.empty((steps, 2 * tele.m))
+                    sig_keys = tuple(sig0)
+                    need_x = "x" not in sig_keys
+                TAU[k] = tau
+                if sig_keys:
+                    sig = signals()
+                    for key in sig_keys:
+                        rows[key][k] = sig[key]
+            if need_x:
                 rows["x"][k] = np.concatenate([tele.arm_terms(i, plant._data[i], q[s], v[s]).x
                                                for i, s in enumerate(tele.slices)])
-            if not np.isfinite(tau).all():
-                raise DivergenceError(f"t = {t:.4f} s (step {k}): non-finite torque", step=k, time=t, quantity="tau")
-            over = np.abs(tau) > tmax
-            if over.any():
-                j = int(np.flatnonzero(over)[0])
+            q_next, v_next = Qs[k + 1], Vs[k + 1]
+            status = advance(q, v, tau, F, dt, vmax, tmax, q_next, v_next)
+            if status == 1:
+                if not np.isfinite(tau).all():
+                    raise DivergenceError(f"t = {t:.4f} s (step {k}): non-finite torque", step=k, time=t,
+                                          quantity="tau")
+                j = int(np.flatnonzero(np.abs(tau) > tmax)[0])
                 raise DivergenceError(
                     f"t = {t:.4f} s (step {k}): |tau[{j}]| = {abs(tau[j]):.3g} N m exceeds {torque_factor:g} x "
                     f"the effort limit {tele.effort_limit[j]:.3g}", step=k, time=t, quantity=f"tau[{j}]")
-            q, v = plant.step(q, v, tau, F, dt)
-            if not (np.isfinite(q).all() and np.isfinite(v).all()):
-                raise DivergenceError(f"t = {t + dt:.4f} s (step {k + 1}): non-finite state", step=k + 1,
-                                      time=t + dt, quantity="q/v")
-            over = np.abs(v) > vmax
-            if over.any():
-                j = int(np.flatnonzero(over)[0])
+            q, v = q_next, v_next
+            if status:
+                if not (np.isfinite(q).all() and np.isfinite(v).all()):
+                    raise DivergenceError(f"t = {t + dt:.4f} s (step {k + 1}): non-finite state", step=k + 1,
+                                          time=t + dt, quantity="q/v")
+                j = int(np.flatnonzero(np.abs(v) > vmax)[0])
                 raise DivergenceError(
                     f"t = {t + dt:.4f} s (step {k + 1}): |v[{j}]| = {abs(v[j]):.3g} rad/s exceeds "
                     f"{velocity_factor:g} x the velocity limit {tele.velocity_limit[j]:.3g}",
@@ -270,8 +303,8 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
     except RedteleopError as err:
         # keep every complete row (rows before the failing step, plus that step's row if
         # it was written: the state at the failure is what a user wants to see)
-        done = k + 1 if isinstance(err, DivergenceError) and rows and err.quantity.startswith(("tau", "q", "v")) else k
-        err.log = log_so_far(done) if rows else Log({}, _meta(), tele)
+        done = k + 1 if isinstance(err, DivergenceError) and err.quantity.startswith(("tau", "q", "v")) else k
+        err.log = log_so_far(done)
         if not hasattr(err, "step") or getattr(err, "step", -1) < 0:
             err.step = k
             err.time = t
@@ -279,4 +312,6 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
     finally:
         if bar is not None:
             bar.close()
+    if SIG is not None:  # the signals as arrays of their own, not views of SIG
+        rows.update({key: np.ascontiguousarray(rows[key]) for key in ("tau", *dict(controller._layout))})
     return Log(rows, _meta(), tele)

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import dot, jitable, matvec
+from ._jit import dot, jitable, matvec, sub_matvec
 
 
 @jitable
@@ -47,10 +47,10 @@ def subtask_control(y_a, y_a_dot, dy, dy_rate, Minv, M_dot, K_g, ramp, ramp_dot)
     theta_f = 0 but g != 0, and K_N P g would kick the wrist).
     """
     JsbT = matvec(Minv, dy)
-    JsbT_dot = matvec(Minv, dy_rate - matvec(M_dot, JsbT))
-    g0 = -K_g * JsbT * y_a
-    g0_dot = -K_g * (JsbT_dot * y_a + JsbT * y_a_dot)
-    return ramp * g0, ramp * g0_dot + ramp_dot * g0
+    JsbT_dot = matvec(Minv, sub_matvec(dy_rate, M_dot, JsbT))
+    # g = ramp g0 with g0 = -K_g JsbT y_a; g_dot = ramp g0_dot + ramp_dot g0
+    c = -K_g * ramp * y_a
+    return c * JsbT, c * JsbT_dot - K_g * (ramp * y_a_dot + ramp_dot * y_a) * JsbT
 
 
 @jitable

@@ -14,9 +14,9 @@ from ._jit import jitable
 @jitable
 def target_velocity(eta_d, gamma, phi):
     """xi_d_dot = gamma [phi(xi_1); 0] + eta_d (51)."""
-    m = phi.shape[0]
     xi_dot = eta_d.copy()
-    xi_dot[:m] += gamma * phi
+    for i in range(phi.shape[0]):
+        xi_dot[i] += gamma * phi[i]
     return xi_dot
 
 
@@ -26,7 +26,7 @@ def target_acceleration(xi_d, eta_d, Phi, F_T_hat, B_T, C_T, gamma):
 
     Phi = int phi(xi_1) dt (m); B_T, C_T are the diagonals (2m). Returns (eta_d_dot, lambda_d).
     """
-    m = Phi.shape[0]
     lam = xi_d.copy()
-    lam[:m] -= gamma * Phi
+    for i in range(Phi.shape[0]):
+        lam[i] -= gamma * Phi[i]
     return F_T_hat - B_T * eta_d - C_T * lam, lam

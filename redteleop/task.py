@@ -21,8 +21,9 @@ def apply_S(y):
     """S y (= S^-1 y) for y = [y_1; y_2] of length 2m."""
     m = y.shape[0] // 2
     out = np.empty_like(y)
-    out[:m] = y[:m]
-    out[m:] = y[:m] - y[m:]
+    for i in range(m):
+        out[i] = y[i]
+        out[m + i] = y[i] - y[m + i]
     return out
 
 
@@ -32,10 +33,11 @@ def task_errors(x, x_dot, xi_d, xi_d_dot):
     m = x.shape[0] // 2
     e = np.empty(2 * m)
     e_dot = np.empty(2 * m)
-    e[:m] = xi_d[:m] - x[:m]
-    e[m:] = x[m:] - x[:m]
-    e_dot[:m] = xi_d_dot[:m] - x_dot[:m]
-    e_dot[m:] = x_dot[m:] - x_dot[:m]
+    for i in range(m):
+        e[i] = xi_d[i] - x[i]
+        e[m + i] = x[m + i] - x[i]
+        e_dot[i] = xi_d_dot[i] - x_dot[i]
+        e_dot[m + i] = x_dot[m + i] - x_dot[i]
     return e, e_dot, e_dot + e
 
 
@@ -47,8 +49,8 @@ def task_control(Jf_dot_theta_f, eta_d_dot, F_T_hat, phi_dot, gamma, e_T, s_T):
     of eta_d_dot.
     """
     m = e_T.shape[0] // 2
-    y = eta_d_dot - F_T_hat
-    y[:m] += gamma * phi_dot
-    y[m:] -= eta_d_dot[m:]
-    y += s_T - e_T
-    return -Jf_dot_theta_f + apply_S(y)
+    y = eta_d_dot - F_T_hat + (s_T - e_T)
+    for i in range(m):
+        y[i] += gamma * phi_dot[i]
+        y[m + i] -= eta_d_dot[m + i]
+    return apply_S(y) - Jf_dot_theta_f

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import threading
 import time
-import weakref
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -40,7 +39,6 @@ COLORS = {"master": 0x1F77B4, "slave": 0xFF7F0E, "target": 0xD62728, "hand": 0x2
 #: Points kept in a live trace (about 20 s at 30 frames per second).
 TRACE_POINTS = 600
 
-_GEOMETRY: "weakref.WeakKeyDictionary[Arm, dict]" = weakref.WeakKeyDictionary()
 MESHES = ("visual", "collision")
 
 
@@ -56,38 +54,10 @@ def _import_meshcat():
 
 def visual_model(arm: Arm, meshes: str = "visual") -> pin.GeometryModel:
     """The arm's geometry, reduced and placed like its model: ``"visual"`` meshes
-    (``arm.visual_model``) or the much lighter ``"collision"`` meshes (a small HTML replay).
-
-    The fallback below is a workaround, to drop once ``Arm.visual_model`` resolves
-    example-robot-data's ``package://example-robot-data/...`` URIs: those are relative to
-    its ``share/`` folder, two levels above the ``robots/`` folder robot.py passes.
-    """
+    (``arm.visual_model``) or the much lighter ``"collision"`` meshes (a small HTML replay)."""
     if meshes not in MESHES:
         raise RedteleopError(f"meshes must be one of {list(MESHES)}, got {meshes!r}")
-    cache = _GEOMETRY.setdefault(arm, {})
-    if meshes in cache:
-        return cache[meshes]
-    geom = None
-    if meshes == "visual":
-        try:
-            geom = arm.visual_model
-        except ValueError as err:
-            if "could not be found" not in str(err):
-                raise
-    if geom is None:
-        from .robot import _place_base, _reduce
-
-        kind = pin.GeometryType.VISUAL if meshes == "visual" else pin.GeometryType.COLLISION
-        dirs = list(arm.spec.package_dirs)
-        dirs += [str(Path(d).resolve().parent.parent) for d in arm.spec.package_dirs]
-        try:
-            geom = pin.buildGeomFromUrdf(arm._full, str(arm.spec.urdf), kind, package_dirs=dirs)
-        except ValueError as err:
-            raise RedteleopError(f"{arm.name}: {meshes} meshes not found: {err}") from err
-        _, (geom,) = _reduce(arm._full, arm.spec, [geom])
-        _place_base(pin.Model(), arm.base, [geom])
-    cache[meshes] = geom
-    return geom
+    return arm.visual_model if meshes == "visual" else arm.collision_model
 
 
 def start_server():
@@ -110,6 +80,55 @@ def stop_server(viewer) -> None:
         for stream in (proc.stdout, proc.stderr):
             if stream is not None:
                 stream.close()
+
+
+def _msgpack_str(text: str) -> bytes:
+    raw = text.encode("utf-8")
+    n = len(raw)
+    if n < 32:
+        return bytes([0xA0 | n]) + raw
+    if n < 256:
+        return bytes([0xD9, n]) + raw
+    return bytes([0xDA]) + n.to_bytes(2, "big") + raw
+
+
+_FLOAT64 = np.dtype([("tag", "u1"), ("value", ">f8")])
+
+
+def pack_set_transform(path: str, T: np.ndarray) -> bytes:
+    """meshcat's ``set_transform`` command, msgpack-encoded: the same bytes as
+    ``umsgpack.packb(SetTransform(T, path).lower())`` at a fraction of the cost (the
+    live view sends ~25 of them a frame)."""
+    rec = np.empty(16, dtype=_FLOAT64)
+    rec["tag"] = 0xCB
+    rec["value"] = np.asarray(T, dtype=float).T.ravel()   # column-major, as meshcat sends it
+    return (b"\x83" + _msgpack_str("type") + _msgpack_str("set_transform") + _msgpack_str("path")
+            + _msgpack_str(path) + _msgpack_str("matrix") + b"\xdc\x00\x10" + rec.tobytes())
+
+
+class _TransformPipe:
+    """Sends a batch of set_transform commands to the meshcat server without waiting for
+    each reply (a DEALER socket to the server's REP socket): one wait per frame instead of
+    one per mesh, which matters most when a simulation holds the GIL."""
+
+    def __init__(self, zmq_url: str):
+        import zmq
+
+        self._zmq = zmq
+        self.socket = zmq.Context.instance().socket(zmq.DEALER)
+        self.socket.setsockopt(zmq.LINGER, 0)
+        self.socket.connect(zmq_url)
+
+    def send(self, items: Sequence[tuple[str, np.ndarray]]) -> None:
+        for path, T in items:
+            self.socket.send_multipart([b"", b"set_transform", path.encode("utf-8"), pack_set_transform(path, T)])
+        for _ in items:
+            if not self.socket.poll(10000):
+                raise RedteleopError("the meshcat server did not answer within 10 s")
+            self.socket.recv_multipart()
+
+    def close(self) -> None:
+        self.socket.close(linger=0)
 
 
 def normalize_scene(scene: Mapping | None) -> dict:
@@ -172,6 +191,7 @@ class Viewer:
         self._owns_server = viewer is None
         self.viewer = start_server() if viewer is None else viewer
         self.scene = normalize_scene(scene)
+        self._shown: set[str] = set()   # markers made visible
         self.arms: list = []
         for role, arm in zip(ROLES, tele.arms):
             geom = visual_model(arm, meshes)
@@ -181,6 +201,12 @@ class Viewer:
             mv.initViewer(viewer=self.viewer, loadModel=False)
             mv.loadViewerModel(rootNodeName=role)
             self.arms.append(mv)
+        # meshcat node of every mesh, and the scale pinocchio folds into its transform
+        self._nodes = [[(self.viewer[mv.getViewerNodeName(go, pin.GeometryType.VISUAL)].path.lower(),
+                         np.asarray(go.meshScale, dtype=float)) for go in mv.visual_model.geometryObjects]
+                       for mv in self.arms]
+        zmq_url = getattr(self.viewer.window, "zmq_url", None)
+        self._pipe = _TransformPipe(zmq_url) if zmq_url else None
         self._draw_scene()
         self.set_camera()
         self.display(tele.q_home)
@@ -267,25 +293,52 @@ class Viewer:
         """Both arms at q (2n); the target xi_1 when ``xi_d`` (2m) is given, the operator's
         hand target at time ``t`` when the scene has one."""
         q = as_array(q, (self.tele.nv,), "q")
-        for mv, s in zip(self.arms, self.tele.slices):
-            mv.display(q[s])
+        if self._pipe is None:   # a Visualizer without a zmq url: pinocchio's own path
+            for mv, s in zip(self.arms, self.tele.slices):
+                mv.display(q[s])
+            items = []
+        else:
+            items = self._placements(q)
         if xi_d is not None:
-            self.show_target(xi_d)
+            items.append(self._marker("target", self.tele.home_placements[0].translation
+                                      + np.asarray(xi_d, dtype=float)[:3]))
         if t is not None and "hand" in self.scene:
-            node = self.viewer["scene"]["hand"]
-            node.set_transform(_translation(self.scene["hand"].hand(float(t))))
-            if not getattr(self, "_hand_on", False):
-                node.set_property("visible", True)
-                self._hand_on = True
+            items.append(self._marker("hand", self.scene["hand"].hand(float(t))))
+        self._send(items)
+
+    def _marker(self, name: str, p) -> tuple[str, np.ndarray]:
+        """(path, transform) of the marker scene/<name> at p; shown on first use."""
+        node = self.viewer["scene"][name]
+        if name not in self._shown:
+            node.set_property("visible", True)
+            self._shown.add(name)
+        return node.path.lower(), _translation(p)
+
+    def _send(self, items: Sequence[tuple[str, np.ndarray]]) -> None:
+        if not items:
+            return
+        if self._pipe is not None:
+            self._pipe.send(items)
+        else:
+            for path, T in items:
+                self.viewer[path].set_transform(T)
+
+    def _placements(self, q: np.ndarray) -> list[tuple[str, np.ndarray]]:
+        """(meshcat path, 4x4) of every mesh of both arms at q, each arm with its own Data."""
+        out = []
+        for mv, nodes, s in zip(self.arms, self._nodes, self.tele.slices):
+            pin.forwardKinematics(mv.model, mv.data, q[s])
+            pin.updateGeometryPlacements(mv.model, mv.data, mv.visual_model, mv.visual_data)
+            for (path, scale), M in zip(nodes, mv.visual_data.oMg):
+                T = M.homogeneous
+                T[:3, :3] = T[:3, :3] * scale   # meshcat applies no mesh scale itself
+                out.append((path, T))
+        return out
 
     def show_target(self, xi_d) -> None:
         """The target xi_1 (upper half of xi_d, task coordinates of the master) as a sphere."""
-        p = self.tele.home_placements[0].translation + np.asarray(xi_d, dtype=float)[:3]
-        node = self.viewer["scene"]["target"]
-        node.set_transform(_translation(p))
-        if not getattr(self, "_target_on", False):
-            node.set_property("visible", True)
-            self._target_on = True
+        self._send([self._marker("target", self.tele.home_placements[0].translation
+                                 + np.asarray(xi_d, dtype=float)[:3])])
 
     def ee_world(self) -> tuple[np.ndarray, np.ndarray]:
         """World end-effector positions at the last displayed configuration."""
@@ -331,6 +384,9 @@ class Viewer:
 
     def close(self) -> None:
         """Stop the server if this Viewer started it."""
+        if self._pipe is not None:
+            self._pipe.close()
+            self._pipe = None
         if self._owns_server:
             stop_server(self.viewer)
             self._owns_server = False

@@ -174,3 +174,15 @@ def test_replay_plays_a_saved_log(run, viewer, tmp_path):
     placed = transforms(scene_commands(view.static_html()))
     for path, T in _expected_placements(tele, saved["q"][-1]).items():
         np.testing.assert_allclose(placed[path], T, atol=1e-9)
+
+
+def test_fast_set_transform_encoding_matches_meshcat(rng):
+    """The live view packs set_transform itself: the bytes must be meshcat's own."""
+    from meshcat.commands import SetTransform
+    from meshcat.path import Path as MPath
+
+    for path in ("/meshcat/master/visuals/panda_link0_0", "/meshcat/" + "n" * 40, "/meshcat/" + "m" * 300):
+        T = rng.normal(size=(4, 4))
+        ours = viz.pack_set_transform(path, T)
+        theirs = umsgpack.packb(SetTransform(T, MPath(tuple(path.split("/")[1:]))).lower())
+        assert ours == theirs

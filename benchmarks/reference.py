@@ -1,0 +1,292 @@
+"""A literal second copy of the control law, written straight from SPEC.md, for checking.
+
+Full stacked 2n x 2n and 2m x 2n block-diagonal matrices, explicit
+``np.linalg.inv``, J_f^+ = J_f^T (J_f J_f^T)^-1, the torque (30) from Pinocchio's
+nonLinearEffects and M_dot theta_dot (not the library's identity g - C^T theta_dot), the
+frame Jacobians from ``getFrameJacobian`` / ``getFrameJacobianTimeVariation``, the pose
+coordinate from ``pin.log3`` / ``pin.Jlog3``, the joint-limit sub-task from its definition.
+It imports nothing of the library's law (``redteleop.law`` and its parts): only the arms'
+Pinocchio models, the gains dataclass and, for gamma = 1, the velocity field object, which
+is an input of the law. It is slow on purpose: every line is one equation.
+
+``benchmarks/control_rate.py`` times it as (c); ``tests/test_fast_path.py`` checks the
+library's torques against it over closed-loop runs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+from redteleop import Gains
+
+
+def block_diag(A, B):
+    """blkdiag(A, B) (scipy.linalg.block_diag does the same, at ten times the call cost)."""
+    out = np.zeros((A.shape[0] + B.shape[0], A.shape[1] + B.shape[1]))
+    out[:A.shape[0], :A.shape[1]] = A
+    out[A.shape[0]:, A.shape[1]:] = B
+    return out
+
+
+def _skew(w):
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def _sgn(e, eps):
+    """sgn (eps = 0, the paper) or tanh(e / eps) (Gains.sign_epsilon > 0)."""
+    return np.tanh(e / eps) if eps > 0.0 else np.sign(e)
+
+
+def _quintic(t, t0, T):
+    """C2 ramp of the sub-task over [t0, t0 + T] and its rate (Gains.subtask_ramp)."""
+    if T <= 0.0:
+        return 1.0, 0.0
+    s = (t - t0) / T
+    if s <= 0.0:
+        return 0.0, 0.0
+    if s >= 1.0:
+        return 1.0, 0.0
+    return 10 * s**3 - 15 * s**4 + 6 * s**5, (30 * s**2 - 60 * s**3 + 30 * s**4) / T
+
+
+def _jlog3_rate(w, w_dot):
+    """d/dt Jlog3(w) for Jlog3 = I + [w]/2 + c(t) [w]^2, c(t) = 1/t^2 - (1 + cos t)/(2 t sin t),
+    t = |w|: d/dt = [w_dot]/2 + c'(t) t_dot [w]^2 + c ([w_dot][w] + [w][w_dot]) with
+    c'(t) = -2/t^3 + (1 + cos t)(t + sin t)/(2 t^2 sin^2 t)."""
+    t = float(np.linalg.norm(w))
+    W, Wd = _skew(w), _skew(w_dot)
+    if t < 1e-2:  # Taylor series (the closed forms cancel)
+        c = 1 / 12 + t**2 / 720 + t**4 / 30240
+        dc = t / 360 + t**3 / 7560 + t**5 / 201600
+    else:
+        c = 1 / t**2 - (1 + np.cos(t)) / (2 * t * np.sin(t))
+        dc = -2 / t**3 + (1 + np.cos(t)) * (t + np.sin(t)) / (2 * t**2 * np.sin(t) ** 2)
+    t_dot = float(w @ w_dot) / t if t > 1e-12 else 0.0
+    return 0.5 * Wd + dc * t_dot * (W @ W) + c * (Wd @ W + W @ Wd)
+
+
+class ReferenceController:
+    """The paper's controller, literally. Same constructor arguments as
+    ``redteleop.RedundantTeleopController`` (``subtask``: None = joint limits on both arms,
+    or a pair of objects with ``evaluate(q, v) -> (rho, grad, hess_v)``), same ``reset`` and
+    ``step`` semantics, the same signals in ``last``."""
+
+    def __init__(self, tele, dt: float, gains: Gains | None = None, subtask=None, assist=None):
+        self.tele = tele
+        self.dt = float(dt)
+        self.gains = Gains() if gains is None else gains
+        self.assist = assist
+        self.gamma = 0.0 if assist is None else 1.0
+        self.subtask = subtask
+        self.data = [a.create_data() for a in tele.arms]
+        self.last: dict = {}
+        m = tele.m
+        I = np.eye(m)
+        self.S = np.block([[I, np.zeros((m, m))], [I, -I]])           # (43)
+        self.S_inv = np.linalg.inv(self.S)
+        self.B_T = np.diag(self.gains.diagonal("B_T", m))
+        self.C_T = np.diag(self.gains.diagonal("C_T", m))
+
+    # -- the model quantities, stacked ------------------------------------------------
+    def _task(self, i, q, v):
+        """x_i, J_i, J_dot_i from Pinocchio's frame quantities (4)-(9)."""
+        tele, arm, data = self.tele, self.tele.arms[i], self.data[i]
+        model = arm.model
+        pin.computeJointJacobians(model, data, q)
+        pin.computeJointJacobiansTimeVariation(model, data, q, v)
+        pin.updateFramePlacements(model, data)
+        J6 = pin.getFrameJacobian(model, data, arm.frame_id, pin.LOCAL_WORLD_ALIGNED)
+        J6d = pin.getFrameJacobianTimeVariation(model, data, arm.frame_id, pin.LOCAL_WORLD_ALIGNED)
+        oMf = data.oMf[arm.frame_id]
+        home = tele.home_placements[i]
+        p = oMf.translation - home.translation
+        if tele.task == "position":
+            return p, J6[:3], J6d[:3]
+        R = oMf.rotation
+        R_rel = home.rotation.T @ R
+        w = pin.log3(R_rel)
+        Jw, Jwd = J6[3:], J6d[3:]
+        omega = Jw @ v
+        L = pin.Jlog3(R_rel)
+        J_rot = L @ R.T @ Jw                       # d/dt log3(R_rel) = Jlog3 omega_local
+        w_dot = J_rot @ v
+        J_rot_dot = _jlog3_rate(w, w_dot) @ R.T @ Jw + L @ (R.T @ (Jwd - _skew(omega) @ Jw))
+        return (np.concatenate([p, w]), np.vstack([J6[:3], J_rot]), np.vstack([J6d[:3], J_rot_dot]))
+
+    def _model(self, q, v):
+        tele = self.tele
+        parts = []
+        for i, s in enumerate(tele.slices):
+            arm, data = tele.arms[i], self.data[i]
+            qi, vi = q[s], v[s]
+            M = pin.crba(arm.model, data, qi)   # Pinocchio's Python crba returns M symmetrised
+            C = pin.computeCoriolisMatrix(arm.model, data, qi, vi)
+            nle = pin.nonLinearEffects(arm.model, data, qi, vi)
+            x, J, Jd = self._task(i, qi, vi)
+            parts.append((M, C, nle, x, J, Jd))
+        (M1, C1, nle1, x1, J1, Jd1), (M2, C2, nle2, x2, J2, Jd2) = parts
+        return (block_diag(M1, M2), block_diag(C1, C2), np.concatenate([nle1, nle2]),
+                np.concatenate([x1, x2]), block_diag(J1, J2), block_diag(Jd1, Jd2))
+
+    def _subtask_terms(self, q, v):
+        """y_a (78), J_s (80) and J_s_dot = (nabla^2 y_a theta_dot)^T, block by arm."""
+        tele, g = self.tele, self.gains
+        y_a, Js, Js_dot = 0.0, [], []
+        for i, (arm, s) in enumerate(zip(tele.arms, tele.slices)):
+            qi, vi = q[s], v[s]
+            k = g.k[i]
+            if self.subtask is None:  # joint limits: rho = (1/n) sum 4 d (1 - d)
+                span = arm.upper - arm.lower
+                d = (qi - arm.lower) / span
+                rho = float(np.sum(4 * d * (1 - d))) / arm.n
+                grad = 4 * (1 - 2 * d) / span / arm.n
+                hess = np.diag(-8 / span**2 / arm.n)
+                hess_v = hess @ vi
+            else:
+                rho, grad, hess_v = self.subtask[i].evaluate(qi, vi)
+            y = np.exp(-k * rho)                                        # (77)
+            dy = -k * y * grad                                          # d y / d theta
+            # nabla^2 y theta_dot = k^2 y (grad^T theta_dot) grad - k y (nabla^2 rho) theta_dot
+            Js_dot.append(k * k * y * (grad @ vi) * grad - k * y * hess_v)
+            Js.append(dy)
+            y_a += y
+        return y_a, np.concatenate(Js)[None, :], np.concatenate(Js_dot)[None, :]
+
+    # -- the controller -----------------------------------------------------------------
+    def reset(self, q0, v0=None, t0: float = 0.0, xi_d0=None):
+        """theta_f_hat(t0) = theta_f(t0), every integral 0, eta_d = 0, xi_d(t0) = xi_d0
+        (None: 0; "current": [x_m(t0); 0]), s_T(t0) such that F_T_hat(t0) = 0."""
+        tele, m = self.tele, self.tele.m
+        q0 = np.asarray(q0, dtype=float)
+        v0 = np.zeros(tele.nv) if v0 is None else np.asarray(v0, dtype=float)
+        M, C, nle, x, J, Jd = self._model(q0, v0)
+        N, K = tele.nv, 2 * m
+        self.t0 = float(t0)
+        self.theta_f_hat = M @ v0                 # theta_f_tilde(t0) = 0
+        self.theta_f_tilde0 = np.zeros(N)
+        self.int_tf = np.zeros(N)
+        self.int_sgn_tf = np.zeros(N)
+        if xi_d0 is None:
+            self.xi_d = np.zeros(K)               # the target system's rest point
+        elif isinstance(xi_d0, str) and xi_d0 == "current":
+            self.xi_d = np.concatenate([x[:m], np.zeros(m)])
+        else:
+            self.xi_d = np.array(xi_d0, dtype=float)
+        self.eta_d = np.zeros(K)
+        self.Phi = np.zeros(m)                    # int phi(xi_1)
+        self.int_sT = np.zeros(K)
+        self.int_sgn_sT = np.zeros(K)
+        xi_d_dot = self.eta_d.copy()
+        if self.assist is not None:
+            xi_d_dot[:m] += self.assist(self.xi_d[:m])[0]
+        S = self.S
+        x_bar = S @ x + np.concatenate([np.zeros(m), self.xi_d[m:]])
+        x_bar_dot = S @ (J @ v0) + np.concatenate([np.zeros(m), xi_d_dot[m:]])
+        self.s_T0 = (xi_d_dot - x_bar_dot) + (self.xi_d - x_bar)   # F_T_hat(t0) = 0
+
+    def load_state(self, state) -> None:
+        """Take the integrators of a library controller (its ``ControllerState``), so that
+        one step of both starts from the same state: with the paper's exact sgn, a
+        component of theta_f_tilde or s_T that is zero up to rounding (theta_f_tilde(t0) = 0
+        by construction) gets its sign from the last bit, and two implementations drift
+        apart by beta dt per such step; compared from the same state, their torques agree
+        to rounding."""
+        self.theta_f_hat = np.array(state.theta_f_hat)
+        self.int_tf = np.array(state.int_theta_f_tilde)
+        self.int_sgn_tf = np.array(state.int_sgn_theta_f_tilde)
+        self.theta_f_tilde0 = np.array(state.theta_f_tilde0)
+        self.xi_d = np.array(state.xi_d)
+        self.eta_d = np.array(state.eta_d)
+        self.Phi = np.array(state.Phi)
+        self.int_sT = np.array(state.int_s_T)
+        self.int_sgn_sT = np.array(state.int_sgn_s_T)
+        self.s_T0 = np.array(state.s_T0)
+        self.t0 = float(state.t0[0])
+
+    def step(self, t, q, v):
+        tele, g, dt = self.tele, self.gains, self.dt
+        m, N, K = tele.m, tele.nv, 2 * tele.m
+        q = np.asarray(q, dtype=float)
+        v = np.asarray(v, dtype=float)
+        on = 1.0 if g.observers else 0.0
+        B_T, C_T, S, S_inv = self.B_T, self.C_T, self.S, self.S_inv
+
+        # Model (10)-(17), derived M_dot and J_f_dot.
+        M, C, nle, x, J, J_dot = self._model(q, v)
+        M_inv = np.linalg.inv(M)
+        M_dot = C + C.T
+        theta_f = M @ v                                                 # (16)
+        J_f = J @ M_inv                                                 # (17)
+        J_f_dot = J_dot @ M_inv - J @ M_inv @ M_dot @ M_inv
+        # (20)-(28)
+        A_inv = np.linalg.inv(J_f @ J_f.T)
+        J_f_pinv = J_f.T @ A_inv                                        # (20)
+        P = np.eye(N) - J_f_pinv @ J_f
+        J_f_pinv_dot = J_f_dot.T @ A_inv - J_f.T @ A_inv @ (J_f_dot @ J_f.T + J_f @ J_f_dot.T) @ A_inv
+        J_phi = J_f_pinv_dot @ J_f + J_f_pinv @ J_f_dot @ J_f_pinv @ J_f  # (28)
+        sigma_min = float(np.linalg.svd(J_f, compute_uv=False).min())
+
+        # Joint-space observer (33), (37).
+        tf_tilde = self.theta_f_hat - theta_f
+        F_hat = on * (-(g.Ks + 1) * (tf_tilde - self.theta_f_tilde0 + self.int_tf)
+                      - (g.beta1 + g.beta2) * self.int_sgn_tf)
+
+        # Target system (51)-(53), errors (42)-(48), task observer (64).
+        if self.assist is not None:
+            phi, dphi = self.assist(self.xi_d[:m].copy())
+        else:
+            phi, dphi = np.zeros(m), np.zeros((m, m))
+        gamma = self.gamma
+        xi_d_dot = gamma * np.concatenate([phi, np.zeros(m)]) + self.eta_d        # (51)
+        lam = self.xi_d - gamma * np.concatenate([self.Phi, np.zeros(m)])          # (53)
+        x_dot = J @ v
+        x_bar = S @ x + np.concatenate([np.zeros(m), self.xi_d[m:]])               # (42)
+        x_bar_dot = S @ x_dot + np.concatenate([np.zeros(m), xi_d_dot[m:]])
+        e_T = self.xi_d - x_bar                                                    # (46)
+        e_T_dot = xi_d_dot - x_bar_dot
+        s_T = e_T_dot + e_T                                                        # (44)
+        F_T_hat = on * (-(g.K_T + 1) * (s_T - self.s_T0 + self.int_sT)
+                        - (g.beta3 + g.beta4) * self.int_sgn_sT)                   # (64)
+        eta_d_dot = F_T_hat - B_T @ self.eta_d - C_T @ lam                        # (52)
+        phi_dot = dphi @ xi_d_dot[:m]
+        xi2_ddot = eta_d_dot[m:]
+        u_T_bar = s_T - e_T                                                        # (61)
+        u_T = (-J_f_dot @ theta_f
+               + S_inv @ (gamma * np.concatenate([phi_dot, np.zeros(m)]) - B_T @ self.eta_d - C_T @ lam
+                          - np.concatenate([np.zeros(m), xi2_ddot]))
+               + S_inv @ u_T_bar)                                                  # (58)
+
+        # Sub-task (77)-(83) with its C2 ramp.
+        y_a, J_s, J_s_dot = self._subtask_terms(q, v)
+        y_a_dot = float((J_s @ v)[0])                                              # (79)
+        J_s_bar = J_s @ M_inv                                                      # (81)
+        J_s_bar_dot = J_s_dot @ M_inv - J_s @ M_inv @ M_dot @ M_inv
+        g_sub = -g.K_g * J_s_bar.T[:, 0] * y_a                                     # (83)
+        g_sub_dot = -g.K_g * (J_s_bar_dot.T[:, 0] * y_a + J_s_bar.T[:, 0] * y_a_dot)
+        r, r_dot = _quintic(t, self.t0, g.subtask_ramp)
+        g_sub, g_sub_dot = r * g_sub, r * g_sub_dot + r_dot * g_sub
+
+        # Null space (71), (75); control (50); torque (30).
+        e_N_dot = P @ (g_sub - theta_f)                                            # (71)
+        jphi = J_phi if g.jphi_term else np.zeros_like(J_phi)
+        u_N = -jphi @ (g_sub - theta_f) + g_sub_dot + g.K_N * e_N_dot - F_hat      # (75)
+        u = J_f_pinv @ u_T + P @ u_N                                               # (50)
+        tau = u + nle - M_dot @ v                                                  # (30)
+
+        self.last = {"F_hat": F_hat, "F_T_hat": F_T_hat, "e_T": e_T, "s_T": s_T, "e_N_dot": e_N_dot,
+                     "g": g_sub, "y_a": y_a, "sigma_min": sigma_min, "x": x, "xi_d": self.xi_d.copy()}
+
+        # Explicit Euler of every integral, with the plant's step.
+        eps = g.sign_epsilon
+        self.theta_f_hat = self.theta_f_hat + dt * (u + F_hat)                    # (32)
+        self.int_tf = self.int_tf + dt * tf_tilde
+        self.int_sgn_tf = self.int_sgn_tf + dt * _sgn(tf_tilde, eps)
+        self.xi_d = self.xi_d + dt * xi_d_dot
+        self.eta_d = self.eta_d + dt * eta_d_dot
+        self.Phi = self.Phi + dt * phi
+        self.int_sT = self.int_sT + dt * s_T
+        self.int_sgn_sT = self.int_sgn_sT + dt * _sgn(s_T, eps)
+        return tau
+
+    def signals(self) -> dict:
+        return self.last

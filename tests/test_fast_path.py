@@ -1,0 +1,256 @@
+"""The fast path computes the same law: the compiled kernel (numba), the pure-numpy path
+and the literal reference of ``benchmarks/reference.py`` give the same torques over
+closed-loop runs; the small-matrix primitives, the frame Jacobians read from Pinocchio's
+data, the plant's fast step and the log's one-copy signals equal what they replace."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import redteleop
+from redteleop import Gains, RedundantTeleopController, Teleoperator, simulate
+from redteleop import _jit
+from redteleop.assist import CircleField
+from redteleop.coordinates import frame_jacobians
+from redteleop.forces import SoftWall, SpringOperator
+from redteleop.integrator import Plant, semi_implicit_euler
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+from reference import ReferenceController  # noqa: E402
+
+numba_only = pytest.mark.skipif(not _jit.HAVE_NUMBA or _jit.numba_disabled(), reason="numba not available")
+BACKENDS = ["numpy"] + (["numba"] if _jit.HAVE_NUMBA and not _jit.numba_disabled() else [])
+TOL = 1e-9
+DT = 1e-3
+
+#: (master, slave, task, assist, wall): free motion, the assist circle, the pose task with
+#: two different arms, a wall contact.
+CASES = [("panda", "panda", "position", False, False), ("panda", "panda", "position", True, False),
+         ("panda", "ur5", "pose", False, False), ("panda", "ur5", "position", True, False),
+         ("panda", "panda", "pose", False, True)]
+IDS = ["free", "circle", "ur5-pose", "ur5-circle", "pose-wall"]
+
+
+def _run(case, steps=400, gains=None):
+    master, slave, task, assist, wall = case
+    tele = Teleoperator(master, slave, task=task)
+    field = CircleField(center=(0.0, 0.08, 0.0), m=tele.m) if assist else None
+    op = SpringOperator(tele.master, stiffness=100.0, amplitude=(0.0, 0.05, 0.05), frequency=(0.0, 0.5, 0.5),
+                        ramp=0.2)
+    env = None
+    if wall:
+        env = SoftWall(tele.slave, point=tele.home_placements[1].translation + [0.01, 0.0, 0.0],
+                       normal=[-1.0, 0.0, 0.0], stiffness=400.0)
+    q0 = tele.q_home.copy()
+    q0[tele.slices[0]][[1, 3]] += (0.08, 0.08)
+    q0[tele.slices[1]][[1, 3]] += (-0.08, 0.1)
+    ctrl = RedundantTeleopController(tele, DT, gains=gains, assist=field)
+    log = simulate(tele, ctrl, q0, duration=steps * DT, operator=op, environment=env)
+    return tele, field, log
+
+
+@pytest.fixture(scope="module", params=CASES, ids=IDS)
+def run(request):
+    return (request.param, *_run(request.param))
+
+
+def _rel(a, b):
+    a, b = np.asarray(a), np.asarray(b)
+    return float(np.max(np.abs(a - b))) / max(1.0, float(np.max(np.abs(b))))
+
+
+def test_backends_and_reference_agree_step_by_step(run):
+    """Every step of a closed-loop run, from the same controller state: equal torques
+    and signals. (With the paper's exact sgn a free-running replay is not a fair
+    comparison: theta_f_tilde(t0) = 0 exactly, so some components start at rounding
+    level and their sign, hence beta dt of F_hat, is decided by the last bit.)"""
+    _, tele, field, log = run
+    T, Q, V = log["t"], log["q"], log["v"]
+    lead = RedundantTeleopController(tele, DT, assist=field)
+    others = [RedundantTeleopController(tele, DT, assist=field, backend=b) for b in BACKENDS]
+    ref = ReferenceController(tele, DT, assist=field)
+    for c in (lead, *others, ref):
+        c.reset(Q[0], V[0], T[0])
+    worst = {name: 0.0 for name in ("tau", "F_hat", "F_T_hat", "e_N_dot", "g", "x", "xi_d", "sigma_min")}
+    for k in range(len(T)):
+        for c in others:
+            c.state.vector[:] = lead.state.vector
+        ref.load_state(lead.state)
+        tau = lead.step(T[k], Q[k], V[k])
+        sig = lead.signals()
+        assert np.array_equal(tau, log["tau"][k])  # the logged torque is this step's
+        for c in (*others, ref):
+            worst["tau"] = max(worst["tau"], _rel(c.step(T[k], Q[k], V[k]), tau))
+            for name in worst:
+                if name != "tau":
+                    worst[name] = max(worst[name], _rel(c.signals()[name], sig[name]))
+    assert worst["tau"] < TOL, worst
+    assert max(worst.values()) < 1e-7, worst
+
+
+@pytest.mark.parametrize("case", CASES[:3], ids=IDS[:3])
+def test_free_running_replay_agrees_with_smooth_sign(case):
+    """With the smooth sgn (sign_epsilon > 0) the law is continuous: fresh controllers of
+    both backends and the reference, fed the logged (t, q, v), give the same torques over
+    the whole run without any resynchronisation."""
+    gains = Gains(sign_epsilon=0.05)
+    tele, field, log = _run(case, steps=300, gains=gains)
+    T, Q, V = log["t"], log["q"], log["v"]
+    ctrls = [RedundantTeleopController(tele, DT, gains=gains, assist=field, backend=b) for b in BACKENDS]
+    ctrls.append(ReferenceController(tele, DT, gains=gains, assist=field))
+    for c in ctrls:
+        c.reset(Q[0], V[0], T[0])
+    for k in range(len(T)):
+        for c in ctrls:
+            assert _rel(c.step(T[k], Q[k], V[k]), log["tau"][k]) < TOL, (type(c).__name__, k)
+
+
+def test_log_holds_the_step_signals():
+    """simulate's one-copy logging of the controller's output vector equals signals()."""
+    tele = Teleoperator("panda", "panda")
+    ctrl = RedundantTeleopController(tele, DT, assist=CircleField(m=tele.m))
+    log = simulate(tele, ctrl, tele.q_home, duration=0.05,
+                   operator=SpringOperator(tele.master, amplitude=(0.0, 0.05, 0.05)))
+    replay = RedundantTeleopController(tele, DT, assist=CircleField(m=tele.m))
+    replay.reset(log["q"][0], log["v"][0], log["t"][0])
+    for k in range(log.steps):
+        np.testing.assert_array_equal(replay.step(log["t"][k], log["q"][k], log["v"][k]), log["tau"][k])
+        for name, value in replay.signals().items():
+            np.testing.assert_array_equal(log[name][k], value, err_msg=name)
+    assert all(log[key].flags.c_contiguous for key in log if key not in ("F_T", "F_T_bar", "xdot"))
+
+
+def test_signals_are_fresh_each_step():
+    tele = Teleoperator("panda", "panda")
+    ctrl = RedundantTeleopController(tele, DT)
+    ctrl.reset(tele.q_home)
+    tau0 = ctrl.step(0.0, tele.q_home, np.zeros(tele.nv))
+    s0 = {k: np.copy(v) for k, v in ctrl.signals().items()}
+    kept = ctrl.signals()
+    ctrl.step(DT, tele.q_home + 0.01, np.full(tele.nv, 0.1))
+    for k, v in kept.items():
+        np.testing.assert_array_equal(v, s0[k], err_msg=k)
+    assert np.all(np.isfinite(tau0))
+
+
+# -- the primitives -----------------------------------------------------------------------
+def _compiled(name):
+    import numba
+
+    f = getattr(_jit, name)
+    return numba.njit(lambda *a: f(*a))
+
+
+@numba_only
+@pytest.mark.parametrize("name,shapes", [
+    ("matmul", [(3, 7), (7, 7)]), ("matmul", [(7, 3), (3, 7)]), ("matmul", [(6, 6), (6, 6)]),
+    ("sub_matmul", [(3, 7), (3, 7), (7, 7)]), ("add_matmul", [(7, 3), (7, 3), (3, 3)]), ("sym", [(7, 7)]),
+    ("matvec", [(7, 7), (7,)]), ("sub_matvec", [(7,), (7, 7), (7,)]), ("dot", [(7,), (7,)]),
+    ("bmv", [(7, 7), (6, 6), (13,)]), ("bmv", [(7, 3), (6, 3), (6,)])])
+def test_loop_primitives_equal_numpy(name, shapes, rng):
+    args = [rng.standard_normal(s) for s in shapes]
+    fortran = [np.asfortranarray(a) if a.ndim == 2 else a for a in args]
+    want = getattr(_jit, name)(*args)
+    for a in (args, fortran):
+        np.testing.assert_allclose(_compiled(name)(*a), want, rtol=1e-13, atol=1e-13)
+
+
+@numba_only
+@pytest.mark.parametrize("n", [3, 6, 7])
+def test_spd_inverse_and_smallest_eigenvalue(n, rng):
+    inv, eig = _compiled("spd_inverse"), _compiled("eigvalsh_min")
+    for trial in range(200):
+        X = rng.standard_normal((n, 14)) * rng.uniform(0.05, 5.0, size=(n, 1))
+        if trial % 5 == 0:       # nearly rank deficient: a small, well separated eigenvalue
+            X[-1] = X[0] + 1e-6 * rng.standard_normal(14)
+        A = X @ X.T
+        if trial % 7 == 0:       # a (nearly) double eigenvalue
+            Qm = np.linalg.qr(rng.standard_normal((n, n)))[0]
+            A = Qm @ np.diag(np.r_[2.0, 2.0 + 1e-10, np.linspace(3.0, 5.0, n - 2)]) @ Qm.T
+        scale = np.linalg.norm(A, 2)
+        assert abs(eig(A) - np.linalg.eigvalsh(A)[0]) <= 1e-14 * scale
+        B = A + np.eye(n)
+        np.testing.assert_allclose(inv(B), np.linalg.inv(B), rtol=0, atol=1e-12 * np.linalg.cond(B))
+    assert np.isnan(inv(-np.eye(n))).all(), "not positive definite: NaN, so sigma_min reports it"
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_frame_jacobians_from_coriolis_data_equal_pinocchio(tele, rng, backend):
+    """After computeCoriolisMatrix the frame placement, Jacobian and its time variation
+    are read from data.oMi, data.J, data.dJ: equal to Pinocchio's frame functions."""
+    fj = frame_jacobians
+    if backend == "numba":
+        import numba
+
+        fj = numba.njit(lambda *a: frame_jacobians(*a))
+    for arm in tele.arms:
+        model, data = arm.model, arm.create_data()
+        frame = model.frames[arm.frame_id]
+        for _ in range(3):
+            q, v = arm.random_configuration(rng, 0.05), rng.standard_normal(arm.n)
+            pin.computeCoriolisMatrix(model, data, q, v)
+            oMi = data.oMi[frame.parentJoint]
+            p, R, J6, J6d = fj(oMi.rotation, oMi.translation, frame.placement.rotation, frame.placement.translation,
+                               data.J, data.dJ, np.ones(arm.n), v)
+            ref = arm.create_data()
+            pin.computeJointJacobiansTimeVariation(model, ref, q, v)
+            pin.framesForwardKinematics(model, ref, q)
+            np.testing.assert_allclose(p, ref.oMf[arm.frame_id].translation, atol=1e-14)
+            np.testing.assert_allclose(R, ref.oMf[arm.frame_id].rotation, atol=1e-14)
+            np.testing.assert_allclose(J6, pin.getFrameJacobian(model, ref, arm.frame_id, pin.LOCAL_WORLD_ALIGNED),
+                                       atol=1e-13)
+            np.testing.assert_allclose(
+                J6d, pin.getFrameJacobianTimeVariation(model, ref, arm.frame_id, pin.LOCAL_WORLD_ALIGNED), atol=1e-13)
+
+
+# -- the plant -------------------------------------------------------------------------------
+def test_plant_fast_step_equals_semi_implicit_euler(rng):
+    tele = Teleoperator("panda", "xarm7")
+    op = SpringOperator(tele.master, offset=(0.02, 0.0, 0.0))
+    env = SoftWall(tele.slave, point=tele.home_placements[1].translation, normal=[-1.0, 0.0, 0.0])
+    plant = Plant(tele, op, env)
+    assert plant._fast
+    for _ in range(5):
+        q = tele.random_configuration(rng, 0.1)
+        v = rng.standard_normal(tele.nv) * 0.3
+        tau = rng.standard_normal(tele.nv)
+        F = plant.force(0.3, q, v)
+        np.testing.assert_array_equal(F, np.concatenate([op(0.3, q[:7], v[:7]), env(0.3, q[7:], v[7:])]))
+        q1, v1 = plant.step(q, v, tau, F, DT)
+        for arm, s in zip(tele.arms, tele.slices):
+            q_ref, v_ref, _ = semi_implicit_euler(arm.model, arm.create_data(), q[s], v[s], tau[s] + F[s], DT)
+            np.testing.assert_array_equal(v1[s], v_ref)
+            np.testing.assert_allclose(q1[s], q_ref, rtol=0, atol=1e-15)
+
+
+def test_plant_checks_torque_and_speed():
+    tele = Teleoperator("panda", "panda")
+    plant = Plant(tele)
+    q, v = tele.q_home.copy(), np.zeros(tele.nv)
+    qn, vn = np.empty(tele.nv), np.empty(tele.nv)
+    tmax, vmax = 5 * tele.effort_limit, 3 * tele.velocity_limit
+    tau = np.zeros(tele.nv)
+    assert plant.advance(q, v, tau, np.zeros(tele.nv), DT, vmax, tmax, qn, vn) == 0
+    tau[3] = np.nan
+    assert plant.advance(q, v, tau, np.zeros(tele.nv), DT, vmax, tmax, qn, vn) == 1
+    tau[3] = 2 * tmax[3]
+    assert plant.advance(q, v, tau, np.zeros(tele.nv), DT, vmax, tmax, qn, vn) == 1
+    v[2] = 1.5 * vmax[2]
+    assert plant.advance(q, v, np.zeros(tele.nv), np.zeros(tele.nv), DT, vmax, tmax, qn, vn) == 2
+
+
+def test_force_models_keep_their_parameters_live():
+    tele = Teleoperator("panda", "panda")
+    op = SpringOperator(tele.master, stiffness=100.0, offset=(0.02, 0.0, 0.0))
+    q, v = tele.master.q_home, np.zeros(7)
+    f100 = op(2.0, q, v)
+    op.stiffness = 50.0
+    np.testing.assert_allclose(op(2.0, q, v), 0.5 * f100, rtol=1e-12)
+    with pytest.raises(ValueError):
+        op.offset[0] = 1.0  # parameters are read-only: set the attribute instead
+    assert redteleop.__version__
