@@ -343,57 +343,101 @@ if HAVE_NUMBA:
         return impl
 
     @_register_jitable
-    def _eigvalsh_min_jacobi(A):
-        # Cyclic Jacobi: as accurate as LAPACK's syevd (more, for small eigenvalues).
+    def _eigvalsh_min_ql(A):
+        # Householder tridiagonalisation, then implicit QL on the tridiagonal matrix
+        # (eigenvalues only, as LAPACK's sterf): accurate to rounding of |A|.
         n = A.shape[0]
         a = np.empty((n, n))
         for i in range(n):
             for j in range(n):
                 a[i, j] = A[i, j]
-        for _sweep in range(30):
-            rotated = False
-            for p in range(n - 1):
-                for q in range(p + 1, n):
-                    apq = a[p, q]
-                    app = a[p, p]
-                    aqq = a[q, q]
-                    # negligible next to the diagonal: the eigenvalues move by
-                    # O(apq^2 / gap), below rounding (also ends the loop on NaN)
-                    if not abs(apq) > 1e-18 * (abs(app) + abs(aqq)):
-                        continue
-                    rotated = True
-                    theta = (aqq - app) / (2.0 * apq)
-                    if abs(theta) > 1e150:
-                        t = 0.5 / theta
-                    else:
-                        t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
-                        if theta < 0.0:
-                            t = -t
-                    c = 1.0 / np.sqrt(t * t + 1.0)
-                    s = t * c
-                    for k in range(n):
-                        akp = a[k, p]
-                        akq = a[k, q]
-                        a[k, p] = c * akp - s * akq
-                        a[k, q] = s * akp + c * akq
-                    for k in range(n):
-                        apk = a[p, k]
-                        aqk = a[q, k]
-                        a[p, k] = c * apk - s * aqk
-                        a[q, k] = s * apk + c * aqk
-            if not rotated:
-                break
-        lo = a[0, 0]
-        for p in range(1, n):
-            if a[p, p] < lo:
-                lo = a[p, p]
+        d = np.empty(n)
+        e = np.zeros(n)
+        w = np.empty(n)
+        p = np.empty(n)
+        for k in range(n - 2):                  # zero a[k+2:, k] with H = I - beta w w^T
+            sc = 0.0
+            for i in range(k + 1, n):
+                sc += a[i, k] * a[i, k]
+            if sc == 0.0:
+                e[k] = 0.0
+                continue
+            x0 = a[k + 1, k]
+            alpha = -np.sqrt(sc) if x0 >= 0.0 else np.sqrt(sc)
+            e[k] = alpha
+            w[k + 1] = x0 - alpha
+            for i in range(k + 2, n):
+                w[i] = a[i, k]
+            beta = 2.0 / (sc - x0 * x0 + w[k + 1] * w[k + 1])
+            for i in range(k + 1, n):           # p = beta A w - (beta/2 w^T p) w
+                s = 0.0
+                for j in range(k + 1, n):
+                    s += a[i, j] * w[j]
+                p[i] = beta * s
+            kk = 0.0
+            for i in range(k + 1, n):
+                kk += w[i] * p[i]
+            kk *= 0.5 * beta
+            for i in range(k + 1, n):
+                p[i] -= kk * w[i]
+            for i in range(k + 1, n):           # A <- A - w p^T - p w^T
+                for j in range(k + 1, n):
+                    a[i, j] -= w[i] * p[j] + p[i] * w[j]
+        for i in range(n):
+            d[i] = a[i, i]
+        if n > 1:
+            e[n - 2] = a[n - 1, n - 2]
+        for l in range(n):                      # implicit QL with Wilkinson shifts
+            for _it in range(60):
+                m = l
+                while m < n - 1:
+                    if abs(e[m]) <= 2.220446049250313e-16 * (abs(d[m]) + abs(d[m + 1])):
+                        break
+                    m += 1
+                if m == l:
+                    break
+                g = (d[l + 1] - d[l]) / (2.0 * e[l])
+                r = np.sqrt(g * g + 1.0)
+                g = d[m] - d[l] + e[l] / (g + (r if g >= 0.0 else -r))
+                s = 1.0
+                c = 1.0
+                pp = 0.0
+                i = m - 1
+                underflow = False
+                while i >= l:
+                    f = s * e[i]
+                    b = c * e[i]
+                    r = np.sqrt(f * f + g * g)
+                    e[i + 1] = r
+                    if r == 0.0:
+                        d[i + 1] -= pp
+                        e[m] = 0.0
+                        underflow = True
+                        break
+                    s = f / r
+                    c = g / r
+                    g = d[i + 1] - pp
+                    r = (d[i] - g) * s + 2.0 * c * b
+                    pp = s * r
+                    d[i + 1] = g + pp
+                    g = c * r - b
+                    i -= 1
+                if underflow:
+                    continue
+                d[l] -= pp
+                e[l] = g
+                e[m] = 0.0
+        lo = d[0]
+        for i in range(1, n):
+            if d[i] < lo:
+                lo = d[i]
         return lo
 
     @_register_jitable
     def _eigvalsh_min_3(A):
         # Closed form (trigonometric) for the smallest root, then the Rayleigh quotient
         # of the null vector of A - lam I (a cross product of two of its rows): exact to
-        # rounding unless lam is (nearly) a double eigenvalue, where Jacobi takes over.
+        # rounding unless lam is (nearly) a double eigenvalue, where QL takes over.
         a00, a01, a02 = A[0, 0], A[0, 1], A[0, 2]
         a11, a12, a22 = A[1, 1], A[1, 2], A[2, 2]
         p1 = a01 * a01 + a02 * a02 + a12 * a12
@@ -422,7 +466,7 @@ if HAVE_NUMBA:
         scale = (r0[0] * r0[0] + r0[1] * r0[1] + r0[2] * r0[2] + r1[0] * r1[0] + r1[1] * r1[1]
                  + r1[2] * r1[2] + r2[0] * r2[0] + r2[1] * r2[1] + r2[2] * r2[2])
         if not best > 1e-12 * scale * scale:
-            return _eigvalsh_min_jacobi(A)
+            return _eigvalsh_min_ql(A)
         Ax0 = a00 * x0 + a01 * x1 + a02 * x2
         Ax1 = a01 * x0 + a11 * x1 + a12 * x2
         Ax2 = a02 * x0 + a12 * x1 + a22 * x2
@@ -433,7 +477,7 @@ if HAVE_NUMBA:
         def impl(A):
             if A.shape[0] == 3:
                 return _eigvalsh_min_3(A)
-            return _eigvalsh_min_jacobi(A)
+            return _eigvalsh_min_ql(A)
         return impl
 
 

@@ -13,6 +13,7 @@ import numpy as np
 
 from ._checks import as_array, positive
 from ._jit import jitable
+from .coordinates import skew
 from .errors import RedteleopError
 
 
@@ -31,13 +32,7 @@ def circle_field(r, n, radius, speed, gain, length, eps):
     p = r - h * n
     rho = np.sqrt(p @ p + eps * eps)
     Pi = np.eye(3) - np.outer(n, n)
-    N = np.zeros((3, 3))
-    N[0, 1] = -n[2]
-    N[0, 2] = n[1]
-    N[1, 0] = n[2]
-    N[1, 2] = -n[0]
-    N[2, 0] = -n[1]
-    N[2, 1] = n[0]
+    N = skew(n)
     t_vec = N @ p
     tr = np.tanh((rho - radius) / length)
     f = gain * tr

@@ -28,8 +28,8 @@ from ._jit import HAVE_NUMBA, compile_law, numba_disabled
 from .assist import CircleField, VelocityField
 from .errors import GainError, NonFiniteError, RedteleopError, ShapeError, SingularityError
 from .coordinates import frame_jacobians
-from .law import (BAD_INPUT, INPUT_LAYOUT, NONFINITE, N_SCALAR_GAINS, ROTATION, SINGULAR, output_size,
-                  pack_arm, pack_constants, state_size, step_kernel)
+from .law import (BAD_INPUT, INPUT_LAYOUT, N_SCALAR_GAINS, ROTATION, SINGULAR, output_size, pack_arm,
+                  pack_constants, state_size, step_kernel)
 from .model import Teleoperator
 from .coordinates import ROTATION_ANGLE_LIMIT
 from .subtask import JointLimits, SubTask

@@ -4,9 +4,16 @@
 what a step also needs (the frame Jacobians from Pinocchio's data, the joint-limit
 sub-task, the circle assist field, the checks) and writes every output into one buffer:
 the controller calls it as numpy code (backend "numpy") or compiled by numba (backend
-"numba", ``redteleop._jit``), the same function either way. Its inputs are only what
-Pinocchio gives at (q, v), the sub-task and velocity-field values, the controller's own
-state and the gains: never the user or environment forces.
+"numba", through :func:`step_kernel_at`, which reads the array inputs in place), the same
+function either way. Its inputs are only what Pinocchio gives at (q, v), the sub-task and
+velocity-field values, the controller's own state and the gains: never the user or
+environment forces.
+
+Where the time of a compiled step goes (benchmarks/control_rate.py): the two arms'
+Pinocchio calls, then about as much again in the kernel, most of it in the J_f
+pseudo-inverse structure (20)-(28) of both arms; what is left is the per-operation cost
+of a few hundred small-array operations (allocation, call and loop set-up), not the
+arithmetic.
 
 State layout (flat, see ``redteleop.controller.ControllerState``), N = n1 + n2, K = 2m:
 theta_f_hat[N], int theta_f_tilde[N], int sgn theta_f_tilde[N], theta_f_tilde(t0)[N],

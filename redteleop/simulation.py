@@ -12,7 +12,7 @@ from typing import Any, Callable, Iterator
 import numpy as np
 
 from .controller import RedundantTeleopController
-from .errors import DivergenceError, NonFiniteError, RedteleopError, ShapeError
+from .errors import DivergenceError, RedteleopError, ShapeError
 from .integrator import Plant
 from .model import Teleoperator
 from .task import apply_S
