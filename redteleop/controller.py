@@ -216,9 +216,10 @@ class RedundantTeleopController:
         # maps the Data's own memory, so the compute calls refresh them in place and a step
         # passes them on without a copy).
         m = tele.m
-        self._data = tuple(a.create_data() for a in tele.arms)
-        blocks, views, in_kernel, subs = [], [], [], []
-        for arm, data, home, st in zip(tele.arms, self._data, tele.home_placements, self.subtasks):
+        # One Data of the combined model: one call of each Pinocchio algorithm does both arms.
+        self._data = data = tele.model.createData()
+        blocks, rots, in_kernel, subs = [], [], [], []
+        for arm, jid, home, st in zip(tele.arms, tele.joint_ids, tele.home_placements, self.subtasks):
             model = arm.model
             frame = model.frames[arm.frame_id]
             support = np.zeros(arm.n)  # the columns getFrameJacobian keeps
@@ -230,9 +231,11 @@ class RedundantTeleopController:
             blocks.append(pack_arm(frame.placement.rotation, frame.placement.translation, home.translation,
                                    home.rotation, support,
                                    (st.lower, st.upper, st._scale, st._diag) if jl else None))
-            oMi = data.oMi[frame.parentJoint]
+            oMi = data.oMi[jid]
             subs.append(np.zeros(2 * arm.n + 1))
-            views.append((data.M, data.C, data.g, data.J, data.dJ, oMi.rotation, oMi.translation, subs[-1]))
+            rots.append((oMi.rotation, oMi.translation))
+        # the combined M, C, g, J, dJ, then per arm the joint placement and sub-task buffer
+        views = (data.M, data.C, data.g, data.J, data.dJ, *rots[0], subs[0], *rots[1], subs[1])
         a = self.assist
         if a is None:
             mode, circle = 0, None
@@ -259,13 +262,17 @@ class RedundantTeleopController:
         self._i_sigma = dict(layout)["sigma_min"]
         self._i_angle = o
         self._N = N
-        self._pin = tuple((pin.computeCoriolisMatrix, pin.crba, pin.computeGeneralizedGravity, a.model, d, s)
-                          for a, d, s in zip(tele.arms, self._data, tele.slices))
+        self._pin = (pin.computeCoriolisMatrix, pin.crba, pin.computeGeneralizedGravity, tele.model, data)
+        # Each arm's blocks of the combined arrays, as numpy views (the numpy backend's
+        # inputs; the compiled kernel takes the same blocks of the same memory).
+        M, C, g, J, dJ = views[:5]
+        per_arm = tuple((M[s, s], C[s, s], g[s], J[:, s], dJ[:, s], *rots[i], subs[i])
+                        for i, s in enumerate(tele.slices))
         # The views must be live (refreshed by the compute calls): check them once against
-        # Pinocchio's own frame Jacobians on a fresh Data.
+        # Pinocchio's own frame Jacobians on a fresh Data of each arm.
         q, v = tele.q_home, np.linspace(0.1, 0.3, tele.nv)
         self._inputs(q, v)
-        for arm, vw, blk, s in zip(tele.arms, views, blocks, tele.slices):
+        for arm, vw, blk, s in zip(tele.arms, per_arm, blocks, tele.slices):
             ref = arm.create_data()
             pin.computeCoriolisMatrix(arm.model, ref, q[s], v[s])
             J6 = pin.getFrameJacobian(arm.model, ref, arm.frame_id, pin.LOCAL_WORLD_ALIGNED)
@@ -275,14 +282,14 @@ class RedundantTeleopController:
                 raise RedteleopError("this Pinocchio build does not expose its Data as live numpy views; "
                                      "the controller needs them (pinocchio >= 3 with eigenpy >= 3)")
         if use_numba:  # the compiled kernel reads the inputs in place, at these addresses
-            arrays = (*views[0], *views[1], *self._phi)
+            arrays = (*views, *self._phi)
             for arr, column_major in zip(arrays, INPUT_LAYOUT):
                 if not (arr.flags.f_contiguous if column_major else arr.flags.c_contiguous) or arr.dtype != np.float64:
                     raise RedteleopError("unexpected memory layout of a Pinocchio view")
             self._kargs = (np.array([arr.ctypes.data for arr in arrays], dtype=np.int64),)
             self._keep = arrays  # the memory those addresses point to
         else:
-            self._kargs = (*views[0], *views[1], *self._phi)
+            self._kargs = (*per_arm[0], *per_arm[1], *self._phi)
 
     # ------------------------------------------------------------------------------
     def reset(self, q0, v0=None, t0: float = 0.0, xi_d0=None) -> None:
@@ -324,15 +331,15 @@ class RedundantTeleopController:
         self._ready = True
 
     def _inputs(self, q: np.ndarray, v: np.ndarray) -> None:
-        """Refresh the kernel's inputs at (q, v): per arm, the three Pinocchio calls the law
-        needs (computeCoriolisMatrix also fills the placements and the joint Jacobians and
-        their time variation, so nothing else is called), the sub-tasks the kernel does not
-        evaluate itself, and a velocity field it does not evaluate itself."""
-        for coriolis, crba, gravity, model, data, s in self._pin:
-            qi = q[s]
-            coriolis(model, data, qi, v[s])
-            crba(model, data, qi)
-            gravity(model, data, qi)
+        """Refresh the kernel's inputs at (q, v): the three Pinocchio calls the law needs, on
+        the combined model, so each does both arms (computeCoriolisMatrix also fills the
+        placements and the joint Jacobians and their time variation, so nothing else is
+        called); the sub-tasks the kernel does not evaluate itself, and a velocity field it
+        does not evaluate itself."""
+        coriolis, crba, gravity, model, data = self._pin
+        coriolis(model, data, q, v)
+        crba(model, data, q)
+        gravity(model, data, q)
         for st, s, buf in self._subs:
             n = (len(buf) - 1) // 2
             rho, grad, hess_v = st.evaluate(q[s], v[s])
@@ -346,6 +353,13 @@ class RedundantTeleopController:
 
     def step(self, t: float, q, v) -> np.ndarray:
         """Torque (30) at (t, q, v); advances the controller's state by dt."""
+        # a fresh output vector every step: a kept signals() dict stays valid
+        return self.step_into(t, q, v, np.empty_like(self._out))
+
+    def step_into(self, t: float, q, v, out: np.ndarray) -> np.ndarray:
+        """:meth:`step` writing the torque and every signal of the step into ``out`` (a
+        float64 vector of :attr:`output_size` values, e.g. the log's row in ``simulate``), which :meth:`signals` then reads; returns the
+        torque, ``out[:nv]``."""
         if not self._ready:
             raise RedteleopError("call reset(q0, v0, t0) before step()")
         nv = self._N
@@ -353,25 +367,33 @@ class RedundantTeleopController:
                 and type(v) is np.ndarray and v.dtype == np.float64 and v.shape == (nv,) and v.flags.c_contiguous):
             q, v = self.tele.check_state(q, v, "step: ")
             q, v = np.ascontiguousarray(q), np.ascontiguousarray(v)
+        if not (type(out) is np.ndarray and out.dtype == np.float64 and out.shape == self._out.shape
+                and out.flags.c_contiguous):
+            raise ShapeError(f"step_into: out must be a contiguous float64 vector of {self._out.size} values")
         t = float(t)
         self._inputs(q, v)
-        status = self._law(t, q, v, self._consts, self.state.vector, self._out, *self._kargs)
+        status = self._law(t, q, v, self._consts, self.state.vector, out, *self._kargs)
         if status == BAD_INPUT:
             self.tele.check_state(q, v, "step: ")  # raises NonFiniteError naming the index
             raise NonFiniteError(f"t = {t:.4f} s: non-finite state")
-        flat = self._out.copy()  # fresh every step: a kept signals() dict stays valid
-        self._flat = flat
-        self._last = None  # `last` is built from flat when first read
+        self._flat = out
+        self._last = None  # `last` is built from out when first read
         if status:
             if status == SINGULAR:
-                sigma, delta = float(flat[self._i_sigma]), self.tele.delta
+                sigma, delta = float(out[self._i_sigma]), self.tele.delta
                 raise SingularityError(f"t = {t:.4f} s: sigma_min(J_f) = {sigma:.3g} is below delta = "
                                        f"{delta:.3g} (Remark 2)", sigma, delta)
             if status == ROTATION:
-                raise SingularityError(f"t = {t:.4f} s: end-effector rotated {flat[self._i_angle]:.3f} rad from "
+                raise SingularityError(f"t = {t:.4f} s: end-effector rotated {out[self._i_angle]:.3f} rad from "
                                        "home, the pose coordinate is singular at pi")
             raise NonFiniteError(f"t = {t:.4f} s: the control law produced a non-finite torque")
-        return flat[:nv]
+        return out[:nv]
+
+    @property
+    def output_size(self) -> int:
+        """Length of the vector :meth:`step_into` fills: the torque, then the signals
+        (``redteleop.law.output_size``)."""
+        return self._out.size
 
     @property
     def last(self) -> dict:

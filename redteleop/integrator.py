@@ -25,7 +25,7 @@ def semi_implicit_euler(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.n
 
 
 @jitable
-def euler_update(q, v, a1, a2, tau, tau_max, dt, v_max, q_next, v_next):
+def euler_update(q, v, a, tau, tau_max, dt, v_max, q_next, v_next):
     """The arithmetic of :func:`semi_implicit_euler` for both arms at once, for arms whose
     joints are all Euclidean (revolute, prismatic: Pinocchio's integrate is then q + dt v,
     the same sum), and the simulation's checks around it. First the torque: if some
@@ -34,9 +34,7 @@ def euler_update(q, v, a1, a2, tau, tau_max, dt, v_max, q_next, v_next):
     |v_next_j| > v_max_j, else 0."""
     if not np.all(np.abs(tau) <= tau_max):
         return 1
-    n1 = a1.shape[0]
-    v_next[:n1] = v[:n1] + dt * a1
-    v_next[n1:] = v[n1:] + dt * a2
+    v_next[:] = v + dt * a
     q_next[:] = q + dt * v_next
     if not (np.all(np.abs(v_next) <= v_max) and np.all(np.isfinite(q_next))):
         return 2
@@ -58,16 +56,18 @@ class Plant:
     def __init__(self, tele: Teleoperator, operator=None, environment=None):
         self.tele = tele
         self.forces = (operator or FreeSpace(tele.master), environment or FreeSpace(tele.slave))
-        self._data = tuple(a.create_data() for a in tele.arms)
+        self._data = tuple(a.create_data() for a in tele.arms)  # per arm, for analysis (Log.x)
+        # The dynamics run on the combined model: one aba does both arms.
+        self._model = tele.model
+        self._mdata = tele.model.createData()
         # The models that exert a force (FreeSpace is zero: never called), each with the
         # fast entry point of the shipped models (``_into``: the force written in place).
         self._active = tuple((f, getattr(f, "_into", None), s, arm.n)
                              for f, s, arm in zip(self.forces, tele.slices, tele.arms) if type(f) is not FreeSpace)
-        # Euclidean arms: one compiled update reading the accelerations from each Data's
-        # ddq (eigenpy views, refreshed in place by aba).
-        self._fast = all(_euclidean(a.model) for a in tele.arms)
-        self._ddq = tuple(d.ddq for d in self._data)
-        self._aba = tuple((a.model, d, s) for a, d, s in zip(tele.arms, self._data, tele.slices))
+        # Euclidean arms: one compiled update reading the accelerations from the Data's
+        # ddq (an eigenpy view, refreshed in place by aba).
+        self._fast = _euclidean(tele.model)
+        self._ddq = self._mdata.ddq
         self._inf = np.full(tele.nv, np.inf)
 
     def force_into(self, t: float, q: np.ndarray, v: np.ndarray, out: np.ndarray) -> np.ndarray:
@@ -102,11 +102,9 @@ class Plant:
         non-finite or a joint speed is above ``v_max``."""
         u = tau + F
         if self._fast:
-            for model, data, s in self._aba:
-                pin.aba(model, data, q[s], v[s], u[s])
-            return _euler_update(q, v, self._ddq[0], self._ddq[1], tau, tau_max, dt, v_max, q_next, v_next)
+            pin.aba(self._model, self._mdata, q, v, u)
+            return _euler_update(q, v, self._ddq, tau, tau_max, dt, v_max, q_next, v_next)
         if not np.all(np.abs(tau) <= tau_max):
             return 1
-        for model, data, s in self._aba:
-            q_next[s], v_next[s], _ = semi_implicit_euler(model, data, q[s], v[s], u[s], dt)
+        q_next[:], v_next[:], _ = semi_implicit_euler(self._model, self._mdata, q, v, u, dt)
         return 0 if np.isfinite(q_next).all() and np.all(np.abs(v_next) <= v_max) else 2

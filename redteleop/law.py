@@ -262,8 +262,9 @@ def step_kernel(t, q, v, consts, state, out,
     """One control step: the torque (30) and the signals into ``out``, the state advanced.
 
     Per arm i, straight from Pinocchio's data after computeCoriolisMatrix, crba and
-    computeGeneralizedGravity at (q_i, v_i): M_i, C_i, g_i, the world joint Jacobians
-    Jw_i = data.J and Jwd_i = data.dJ, the parent joint's placement (Rj_i, pj_i);
+    computeGeneralizedGravity at (q, v) on the combined model: arm i's blocks M_i, C_i,
+    g_i of M, C, g and its columns Jw_i, Jwd_i of the world joint Jacobians data.J,
+    data.dJ, the parent joint's placement (Rj_i, pj_i);
     sub_i = [rho, grad, hess_v] of the sub-task when the kernel does not evaluate it
     itself; phi_in, dphi_in the velocity field when the caller evaluates it.
 
@@ -324,30 +325,36 @@ def step_kernel(t, q, v, consts, state, out,
     return OK
 
 
-#: The inputs of :func:`step_kernel` that :func:`step_kernel_at` reads in place, in order:
-#: per arm M, C, g, data.J, data.dJ, the joint rotation and translation, the sub-task
-#: buffer; then phi, dphi. True: column-major (Pinocchio's Eigen matrices).
-INPUT_LAYOUT = ((True, True, False, True, True, True, False, False) * 2) + (False, False)
+#: The inputs of :func:`step_kernel_at`, read in place, in order: the combined model's M,
+#: C, g, data.J, data.dJ (both arms, block diagonal), then per arm the end-effector's
+#: parent joint rotation and translation and the sub-task buffer; then phi, dphi.
+#: True: column-major (Pinocchio's Eigen matrices).
+INPUT_LAYOUT = (True, True, False, True, True) + (True, False, False) * 2 + (False, False)
 
 if HAVE_NUMBA:
     def step_kernel_at(t, q, v, consts, state, out, addresses):
         """:func:`step_kernel` on its array inputs read in place at ``addresses`` (an
-        int64 vector, see :data:`INPUT_LAYOUT`): Pinocchio's data and the controller's
-        buffers, whose memory lives as long as the controller. It spares the compiled
-        call the unboxing of 18 arrays (about 0.1 us each) at every step."""
+        int64 vector, see :data:`INPUT_LAYOUT`): the combined Pinocchio data, cut into
+        each arm's blocks, and the controller's buffers, whose memory lives as long as the
+        controller. It spares the compiled call the unboxing of 13 arrays (about 0.1 us
+        each) at every step."""
         n1 = int(consts[7])
         n2 = int(consts[8])
+        N = n1 + n2
         m = 6 if consts[1] > 0.5 else 3
         f8 = np.float64
         a = addresses
+        M = numba.farray(address_as_voidptr(a[0]), (N, N), f8)
+        C = numba.farray(address_as_voidptr(a[1]), (N, N), f8)
+        g = numba.carray(address_as_voidptr(a[2]), (N,), f8)
+        J = numba.farray(address_as_voidptr(a[3]), (6, N), f8)
+        dJ = numba.farray(address_as_voidptr(a[4]), (6, N), f8)
         return step_kernel(
             t, q, v, consts, state, out,
-            numba.farray(address_as_voidptr(a[0]), (n1, n1), f8), numba.farray(address_as_voidptr(a[1]), (n1, n1), f8),
-            numba.carray(address_as_voidptr(a[2]), (n1,), f8), numba.farray(address_as_voidptr(a[3]), (6, n1), f8),
-            numba.farray(address_as_voidptr(a[4]), (6, n1), f8), numba.farray(address_as_voidptr(a[5]), (3, 3), f8),
-            numba.carray(address_as_voidptr(a[6]), (3,), f8), numba.carray(address_as_voidptr(a[7]), (2 * n1 + 1,), f8),
-            numba.farray(address_as_voidptr(a[8]), (n2, n2), f8), numba.farray(address_as_voidptr(a[9]), (n2, n2), f8),
-            numba.carray(address_as_voidptr(a[10]), (n2,), f8), numba.farray(address_as_voidptr(a[11]), (6, n2), f8),
-            numba.farray(address_as_voidptr(a[12]), (6, n2), f8), numba.farray(address_as_voidptr(a[13]), (3, 3), f8),
-            numba.carray(address_as_voidptr(a[14]), (3,), f8), numba.carray(address_as_voidptr(a[15]), (2 * n2 + 1,), f8),
-            numba.carray(address_as_voidptr(a[16]), (m,), f8), numba.carray(address_as_voidptr(a[17]), (m, m), f8))
+            M[:n1, :n1], C[:n1, :n1], g[:n1], J[:, :n1], dJ[:, :n1],
+            numba.farray(address_as_voidptr(a[5]), (3, 3), f8), numba.carray(address_as_voidptr(a[6]), (3,), f8),
+            numba.carray(address_as_voidptr(a[7]), (2 * n1 + 1,), f8),
+            M[n1:, n1:], C[n1:, n1:], g[n1:], J[:, n1:], dJ[:, n1:],
+            numba.farray(address_as_voidptr(a[8]), (3, 3), f8), numba.carray(address_as_voidptr(a[9]), (3,), f8),
+            numba.carray(address_as_voidptr(a[10]), (2 * n2 + 1,), f8),
+            numba.carray(address_as_voidptr(a[11]), (m,), f8), numba.carray(address_as_voidptr(a[12]), (m, m), f8))

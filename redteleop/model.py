@@ -76,6 +76,37 @@ def _placement(value) -> pin.SE3:
     raise ShapeError(f"base placement: expected a pinocchio.SE3, a translation (3,) or a 4x4 matrix, got shape {arr.shape}")
 
 
+#: Name prefixes of the two arms in :attr:`Teleoperator.model`.
+PREFIXES = ("master/", "slave/")
+
+
+def _prefixed(model: pin.Model, prefix: str) -> pin.Model:
+    out = pin.Model(model)
+    for j in range(1, out.njoints):
+        out.names[j] = prefix + out.names[j]
+    for i in range(out.nframes):
+        f = out.frames[i]
+        f.name = prefix + f.name
+        out.frames[i] = f
+    return out
+
+
+def combined_model(arms) -> tuple[pin.Model, tuple[int, int]]:
+    """Both arms in one Pinocchio model (two trees on the world), joint and frame names
+    prefixed ``master/`` and ``slave/``; configuration and velocity are [q_m; q_s]. Its
+    M, C, g, J are block diagonal: one call of a Pinocchio algorithm does both arms (the
+    control step and the plant use it; the analysis path goes arm by arm). Returns the
+    model and, per arm, the combined joint id of the end-effector frame's parent joint.
+    """
+    a, b = (_prefixed(arm.model, p) for arm, p in zip(arms, PREFIXES))
+    model = pin.appendModel(a, b, 0, pin.SE3.Identity())
+    # appendModel leaves the rotor inertia out: the block structure puts it back
+    model.armature[:] = np.concatenate([arm.model.armature for arm in arms])
+    ids = tuple(model.getJointId(p + arm.model.names[arm.model.frames[arm.frame_id].parentJoint])
+                for arm, p in zip(arms, PREFIXES))
+    return model, ids
+
+
 class Teleoperator:
     """Master and slave arms as one 2n-DOF system.
 
@@ -86,6 +117,8 @@ class Teleoperator:
     ``bases``: world placements of the two bases (SE3, translation or 4x4); by default the
     arms stand side by side, 1.2 m apart along y, master at y = -0.6.
     ``delta``: the bound of Remark 2 on sigma_min(J_f).
+    ``model``: both arms as one Pinocchio model (:func:`combined_model`), what the control
+    step and the plant call Pinocchio on.
     """
 
     def __init__(self, master: str | os.PathLike | RobotSpec = "panda",
@@ -126,6 +159,7 @@ class Teleoperator:
         self.upper = np.concatenate([a.upper for a in self.arms])
         self.effort_limit = np.concatenate([a.effort_limit for a in self.arms])
         self.velocity_limit = np.concatenate([a.velocity_limit for a in self.arms])
+        self.model, self.joint_ids = combined_model(self.arms)
 
     # -- per arm ---------------------------------------------------------------------
     def arm_terms(self, i: int, data: pin.Data, q: np.ndarray, v: np.ndarray) -> ArmTerms:

@@ -144,10 +144,11 @@ def _json_default(obj):
 
 
 def _flat_signals(controller) -> bool:
-    """Whether ``controller`` is the paper's controller, whose step leaves all its signals
-    in one vector (``_flat``, laid out by ``_layout``) that the log copies in one go."""
+    """Whether ``controller`` is the paper's controller, whose step writes the torque and
+    all its signals into one vector (laid out by ``_layout``): the log's row itself."""
     cls = type(controller)
     return (isinstance(controller, RedundantTeleopController) and cls.step is RedundantTeleopController.step
+            and cls.step_into is RedundantTeleopController.step_into
             and cls.signals is RedundantTeleopController.signals)
 
 
@@ -205,8 +206,8 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
 
     # The log: one row per step (row k: the state at t_k and what was computed from it).
     # The plant writes each new state straight into the next row, the force models write
-    # into the force row, and the paper's controller leaves its torque and all its
-    # signals in one vector per step, logged by one copy.
+    # into the force row, and the paper's controller writes its torque and all its
+    # signals straight into its row (step_into).
     Qs, Vs = np.empty((steps + 1, nv)), np.empty((steps + 1, nv))
     Qs[0], Vs[0] = q, v
     T, FF = np.empty(steps), np.zeros((steps, nv))
@@ -214,7 +215,7 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
     flat = _flat_signals(controller)
     SIG = TAU = None
     if flat:
-        SIG = np.empty((steps, controller._out.size))
+        SIG = np.empty((steps, controller.output_size))
         rows["tau"] = SIG[:, :nv]
         rows["F"] = FF
         for key, where in controller._layout:
@@ -225,6 +226,7 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
     sig_keys: tuple = ()
     need_x = not flat
     step, force_into, advance = controller.step, plant.force_into, plant.advance
+    step_into = controller.step_into if flat else None
 
     def log_so_far(k: int) -> Log:
         return Log({key: arr[:k].copy() for key, arr in rows.items()}, _meta(), tele)
@@ -250,16 +252,17 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
     try:
         for k in range(steps):
             t = t0 + k * dt
-            tau = step(t, q, v)
-            if not (type(tau) is np.ndarray and tau.dtype == np.float64 and tau.shape == (nv,)):
-                tau = np.asarray(tau, dtype=float)
-                if tau.shape != (nv,):
-                    raise ShapeError(f"controller.step returned shape {tau.shape}, expected ({nv},)")
-            F = force_into(t, q, v, FF[k])
             T[k] = t
-            if SIG is not None:
-                SIG[k] = controller._flat  # tau and the signals
+            if step_into is not None:
+                tau = step_into(t, q, v, SIG[k])  # tau and the signals, into the log
             else:
+                tau = step(t, q, v)
+                if not (type(tau) is np.ndarray and tau.dtype == np.float64 and tau.shape == (nv,)):
+                    tau = np.asarray(tau, dtype=float)
+                    if tau.shape != (nv,):
+                        raise ShapeError(f"controller.step returned shape {tau.shape}, expected ({nv},)")
+            F = force_into(t, q, v, FF[k])
+            if SIG is None:
                 if k == 0:
                     sig0 = signals() if signals is not None else {}
                     for key, val in sig0.items():

@@ -138,6 +138,26 @@ def test_signals_are_fresh_each_step():
     assert np.all(np.isfinite(tau0))
 
 
+def test_step_into_writes_what_step_returns():
+    tele = Teleoperator("panda", "ur5")
+    a, b = RedundantTeleopController(tele, DT), RedundantTeleopController(tele, DT)
+    q, v = tele.q_home + 0.05, np.full(tele.nv, 0.2)
+    for c in (a, b):
+        c.reset(q, v)
+    out = np.full(b.output_size, np.nan)
+    for k in range(3):
+        tau = a.step(k * DT, q, v)
+        tau_into = b.step_into(k * DT, q, v, out)
+        np.testing.assert_array_equal(tau_into, tau)
+        assert np.shares_memory(tau_into, out) and np.all(np.isfinite(out))
+        for name, value in a.signals().items():
+            np.testing.assert_array_equal(b.signals()[name], value, err_msg=name)
+    with pytest.raises(redteleop.ShapeError, match=f"{b.output_size} values"):
+        b.step_into(0.0, q, v, np.empty(b.output_size - 1))
+    with pytest.raises(redteleop.ShapeError):
+        b.step_into(0.0, q, v, np.empty(b.output_size, dtype=np.float32))
+
+
 # -- the primitives -----------------------------------------------------------------------
 def _compiled(name):
     import numba
@@ -222,10 +242,18 @@ def test_plant_fast_step_equals_semi_implicit_euler(rng):
         F = plant.force(0.3, q, v)
         np.testing.assert_array_equal(F, np.concatenate([op(0.3, q[:7], v[:7]), env(0.3, q[7:], v[7:])]))
         q1, v1 = plant.step(q, v, tau, F, DT)
+        # the fast update is the same arithmetic as semi_implicit_euler on the model the
+        # plant integrates (both arms in one), to the last bit for v
+        q_ref, v_ref, _ = semi_implicit_euler(tele.model, tele.model.createData(), q, v, tau + F, DT)
+        np.testing.assert_array_equal(v1, v_ref)
+        np.testing.assert_allclose(q1, q_ref, rtol=0, atol=1e-15)
+        # and that model's dynamics are each arm's own: aba on one arm differs from aba on
+        # the combined tree only by the summation order (a few ulp of the acceleration,
+        # dt times that in v)
         for arm, s in zip(tele.arms, tele.slices):
-            q_ref, v_ref, _ = semi_implicit_euler(arm.model, arm.create_data(), q[s], v[s], tau[s] + F[s], DT)
-            np.testing.assert_array_equal(v1[s], v_ref)
-            np.testing.assert_allclose(q1[s], q_ref, rtol=0, atol=1e-15)
+            q_arm, v_arm, _ = semi_implicit_euler(arm.model, arm.create_data(), q[s], v[s], tau[s] + F[s], DT)
+            np.testing.assert_allclose(v1[s], v_arm, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(q1[s], q_arm, rtol=0, atol=1e-14)
 
 
 def test_plant_checks_torque_and_speed():

@@ -214,6 +214,34 @@ def test_dynamics_terms_match_pinocchio(tele, rng):
     assert not bad, bad
 
 
+def test_combined_model_is_both_arms(tele, rng):
+    """Teleoperator.model (both arms in one Pinocchio model, what the control step and the
+    plant call Pinocchio on): block diagonal M, C, g, aba and each arm's end-effector
+    joint placement equal those of the arm's own model (to the summation order)."""
+    model, data = tele.model, tele.model.createData()
+    assert model.nv == tele.nv and model.nq == tele.nv
+    assert np.array_equal(model.armature, np.concatenate([a.model.armature for a in tele.arms]))
+    for _ in range(20):
+        q = tele.random_configuration(rng, MARGIN)
+        v, tau = rng.standard_normal(tele.nv), rng.standard_normal(tele.nv)
+        a = pin.aba(model, data, q, v, tau).copy()
+        C = pin.computeCoriolisMatrix(model, data, q, v).copy()
+        M = pin.crba(model, data, q).copy()
+        g = pin.computeGeneralizedGravity(model, data, q).copy()
+        s1, s2 = tele.slices
+        assert not np.any(M[s1, s2]) and not np.any(M[s2, s1]) and not np.any(C[s1, s2]) and not np.any(C[s2, s1])
+        for arm, jid, s in zip(tele.arms, tele.joint_ids, tele.slices):
+            d = arm.create_data()
+            for mine, ref in ((a[s], pin.aba(arm.model, d, q[s], v[s], tau[s])),
+                              (C[s, s], pin.computeCoriolisMatrix(arm.model, d, q[s], v[s])),
+                              (M[s, s], pin.crba(arm.model, d, q[s])),
+                              (g[s], pin.computeGeneralizedGravity(arm.model, d, q[s]))):
+                assert fro(mine - ref) <= 1e-12 * max(1.0, fro(ref))
+            parent = arm.model.frames[arm.frame_id].parentJoint
+            assert np.allclose(data.oMi[jid].homogeneous, d.oMi[parent].homogeneous, rtol=0, atol=1e-14)
+            assert model.names[jid].endswith(arm.model.names[parent])
+
+
 # -- coordinates ---------------------------------------------------------------------------
 
 #: rotation-vector magnitudes: tiny, both sides of the Taylor branches of log3 (1e-4) and
