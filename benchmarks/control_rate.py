@@ -1,6 +1,6 @@
 """How fast is the control loop? (``make bench``)
 
-    python benchmarks/control_rate.py [--repeat R] [--steps K] [--quick] [--out DIR]
+    python benchmarks/control_rate.py [--repeat R] [--steps K] [--quick] [--out DIR] [--simulate-only]
 
 For each configuration (robot pair, task, gamma) a closed-loop trajectory of K steps is
 simulated first; then, in R interleaved rounds over that trajectory (so that the load of
@@ -8,16 +8,17 @@ the machine at any moment weighs on every column alike), each of these is timed 
 and summarised as the median:
 
 (a)  the Pinocchio calls one step needs, both arms: computeCoriolisMatrix, crba,
-     computeGeneralizedGravity, getFrameJacobian, getFrameJacobianTimeVariation (the
-     floor); (a3) the three of them the shipped step makes (it reads the frame Jacobians
-     from the data computeCoriolisMatrix fills);
+     computeGeneralizedGravity, getFrameJacobian, getFrameJacobianTimeVariation on each
+     arm's model (the floor); (a3) the three of them the shipped step makes, once each on
+     the combined model (``Teleoperator.model``, both arms per call; the step reads the
+     frame Jacobians from the data computeCoriolisMatrix fills);
 (b)  ``RedundantTeleopController.step`` as shipped (default backend), and (b_np) with
      backend="numpy";
 (c)  the literal reference of the law, ``benchmarks/reference.py`` (full 2n x 2n
      matrices, explicit inverses), checked equal to the library's torque to 1e-9 (relative
      to the torque scale) over the whole trajectory;
-(d)  the plant step: both hidden force models and the semi-implicit Euler step (aba and
-     integrate per arm, with the simulation's checks);
+(d)  the plant step: both hidden force models and the semi-implicit Euler step (one aba
+     on the combined model, with the simulation's checks);
 (e)  one full closed-loop step of ``simulate`` (controller, plant, log, checks): its wall
      time over a K-step run, divided by K.
 
@@ -80,22 +81,28 @@ def _trajectory(tele, assist, operator, q0, steps):
 
 
 def _floor(tele, T, Q, V, calls5: bool, out: list):
-    """The Pinocchio calls of one step, both arms."""
+    """The Pinocchio calls of one step: (a) five per arm on each arm's model; (a3) the three
+    the shipped step makes, on the combined model (both arms per call)."""
     arms = [(a.model, a.create_data(), a.frame_id, s) for a, s in zip(tele.arms, tele.slices)]
+    combined, cdata = tele.model, tele.model.createData()
     cor, crba, grav = pin.computeCoriolisMatrix, pin.crba, pin.computeGeneralizedGravity
     gj, gjd, lwa = pin.getFrameJacobian, pin.getFrameJacobianTimeVariation, pin.LOCAL_WORLD_ALIGNED
     clock = time.perf_counter_ns
     for k in range(len(T)):
         q, v = Q[k], V[k]
         t0 = clock()
-        for model, data, fid, s in arms:
-            qi = q[s]
-            cor(model, data, qi, v[s])
-            crba(model, data, qi)
-            grav(model, data, qi)
-            if calls5:
+        if calls5:
+            for model, data, fid, s in arms:
+                qi = q[s]
+                cor(model, data, qi, v[s])
+                crba(model, data, qi)
+                grav(model, data, qi)
                 gj(model, data, fid, lwa)
                 gjd(model, data, fid, lwa)
+        else:
+            cor(combined, cdata, q, v)
+            crba(combined, cdata, q)
+            grav(combined, cdata, q)
         out.append(clock() - t0)
 
 
@@ -183,7 +190,7 @@ def bench_config(master, slave, task, gamma, steps, repeat, ref_steps, numpy_ste
             "max_rel_tau_diff_reference": err_ref, "max_rel_tau_diff_numpy": err_np}
 
 
-def simulate_throughput(duration: float, runs: int = 3) -> dict:
+def simulate_throughput(duration: float, runs: int = 5) -> dict:
     """simulate on the free-motion scenario at dt = 1e-3 with logging: steps per second."""
     setup = scn.build(scn.load_scenario("free-motion"), duration=duration, dt=DT)
     scn.run(scn.build(scn.load_scenario("free-motion"), duration=0.05, dt=DT))  # warm
@@ -231,7 +238,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=400, help="trajectory steps per round")
     p.add_argument("--quick", action="store_true", help="fewer rounds and steps, 2 s of simulate")
     p.add_argument("--out", type=Path, default=HERE / "results")
+    p.add_argument("--simulate-only", action="store_true",
+                   help="only the simulate throughput (10 s of free-motion, 5 runs); prints, writes nothing")
     args = p.parse_args(argv)
+    if args.simulate_only:
+        thr = simulate_throughput(10.0)
+        print(f"simulate (free-motion, panda/panda, dt = 1e-3, logging on): 10 s simulated in "
+              f"{', '.join(f'{w:.3f}' for w in thr['wall_s_all'])} s: median {thr['steps_per_s']:.0f} steps/s, "
+              f"best {thr['steps'] / min(thr['wall_s_all']):.0f} steps/s")
+        return 0
     repeat, steps = (4, 150) if args.quick else (args.repeat, args.steps)
     ref_steps, numpy_steps = (30, 30) if args.quick else (60, 60)
 
@@ -270,7 +285,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"fresh process: import {fresh['import_s']:.2f} s, construction {fresh['construct_s']:.2f} s, "
           f"first step {fresh['first_step_s']:.3f} s, second step {1e6 * fresh['second_step_s']:.0f} us "
           f"({fresh['backend']})")
-    print("(a) Pinocchio floor, 5 calls per arm; (a3) the 3 calls per arm the step makes; (b) step; (b_np) "
+    print("(a) Pinocchio floor, 5 calls per arm; (a3) the 3 calls (combined model) the step makes; (b) step; (b_np) "
           "step, numpy backend; (c) literal reference; (d) plant (forces + Euler step); (e) closed-loop step "
           "of simulate")
 

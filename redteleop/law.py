@@ -9,11 +9,14 @@ function either way. Its inputs are only what Pinocchio gives at (q, v), the sub
 velocity-field values, the controller's own state and the gains: never the user or
 environment forces.
 
-Where the time of a compiled step goes (benchmarks/control_rate.py): the two arms'
-Pinocchio calls, then about as much again in the kernel, most of it in the J_f
-pseudo-inverse structure (20)-(28) of both arms; what is left is the per-operation cost
-of a few hundred small-array operations (allocation, call and loop set-up), not the
-arithmetic.
+Where the time of a compiled step goes (benchmarks/control_rate.py): the three Pinocchio
+calls on the combined model, then about twice as much in the kernel, half of it in the
+J_f pseudo-inverse structure (20)-(28) of both arms. The kernel's cost is per operation,
+not arithmetic: ~140 small-array allocations and some 360 reference-count updates per
+step (numba's NRT_incref/NRT_decref alone are ~13 % of a kernel-only profile under
+``perf``); fastmath changes nothing, and forming P and J_phi is no dearer than applying
+them through their factors (measured: 4 % slower). Fewer, larger arrays (both arms
+batched in one padded kernel) is the way down from here.
 
 State layout (flat, see ``redteleop.controller.ControllerState``), N = n1 + n2, K = 2m:
 theta_f_hat[N], int theta_f_tilde[N], int sgn theta_f_tilde[N], theta_f_tilde(t0)[N],
