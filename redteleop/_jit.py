@@ -207,31 +207,28 @@ if HAVE_NUMBA:
             return True
         return impl
 
+    @_register_jitable
+    def _gemv(X, c, A, y):
+        # X + c A y (X None: c A y), the matrix-vector form of _gemm
+        n, p = A.shape
+        out = np.empty(n)
+        for i in range(n):
+            s = 0.0
+            for k in range(p):
+                s += A[i, k] * y[k]
+            if X is None:
+                out[i] = c * s
+            else:
+                out[i] = X[i] + c * s
+        return out
+
     @_overload(sub_matvec, jit_options={"fastmath": False})
     def _sub_matvec_loops(x, A, y):
-        def impl(x, A, y):
-            n, p = A.shape
-            out = np.empty(n)
-            for i in range(n):
-                s = 0.0
-                for k in range(p):
-                    s += A[i, k] * y[k]
-                out[i] = x[i] - s
-            return out
-        return impl
+        return lambda x, A, y: _gemv(x, -1.0, A, y)
 
     @_overload(matvec, jit_options={"fastmath": False})
     def _matvec_loops(A, x):
-        def impl(A, x):
-            n, p = A.shape
-            out = np.empty(n)
-            for i in range(n):
-                s = 0.0
-                for k in range(p):
-                    s += A[i, k] * x[k]
-                out[i] = s
-            return out
-        return impl
+        return lambda A, x: _gemv(None, 1.0, A, x)
 
     @_overload(bmv, jit_options={"fastmath": False})
     def _bmv_loops(A1, A2, x):

@@ -252,7 +252,7 @@ class RedundantTeleopController:
         self._phi = (np.zeros(m), np.zeros((m, m)))
         n1, n2 = tele.n
         N, K = n1 + n2, 2 * m
-        self._out = np.zeros(output_size(n1, n2, m))
+        self._out_size = output_size(n1, n2, m)
         layout, o = [], N
         for name, size in (("F_hat", N), ("F_T_hat", K), ("e_T", K), ("s_T", K), ("e_N_dot", N),
                            ("g", N), ("y_a", 0), ("sigma_min", 0), ("x", K), ("xi_d", K)):
@@ -354,7 +354,7 @@ class RedundantTeleopController:
     def step(self, t: float, q, v) -> np.ndarray:
         """Torque (30) at (t, q, v); advances the controller's state by dt."""
         # a fresh output vector every step: a kept signals() dict stays valid
-        return self.step_into(t, q, v, np.empty_like(self._out))
+        return self.step_into(t, q, v, np.empty(self._out_size))
 
     def step_into(self, t: float, q, v, out: np.ndarray) -> np.ndarray:
         """:meth:`step` writing the torque and every signal of the step into ``out`` (a
@@ -367,9 +367,9 @@ class RedundantTeleopController:
                 and type(v) is np.ndarray and v.dtype == np.float64 and v.shape == (nv,) and v.flags.c_contiguous):
             q, v = self.tele.check_state(q, v, "step: ")
             q, v = np.ascontiguousarray(q), np.ascontiguousarray(v)
-        if not (type(out) is np.ndarray and out.dtype == np.float64 and out.shape == self._out.shape
+        if not (type(out) is np.ndarray and out.dtype == np.float64 and out.shape == (self._out_size,)
                 and out.flags.c_contiguous):
-            raise ShapeError(f"step_into: out must be a contiguous float64 vector of {self._out.size} values")
+            raise ShapeError(f"step_into: out must be a contiguous float64 vector of {self._out_size} values")
         t = float(t)
         self._inputs(q, v)
         status = self._law(t, q, v, self._consts, self.state.vector, out, *self._kargs)
@@ -393,7 +393,7 @@ class RedundantTeleopController:
     def output_size(self) -> int:
         """Length of the vector :meth:`step_into` fills: the torque, then the signals
         (``redteleop.law.output_size``)."""
-        return self._out.size
+        return self._out_size
 
     @property
     def last(self) -> dict:

@@ -72,7 +72,6 @@ def wall_force(p, J6, v, c, out):
 
 
 _spring_force = compile_law(spring_force, ("_jit.py", "forces.py"))
-_frame_jacobian, _LWA = pin.computeFrameJacobian, pin.LOCAL_WORLD_ALIGNED
 _wall_force = compile_law(wall_force, ("_jit.py", "forces.py"))
 
 
@@ -108,7 +107,7 @@ class _PointForce:
     def _jacobian(self, q):
         """The frame's 6 x n LOCAL_WORLD_ALIGNED Jacobian at q (one Pinocchio call); after
         it ``self._p`` holds the frame's world position."""
-        return _frame_jacobian(self.arm.model, self.data, q, self.frame_id, _LWA)
+        return pin.computeFrameJacobian(self.arm.model, self.data, q, self.frame_id, pin.LOCAL_WORLD_ALIGNED)
 
     def _point(self, q, v):
         J = self._jacobian(q)[:3]
@@ -146,10 +145,7 @@ class SpringOperator(_PointForce):
         return spring_hand(float(t), self._constants())
 
     def _into(self, t, q, v, out):
-        # the plant's per-step entry point: _jacobian and _constants inlined
-        c = self._c if self._c is not None else self._constants()
-        J6 = _frame_jacobian(self.arm.model, self.data, q, self.frame_id, _LWA)
-        _spring_force(float(t), self._p, J6, v, c, out)
+        _spring_force(float(t), self._p, self._jacobian(q), v, self._constants(), out)
 
 
 class SoftWall(_PointForce):
@@ -182,8 +178,7 @@ class SoftWall(_PointForce):
         return np.concatenate([[self.stiffness, self.damping, self.eps], self.point, self.normal])
 
     def _into(self, t, q, v, out):
-        c = self._c if self._c is not None else self._constants()
-        _wall_force(self._p, _frame_jacobian(self.arm.model, self.data, q, self.frame_id, _LWA), v, c, out)
+        _wall_force(self._p, self._jacobian(q), v, self._constants(), out)
 
 
 class Sum:

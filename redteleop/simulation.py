@@ -213,7 +213,7 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
     T, FF = np.empty(steps), np.zeros((steps, nv))
     rows: dict[str, np.ndarray] = {"t": T, "q": Qs[:steps], "v": Vs[:steps]}
     flat = _flat_signals(controller)
-    SIG = TAU = None
+    TAU = None
     if flat:
         SIG = np.empty((steps, controller.output_size))
         rows["tau"] = SIG[:, :nv]
@@ -226,7 +226,7 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
     sig_keys: tuple = ()
     need_x = not flat
     step, force_into, advance = controller.step, plant.force_into, plant.advance
-    step_into = controller.step_into if flat else None
+    step_into = controller.step_into if flat else None  # flat: the log's rows are its output
 
     def log_so_far(k: int) -> Log:
         return Log({key: arr[:k].copy() for key, arr in rows.items()}, _meta(), tele)
@@ -253,7 +253,7 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
         for k in range(steps):
             t = t0 + k * dt
             T[k] = t
-            if step_into is not None:
+            if flat:
                 tau = step_into(t, q, v, SIG[k])  # tau and the signals, into the log
             else:
                 tau = step(t, q, v)
@@ -262,7 +262,7 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
                     if tau.shape != (nv,):
                         raise ShapeError(f"controller.step returned shape {tau.shape}, expected ({nv},)")
             F = force_into(t, q, v, FF[k])
-            if SIG is None:
+            if not flat:
                 if k == 0:
                     sig0 = signals() if signals is not None else {}
                     for key, val in sig0.items():
@@ -315,6 +315,6 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
     finally:
         if bar is not None:
             bar.close()
-    if SIG is not None:  # the signals as arrays of their own, not views of SIG
+    if flat:  # the signals as arrays of their own, not views of SIG
         rows.update({key: np.ascontiguousarray(rows[key]) for key in ("tau", *dict(controller._layout))})
     return Log(rows, _meta(), tele)

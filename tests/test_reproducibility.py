@@ -137,8 +137,9 @@ def test_rerun_warns_when_robot_files_or_versions_differ():
 def test_rerun_of_matching_log_does_not_warn():
     log = scn.run(scn.build(scn.load_scenario("free-motion"), duration=0.01))
     with warnings.catch_warnings():
-        warnings.simplefilter("error", ReproducibilityWarning)
-        scn.from_log(log)
+        warnings.simplefilter("error", ReproducibilityWarning)  # a warning fails the test
+        setup = scn.from_log(log)
+    assert setup.scenario["name"] == "free-motion" and setup.dt == log.meta["dt"]
 
 
 def test_log_without_scenario_cannot_be_rerun(tmp_path, capsys):

@@ -52,7 +52,7 @@ def _rms(a: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(a))))
 
 
-def _theorem2(setup, log):
+def _assert_theorem2(setup, log):
     m = setup.tele.m
     e1, e2 = task_errors(log, m)
     assert e1[0] > 5e-3 and e2[0] > 5e-3, "the scenario must start with an offset"
@@ -63,11 +63,11 @@ def _theorem2(setup, log):
 
 
 def test_theorem2_tracking_and_coordination(free_motion):
-    _theorem2(*free_motion)
+    _assert_theorem2(*free_motion)
 
 
 def test_theorem2_mixed_pair():
-    _theorem2(*_run("free-motion", slave="xarm7", duration=8.0))
+    _assert_theorem2(*_run("free-motion", slave="xarm7", duration=8.0))
 
 
 def test_theorem2_pose_task():
@@ -75,7 +75,7 @@ def test_theorem2_pose_task():
     sc["operator"]["amplitude"] = [0.0, 0.0, 0.0]     # the hand pushes, then holds still
     sc["operator"]["offset"] = [0.0, 0.03, 0.02]
     setup = scn.build(sc, task="pose", duration=8.0)
-    _theorem2(setup, scn.run(setup, progress=False))
+    _assert_theorem2(setup, scn.run(setup, progress=False))
 
 
 def test_theorem1_force_observer(free_motion):
