@@ -5,7 +5,7 @@
 
 (``make compare``.) For each scenario and robot pair the scenario is built once (one
 Teleoperator, one operator and environment model, one q0) and every controller of
-``redteleop.baselines.CONTROLLERS`` runs on it: the paper's law, the Cartesian impedance
+``redteleop.controllers.baselines.CONTROLLERS`` runs on it: the paper's law, the Cartesian impedance
 baseline (unilateral and bilateral) and three ablations of the law. A run that fails (a
 DivergenceError, a SingularityError) is a row of the table with its message, not a crash.
 
@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from redteleop import baselines
-from redteleop import scenario as scn
-from redteleop.simulation import versions
+from redteleop.controllers import baselines
+from redteleop.sim import scenario as scn
+from redteleop.sim.simulation import versions
 
 
 def _pair(text: str) -> tuple[str, str]:

@@ -44,17 +44,16 @@ import numpy as np
 import pinocchio as pin
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
 
-from reference import ReferenceController  # noqa: E402
+from reference import ReferenceController  # the script's folder is on sys.path
 
 import redteleop  # noqa: E402
 from redteleop import RedundantTeleopController, Teleoperator, simulate  # noqa: E402
-from redteleop import scenario as scn  # noqa: E402
-from redteleop.assist import CircleField  # noqa: E402
+from redteleop.sim import scenario as scn  # noqa: E402
+from redteleop.fields import CircleField  # noqa: E402
 from redteleop.forces import SpringOperator  # noqa: E402
-from redteleop.integrator import Plant  # noqa: E402
-from redteleop.simulation import versions  # noqa: E402
+from redteleop.plants.euler import Plant  # noqa: E402
+from redteleop.sim.simulation import versions  # noqa: E402
 
 CONFIGS = [(pair, task, gamma) for pair in (("panda", "panda"), ("panda", "ur5"))
            for task in ("position", "pose") for gamma in (0, 1)]

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from redteleop import scenario as scn
-from redteleop.metrics import summary
+from redteleop.sim import scenario as scn
+from redteleop.sim.metrics import summary
 
 
 def main() -> None:

@@ -4,7 +4,8 @@ call on the control loop's side.
     python benchmarks/live_view.py [--browser]   # --browser: a headless chromium connected
 """
 import subprocess, time, sys, numpy as np
-from redteleop import scenario as scn, viz
+from redteleop import viz
+from redteleop.sim import scenario as scn
 
 setup = scn.build(scn.load_scenario("wall-contact"), duration=3.0)
 tele = setup.tele

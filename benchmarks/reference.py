@@ -5,7 +5,7 @@ Full stacked 2n x 2n and 2m x 2n block-diagonal matrices, explicit
 nonLinearEffects and M_dot theta_dot (not the library's identity g - C^T theta_dot), the
 frame Jacobians from ``getFrameJacobian`` / ``getFrameJacobianTimeVariation``, the pose
 coordinate from ``pin.log3`` / ``pin.Jlog3``, the joint-limit sub-task from its definition.
-It imports nothing of the library's law (``redteleop.law`` and its parts): only the arms'
+It imports nothing of the library's law (``redteleop.law.kernel`` and its parts): only the arms'
 Pinocchio models, the gains dataclass and, for gamma = 1, the velocity field object, which
 is an input of the law. It is slow on purpose: every line is one equation.
 

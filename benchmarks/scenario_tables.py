@@ -13,9 +13,9 @@ import json
 import time
 from pathlib import Path
 
-from redteleop import scenario as scn
+from redteleop.sim import scenario as scn
 from redteleop.errors import RedteleopError
-from redteleop.metrics import format_summary, summary
+from redteleop.sim.metrics import format_summary, summary
 
 
 def main() -> None:

@@ -7,10 +7,14 @@ from .errors import (DivergenceError, FrameError, GainError, NonFiniteError, Red
                      SingularityError)
 from .model import Snapshot, Teleoperator
 from .robot import Arm, available_robots, load_robot_spec
-from .controller import Gains, RedundantTeleopController
-from .protocol import Controller
-from .simulation import Log, simulate
+from .controllers.paper import Gains, RedundantTeleopController
+from .controllers.protocol import Controller
+from .sim.simulation import Log, simulate
 from . import forces
+# the modules users reached as redteleop.scenario and redteleop.baselines before the
+# subpackages
+from .sim import scenario
+from .controllers import baselines
 
 __version__ = "0.1.0"
 

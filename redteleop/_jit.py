@@ -3,7 +3,7 @@
 Every part of the control law is a plain function over numpy arrays decorated with
 :func:`jitable`. Called from Python it runs as ordinary numpy code. When numba is
 installed, ``numba.extending.register_jitable`` also lets compiled code call it, so the
-composed step (``redteleop.law.step_kernel``) is compiled once (:func:`compile_law`) into
+composed step (``redteleop.law.kernel.step_kernel``) is compiled once (:func:`compile_law`) into
 the fast path without a second copy of the law.
 
 The law's small-matrix algebra goes through the primitives below (:func:`matmul` and its
@@ -38,9 +38,10 @@ except ImportError:  # pragma: no cover - exercised on installs without numba
     numba = None
     HAVE_NUMBA = False
 
-#: Files whose code the compiled kernel contains: the cache folder is keyed by all of them.
-_LAW_MODULES = ("_jit.py", "coordinates.py", "projector.py", "observers.py", "target.py",
-                "task.py", "nullspace.py", "subtask_law.py", "assist.py", "law.py")
+#: Where the compiled kernel's code comes from (files or folders of the package, every
+#: ``.py`` below a folder): the cache folder is keyed by all of them, so a new law module
+#: is covered without being listed.
+_LAW_SOURCES = ("_jit.py", "law", "fields")
 
 
 def jitable(func: Callable) -> Callable:
@@ -494,7 +495,16 @@ else:  # pragma: no cover
 
 
 # -- compilation and its on-disk cache -------------------------------------------------
-def _cache_dir(modules=_LAW_MODULES) -> str:
+def _source_files(sources) -> list[Path]:
+    here = Path(__file__).parent
+    files = []
+    for name in sources:
+        path = here / name
+        files.extend(sorted(path.rglob("*.py")) if path.is_dir() else [path])
+    return files
+
+
+def _cache_dir(sources=_LAW_SOURCES) -> str:
     """A cache folder keyed by the sources of the compiled code, so an edit never runs
     stale code.
 
@@ -503,21 +513,22 @@ def _cache_dir(modules=_LAW_MODULES) -> str:
     """
     here = Path(__file__).parent
     digest = hashlib.sha256()
-    for name in modules:
-        digest.update((here / name).read_bytes())
+    for path in _source_files(sources):
+        digest.update(str(path.relative_to(here)).encode())
+        digest.update(path.read_bytes())
     digest.update(numba.__version__.encode())
     base = os.environ.get("XDG_CACHE_HOME", str(Path.home() / ".cache"))
     return str(Path(base) / "redteleop" / f"numba-{digest.hexdigest()[:16]}")
 
 
-def compile_law(func: Callable, modules: tuple[str, ...] = _LAW_MODULES) -> Callable:
-    """Compile ``func`` with numba (cached on disk, in a folder keyed by ``modules``, the
-    package files its code comes from); return it unchanged without numba. Compilation
-    itself waits for the first call."""
+def compile_law(func: Callable, sources: tuple[str, ...] = _LAW_SOURCES) -> Callable:
+    """Compile ``func`` with numba (cached on disk, in a folder keyed by ``sources``, the
+    package files and folders its code comes from); return it unchanged without numba.
+    Compilation itself waits for the first call."""
     if not HAVE_NUMBA or numba_disabled():
         return func
     old = numba.config.CACHE_DIR
-    numba.config.CACHE_DIR = _cache_dir(modules)
+    numba.config.CACHE_DIR = _cache_dir(sources)
     try:
         return numba.njit(cache=True, fastmath=False, nogil=True)(func)
     finally:

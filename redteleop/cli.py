@@ -50,9 +50,9 @@ def _save(log, path: Path) -> None:
 
 
 def _run(args) -> int:
-    from . import scenario as scn
-    from .metrics import format_summary, summary
-    from .simulation import Log
+    from .sim import scenario as scn
+    from .sim.metrics import format_summary, summary
+    from .sim.simulation import Log
 
     gains = {"sign_epsilon": args.sign_epsilon} if args.sign_epsilon is not None else None
     overrides = dict(master=args.master, slave=args.slave, task=args.task, dt=args.dt,
@@ -107,7 +107,7 @@ def _run(args) -> int:
 
 
 def _view(args) -> int:
-    from .simulation import Log
+    from .sim.simulation import Log
     from . import viz
 
     log = Log.load(args.log)
@@ -121,7 +121,7 @@ def _view(args) -> int:
 
 def _list(args) -> int:
     from .robot import available_robots
-    from .scenario import available_scenarios, load_scenario
+    from .sim.scenario import available_scenarios, load_scenario
 
     print("scenarios:")
     for name in available_scenarios():

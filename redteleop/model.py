@@ -11,9 +11,9 @@ import pinocchio as pin
 from scipy.linalg import block_diag
 
 from ._checks import as_array
-from .coordinates import ROTATION_ANGLE_LIMIT, task_coordinates
+from .law.coordinates import ROTATION_ANGLE_LIMIT, task_coordinates
 from .errors import RedteleopError, ShapeError, SingularityError
-from .projector import arm_projector
+from .law.projector import arm_projector
 from .robot import Arm, RobotSpec
 
 TASKS = {"position": 3, "pose": 6}
@@ -113,7 +113,7 @@ class Teleoperator:
     >>> tele = Teleoperator("panda", "panda")          # names from robots/, or TOML paths
     >>> snap = tele.compute(tele.q_home, np.zeros(tele.nv))
 
-    ``task``: ``"position"`` (m = 3) or ``"pose"`` (m = 6), see ``redteleop.coordinates``.
+    ``task``: ``"position"`` (m = 3) or ``"pose"`` (m = 6), see ``redteleop.law.coordinates``.
     ``bases``: world placements of the two bases (SE3, translation or 4x4); by default the
     arms stand side by side, 1.2 m apart along y, master at y = -0.6.
     ``delta``: the bound of Remark 2 on sigma_min(J_f).

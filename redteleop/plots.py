@@ -15,7 +15,7 @@ from typing import Mapping
 
 import numpy as np
 
-from .metrics import joint_margins, task_errors
+from .sim.metrics import joint_margins, error_norms
 from .model import Teleoperator
 
 #: Panel key -> title; ``plot_run`` draws them in this order (two columns).
@@ -101,7 +101,7 @@ def _running_rms(y: np.ndarray, width: int) -> np.ndarray:
 
 def panel_errors(ax, log: Mapping, tele: Teleoperator) -> None:
     t = np.asarray(log["t"])
-    e1, e2 = task_errors(log, tele.m)
+    e1, e2 = error_norms(log, tele.m)
     if np.isfinite(e1).any():
         ax.semilogy(t, _positive(e1), color=ROLE_COLORS["master"], label="||e1|| = ||xi_1 - x_m|| (master tracking)")
     ax.semilogy(t, _positive(e2), color=ROLE_COLORS["slave"], label="||e2|| = ||x_s - x_m|| (coordination)")

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from redteleop.assist import CircleField
+from redteleop.fields import CircleField
 
 H = 1e-6
 

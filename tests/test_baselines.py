@@ -1,5 +1,5 @@
 """The controller protocol (any class with reset/step runs in ``simulate``), the Cartesian
-impedance baseline and the ablations of the paper's law (redteleop.baselines)."""
+impedance baseline and the ablations of the paper's law (redteleop.controllers.baselines)."""
 
 from __future__ import annotations
 
@@ -8,13 +8,13 @@ import pinocchio as pin
 import pytest
 
 import redteleop
-from redteleop import baselines
-from redteleop import scenario as scn
-from redteleop.baselines import CONTROLLERS, CartesianImpedance, no_jphi_term, observers_off, subtask_off
-from redteleop.controller import SIGNALS
+from redteleop.controllers import baselines
+from redteleop.sim import scenario as scn
+from redteleop.controllers.baselines import CONTROLLERS, CartesianImpedance, no_jphi_term, observers_off, subtask_off
+from redteleop.controllers.paper import SIGNALS
 from redteleop.errors import RedteleopError
-from redteleop.metrics import task_errors
-from redteleop.protocol import Controller, HasSignals, check_controller
+from redteleop.sim.metrics import error_norms
+from redteleop.controllers.protocol import Controller, HasSignals, check_controller
 
 
 class GravityComp:
@@ -125,7 +125,7 @@ def test_impedance_coordination_in_free_motion(free_setup):
     s = free_setup
     log = redteleop.simulate(s.tele, CartesianImpedance(s.tele, s.dt), s.q0, None, s.duration, s.dt,
                              s.operator, s.environment, progress=False)
-    e1, e2 = task_errors(log, s.tele.m)
+    e1, e2 = error_norms(log, s.tele.m)
     assert np.all(np.isnan(e1))          # no target xi_1: e1 is not defined for this controller
     late = e2[int(0.75 * len(e2)):]
     assert e2[0] > 0.05

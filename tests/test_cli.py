@@ -12,7 +12,7 @@ import pytest
 
 import redteleop
 from redteleop import cli
-from redteleop import scenario as scn
+from redteleop.sim import scenario as scn
 
 ROBOTS = Path(__file__).resolve().parent.parent / "robots"
 

@@ -245,7 +245,7 @@ def test_singular_ur5_wrist_with_default_delta():
 
 def test_pose_rotation_beyond_limit():
     """The orientation coordinate log3 is refused near its singularity at pi."""
-    from redteleop.coordinates import ROTATION_ANGLE_LIMIT
+    from redteleop.law.coordinates import ROTATION_ANGLE_LIMIT
 
     tele = redteleop.Teleoperator("panda", "panda", task="pose")
     q = tele.q_home.copy()

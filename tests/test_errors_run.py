@@ -19,7 +19,7 @@ import redteleop
 from redteleop import (DivergenceError, FrameError, GainError, Gains, NonFiniteError,
                        RedteleopError, RedundantTeleopController, RobotConfigError,
                        ScenarioError, ShapeError, SingularityError)
-from redteleop import scenario as scn
+from redteleop.sim import scenario as scn
 
 ROBOTS = Path(__file__).resolve().parent.parent / "robots"
 

@@ -5,8 +5,6 @@ data, the plant's fast step and the log's one-copy signals equal what they repla
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -15,13 +13,12 @@ import pytest
 import redteleop
 from redteleop import Gains, RedundantTeleopController, Teleoperator, simulate
 from redteleop import _jit
-from redteleop.assist import CircleField
-from redteleop.coordinates import frame_jacobians
+from redteleop.fields import CircleField
+from redteleop.law.coordinates import frame_jacobians
 from redteleop.forces import SoftWall, SpringOperator
-from redteleop.integrator import Plant, semi_implicit_euler
+from redteleop.plants.euler import Plant, semi_implicit_euler
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
-from reference import ReferenceController  # noqa: E402
+from benchmarks.reference import ReferenceController
 
 numba_only = pytest.mark.skipif(not _jit.HAVE_NUMBA or _jit.numba_disabled(), reason="numba not available")
 BACKENDS = ["numpy"] + (["numba"] if _jit.HAVE_NUMBA and not _jit.numba_disabled() else [])

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from redteleop import Log
-from redteleop import scenario as scn
-from redteleop.task import apply_S
+from redteleop.sim import scenario as scn
+from redteleop.law.task_space import apply_S
 
 REQUIRED = ("t", "q", "v", "tau", "F", "F_hat", "x", "xi_d", "F_T_bar", "F_T_hat", "e_N_dot", "y_a")
 

@@ -11,8 +11,8 @@ import pinocchio as pin
 import pytest
 
 import redteleop
-from redteleop.coordinates import ROTATION_ANGLE_LIMIT, jlog3, jlog3_dot, log3
-from redteleop.projector import arm_projector
+from redteleop.law.coordinates import ROTATION_ANGLE_LIMIT, jlog3, jlog3_dot, log3
+from redteleop.law.projector import arm_projector
 
 MARGIN = 0.05          # random configurations stay this fraction of the range inside the limits
 SIGMA_SKIP = 1e-2      # configurations with sigma_min(J_f) below this are skipped (not counted)

@@ -18,7 +18,7 @@ from scipy.integrate import solve_ivp
 
 import redteleop
 from redteleop.forces import SpringOperator
-from redteleop.protocol import Controller
+from redteleop.controllers.protocol import Controller
 
 DTS = (4e-3, 2e-3, 1e-3, 5e-4)
 DURATION = 0.5

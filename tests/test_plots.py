@@ -9,9 +9,9 @@ import pytest
 pytest.importorskip("matplotlib")
 
 from redteleop import plots  # noqa: E402
-from redteleop import scenario as scn  # noqa: E402
-from redteleop.metrics import task_errors  # noqa: E402
-from redteleop.simulation import BASE_KEYS, Log  # noqa: E402
+from redteleop.sim import scenario as scn  # noqa: E402
+from redteleop.sim.metrics import error_norms  # noqa: E402
+from redteleop.sim.simulation import BASE_KEYS, Log  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +43,7 @@ def test_panels_plot_the_logged_signals(run):
     tele = setup.tele
     fig = plots.plot_run(log, tele, scene=setup.scene)
     axes = _axes(fig)
-    e1, e2 = task_errors(log, tele.m)
+    e1, e2 = error_norms(log, tele.m)
     lines = {ln.get_label(): ln for ln in axes["errors"].get_lines()}
     k = len(log["t"]) - 1   # the figure keeps the last row
     e1_line = next(ln for lab, ln in lines.items() if lab.startswith("||e1||"))

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 import redteleop
 from redteleop import RedteleopError, ScenarioError
-from redteleop import scenario as scn
+from redteleop.sim import scenario as scn
 from redteleop.model import TASKS
 
 SETTINGS = settings(deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)

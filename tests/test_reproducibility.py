@@ -14,7 +14,7 @@ import pytest
 
 import redteleop
 from redteleop.errors import ReproducibilityWarning
-from redteleop import scenario as scn
+from redteleop.sim import scenario as scn
 from redteleop.cli import main
 
 ROBOTS = Path(__file__).resolve().parent.parent / "robots"

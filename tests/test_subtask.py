@@ -8,8 +8,8 @@ import pinocchio as pin
 import pytest
 
 from redteleop import Teleoperator
-from redteleop.subtask import JointLimits, Manipulability, NoSubTask, ObstacleDistance
-from redteleop.subtask_law import activation, smoothstep, subtask_control
+from redteleop.subtasks import JointLimits, Manipulability, NoSubTask, ObstacleDistance
+from redteleop.law.subtask_control import activation, smoothstep, subtask_control
 
 H = 1e-6
 

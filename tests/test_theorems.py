@@ -24,8 +24,8 @@ import pinocchio as pin
 import pytest
 
 from redteleop import Gains, RedundantTeleopController, simulate
-from redteleop import scenario as scn
-from redteleop.metrics import joint_margins, task_errors
+from redteleop.sim import scenario as scn
+from redteleop.sim.metrics import joint_margins, error_norms
 
 
 def _run(name: str, **overrides):
@@ -54,7 +54,7 @@ def _rms(a: np.ndarray) -> float:
 
 def _assert_theorem2(setup, log):
     m = setup.tele.m
-    e1, e2 = task_errors(log, m)
+    e1, e2 = error_norms(log, m)
     assert e1[0] > 5e-3 and e2[0] > 5e-3, "the scenario must start with an offset"
     for name, e in (("e1", e1), ("e2", e2)):
         assert np.all(np.isfinite(e))

@@ -16,7 +16,7 @@ import pytest
 pytest.importorskip("meshcat")
 umsgpack = pytest.importorskip("umsgpack")
 
-from redteleop import scenario as scn  # noqa: E402
+from redteleop.sim import scenario as scn  # noqa: E402
 from redteleop import viz  # noqa: E402
 
 _BLOB = re.compile(r'fetch\("data:application/octet-binary;base64,([A-Za-z0-9+/=]+)"\)')
@@ -165,7 +165,7 @@ def test_html_replay_is_self_contained_with_an_animation(run, tmp_path):
 def test_replay_plays_a_saved_log(run, viewer, tmp_path):
     """The path `redteleop view run.npz` takes: rebuild from the saved log, then play."""
     _, log = run
-    from redteleop.simulation import Log
+    from redteleop.sim.simulation import Log
 
     saved = Log.load(log.save(tmp_path / "run.npz"))
     tele, scene = viz.setup_from_log(saved)

@@ -1,12 +1,12 @@
 """Sub-task controller (77)-(83) as functions over arrays. The sub-task functions rho_i
-themselves (joint limits, manipulability, obstacle distance) are in ``redteleop.subtask``.
+themselves (joint limits, manipulability, obstacle distance) are in ``redteleop.subtasks``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ._jit import dot, jitable, matvec, sub_matvec
+from .._jit import dot, jitable, matvec, sub_matvec
 
 
 @jitable
@@ -56,7 +56,7 @@ def subtask_control(y_a, y_a_dot, dy, dy_rate, Minv, M_dot, K_g, ramp, ramp_dot)
 @jitable
 def joint_limit_terms(q, v, lower, upper, scale, hess_diag):
     """Joint-limit sub-task rho = sum_j scale_j (q_j - lo_j)(hi_j - q_j), its gradient and
-    (constant, diagonal) Hessian times v: ``redteleop.subtask.JointLimits`` (scale_j =
+    (constant, diagonal) Hessian times v: ``redteleop.subtasks.JointLimits`` (scale_j =
     4 / (n span_j^2), hess_diag = -2 scale). Returns (rho, grad, hess_v)."""
     a = q - lower
     b = upper - q

@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from ._jit import compile_law, jitable
-from .errors import ShapeError
-from .forces import FreeSpace
-from .model import Teleoperator
+from .._jit import compile_law, jitable
+from ..errors import ShapeError
+from ..forces import FreeSpace
+from ..model import Teleoperator
 
 
 def semi_implicit_euler(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray,
@@ -41,7 +41,7 @@ def euler_update(q, v, a, tau, tau_max, dt, v_max, q_next, v_next):
     return 0
 
 
-_euler_update = compile_law(euler_update, ("_jit.py", "integrator.py"))
+_euler_update = compile_law(euler_update, ("_jit.py", "plants"))
 
 
 def _euclidean(model: pin.Model) -> bool:

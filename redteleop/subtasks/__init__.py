@@ -14,10 +14,10 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import pinocchio as pin
 
-from ._checks import as_array
-from .errors import FrameError, RedteleopError
-from .robot import Arm
-from .subtask_law import joint_limit_terms
+from .._checks import as_array
+from ..errors import FrameError, RedteleopError
+from ..robot import Arm
+from ..law.subtask_control import joint_limit_terms
 
 
 @runtime_checkable

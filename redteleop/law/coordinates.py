@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import dot, jitable, matmul, matvec, shift_jacobians
+from .._jit import dot, jitable, matmul, matvec, shift_jacobians
 
 #: Largest relative rotation angle (rad) the pose coordinate accepts; beyond it the
 #: coordinate is too close to its singularity at pi.

@@ -18,13 +18,13 @@ from typing import Any
 
 import numpy as np
 
-from .assist import CircleField
-from .controller import Gains, RedundantTeleopController
-from .errors import FrameError, ReproducibilityWarning, RobotConfigError, ScenarioError
-from .forces import FreeSpace, SoftWall, SpringOperator
-from .model import TASKS, Teleoperator
-from .robot import find_robot_file
-from .subtask import JointLimits, Manipulability, NoSubTask, ObstacleDistance
+from ..fields import CircleField
+from ..controllers.paper import Gains, RedundantTeleopController
+from ..errors import FrameError, ReproducibilityWarning, RobotConfigError, ScenarioError
+from ..forces import FreeSpace, SoftWall, SpringOperator
+from ..model import TASKS, Teleoperator
+from ..robot import find_robot_file
+from ..subtasks import JointLimits, Manipulability, NoSubTask, ObstacleDistance
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 DEFAULT_DT = 1e-3        # s, when a scenario gives no dt

@@ -10,14 +10,14 @@ beta = beta_3 + beta_4 for (64). The integrals are state that the controller own
 Discrete time: the sgn terms chatter (the estimate error falls roughly like sqrt(dt)), so
 besides the paper's exact sgn there is a documented smooth option, tanh(e / eps) with
 eps > 0 (``Gains.sign_epsilon``); eps = 0 is the paper's law. Explicit integration of the
-integrals is stable only for (K + 1) dt < 2 (``redteleop.controller.check_gains``).
+integrals is stable only for (K + 1) dt < 2 (``redteleop.controllers.paper.check_gains``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ._jit import jitable
+from .._jit import jitable
 
 
 @jitable

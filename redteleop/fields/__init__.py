@@ -11,10 +11,10 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from ._checks import as_array, positive
-from ._jit import jitable
-from .coordinates import skew
-from .errors import RedteleopError
+from .._checks import as_array, positive
+from .._jit import jitable
+from ..law.coordinates import skew
+from ..errors import RedteleopError
 
 
 @runtime_checkable

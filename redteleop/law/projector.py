@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import add_matmul, eigvalsh_min, jitable, matmul, spd_inverse, sub_matmul, sym
+from .._jit import add_matmul, eigvalsh_min, jitable, matmul, spd_inverse, sub_matmul, sym
 
 
 @jitable

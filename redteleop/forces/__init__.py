@@ -13,10 +13,10 @@ from typing import Callable
 import numpy as np
 import pinocchio as pin
 
-from ._checks import as_array, positive
-from ._jit import compile_law, dot, jitable, matvec
-from .errors import ScenarioError
-from .robot import Arm
+from .._checks import as_array, positive
+from .._jit import compile_law, dot, jitable, matvec
+from ..errors import ScenarioError
+from ..robot import Arm
 
 ForceModel = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
 
@@ -71,8 +71,8 @@ def wall_force(p, J6, v, c, out):
     out[:] = matvec(J.T, f * n)
 
 
-_spring_force = compile_law(spring_force, ("_jit.py", "forces.py"))
-_wall_force = compile_law(wall_force, ("_jit.py", "forces.py"))
+_spring_force = compile_law(spring_force, ("_jit.py", "forces"))
+_wall_force = compile_law(wall_force, ("_jit.py", "forces"))
 
 
 class _PointForce:

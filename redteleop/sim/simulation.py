@@ -11,11 +11,11 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from .controller import RedundantTeleopController
-from .errors import DivergenceError, RedteleopError, ShapeError
-from .integrator import Plant
-from .model import Teleoperator
-from .task import apply_S
+from ..controllers.paper import RedundantTeleopController
+from ..errors import DivergenceError, RedteleopError, ShapeError
+from ..plants.euler import Plant
+from ..model import Teleoperator
+from ..law.task_space import apply_S
 
 #: Keys every log holds.
 BASE_KEYS = ("t", "q", "v", "tau", "F", "x")
@@ -27,7 +27,7 @@ def versions() -> dict[str, str]:
     import pinocchio
     import scipy
 
-    from . import __version__
+    from .. import __version__
 
     out = {"redteleop": __version__, "pinocchio": pinocchio.__version__, "numpy": np.__version__,
            "scipy": scipy.__version__, "python": platform.python_version()}

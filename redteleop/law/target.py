@@ -3,12 +3,12 @@ task-space force, with the optional user-assist velocity field phi (gamma = 1).
 
 It is a unit-mass spring-damper in task space, driven by F_T_hat: B_T and C_T set how the
 desired trajectory answers the user's (estimated) push. Its rest point lambda_d = 0 is the
-task origin, the arms' home end-effector poses (``redteleop.coordinates``).
+task origin, the arms' home end-effector poses (``redteleop.law.coordinates``).
 """
 
 from __future__ import annotations
 
-from ._jit import jitable
+from .._jit import jitable
 
 
 @jitable

@@ -28,10 +28,10 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import pinocchio as pin
 
-from ._checks import as_array
-from .errors import RedteleopError
-from .model import Teleoperator
-from .robot import Arm
+from .._checks import as_array
+from ..errors import RedteleopError
+from ..model import Teleoperator
+from ..robot import Arm
 
 ROLES = ("master", "slave")
 COLORS = {"master": 0x1F77B4, "slave": 0xFF7F0E, "target": 0xD62728, "hand": 0x2CA02C,
@@ -492,11 +492,11 @@ class LiveView:
 
 # -- logs --------------------------------------------------------------------------------
 def setup_from_log(log) -> tuple[Teleoperator, dict]:
-    """The teleoperator and scene a log was made with: ``redteleop.scenario.from_log``
+    """The teleoperator and scene a log was made with: ``redteleop.sim.scenario.from_log``
     when the log records a scenario, else its ``meta["teleoperator"]``."""
     meta = getattr(log, "meta", {}) or {}
     if meta.get("scenario"):
-        from .scenario import from_log
+        from ..sim.scenario import from_log
 
         setup = from_log(log)
         return setup.tele, setup.scene

@@ -1,7 +1,7 @@
 """The paper's controller: ``RedundantTeleopController`` and its ``Gains``.
 
 The controller sees only (t, q, v) and its own state; it has no way to reach the user or
-environment forces (those live in ``redteleop.integrator.Plant``). ``step`` computes the
+environment forces (those live in ``redteleop.plants.euler.Plant``). ``step`` computes the
 torque (30) from them and advances the state (every integral of the paper) by dt.
 
 Tuning notes:
@@ -23,16 +23,16 @@ from typing import Sequence
 import numpy as np
 import pinocchio as pin
 
-from ._checks import as_array
-from ._jit import HAVE_NUMBA, compile_law, numba_disabled
-from .assist import CircleField, VelocityField
-from .errors import GainError, NonFiniteError, RedteleopError, ShapeError, SingularityError
-from .coordinates import frame_jacobians
-from .law import (BAD_INPUT, INPUT_LAYOUT, N_SCALAR_GAINS, ROTATION, SINGULAR, output_size, pack_arm,
+from .._checks import as_array
+from .._jit import HAVE_NUMBA, compile_law, numba_disabled
+from ..fields import CircleField, VelocityField
+from ..errors import GainError, NonFiniteError, RedteleopError, ShapeError, SingularityError
+from ..law.coordinates import frame_jacobians
+from ..law.kernel import (BAD_INPUT, INPUT_LAYOUT, N_SCALAR_GAINS, ROTATION, SINGULAR, output_size, pack_arm,
                   pack_constants, state_size, step_kernel)
-from .model import Teleoperator
-from .coordinates import ROTATION_ANGLE_LIMIT
-from .subtask import JointLimits, SubTask
+from ..model import Teleoperator
+from ..law.coordinates import ROTATION_ANGLE_LIMIT
+from ..subtasks import JointLimits, SubTask
 
 
 @dataclass
@@ -82,7 +82,7 @@ class Gains:
         return value.copy()
 
     def vector(self, m: int, gamma: float) -> np.ndarray:
-        """The flat gains vector of ``redteleop.law.control_step``."""
+        """The flat gains vector of ``redteleop.law.kernel.control_step``."""
         on = 1.0 if self.observers else 0.0
         k = np.asarray(self.k, dtype=float)
         if k.shape != (2,):
@@ -170,9 +170,9 @@ class RedundantTeleopController:
     """The controller of the paper on a :class:`~redteleop.model.Teleoperator`.
 
     ``subtask``: None (joint-limit avoidance on both arms), a pair of
-    :class:`~redteleop.subtask.SubTask` (master, slave), or a callable ``arm -> SubTask``.
+    :class:`~redteleop.subtasks.SubTask` (master, slave), or a callable ``arm -> SubTask``.
     ``assist``: None (gamma = 0) or a velocity field (gamma = 1), e.g.
-    :class:`~redteleop.assist.CircleField`.
+    :class:`~redteleop.fields.CircleField`.
     ``backend``: "auto" (numba when installed), "numba" or "numpy": the same law either way.
     """
 
@@ -211,7 +211,7 @@ class RedundantTeleopController:
         self._flat = None  # the last step's output vector (tau, then the signals)
         self._last: dict | None = {}
         self._ready = False
-        # Everything redteleop.law.step_kernel reads, made once: the constants packed into
+        # Everything redteleop.law.kernel.step_kernel reads, made once: the constants packed into
         # one vector, the output buffer, and views of each arm's Pinocchio data (eigenpy
         # maps the Data's own memory, so the compute calls refresh them in place and a step
         # passes them on without a copy).
@@ -392,7 +392,7 @@ class RedundantTeleopController:
     @property
     def output_size(self) -> int:
         """Length of the vector :meth:`step_into` fills: the torque, then the signals
-        (``redteleop.law.output_size``)."""
+        (``redteleop.law.kernel.output_size``)."""
         return self._out_size
 
     @property
@@ -418,7 +418,7 @@ def _compiled_law():
     """The step kernel compiled by numba, once per process (and cached on disk)."""
     global _COMPILED
     if _COMPILED is None:
-        from .law import step_kernel_at
+        from ..law.kernel import step_kernel_at
 
         _COMPILED = compile_law(step_kernel_at)
     return _COMPILED

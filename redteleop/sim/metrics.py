@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from .model import Teleoperator
+from ..model import Teleoperator
 
 
 def _rms(a: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(a)))) if a.size else float("nan")
 
 
-def task_errors(log, m: int) -> tuple[np.ndarray, np.ndarray]:
+def error_norms(log, m: int) -> tuple[np.ndarray, np.ndarray]:
     """||e_1|| = ||xi_1 - x_m|| and ||e_2|| = ||x_s - x_m|| per row (NaN e_1 without xi_d)."""
     x = log["x"]
     e2 = np.linalg.norm(x[:, m:] - x[:, :m], axis=1)
@@ -33,7 +33,7 @@ def summary(log, tele: Teleoperator, late: float = 0.25) -> dict[str, float]:
     m = tele.m
     K = log.steps
     k0 = min(int((1.0 - late) * K), K - 1)
-    e1, e2 = task_errors(log, m)
+    e1, e2 = error_norms(log, m)
     out: dict[str, float] = {
         "e1_initial": float(e1[0]), "e1_final": float(e1[-1]), "e1_late_rms": _rms(e1[k0:]),
         "e2_initial": float(e2[0]), "e2_final": float(e2[-1]), "e2_late_rms": _rms(e2[k0:]),

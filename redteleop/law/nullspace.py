@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ._jit import bmv, jitable
+from .._jit import bmv, jitable
 
 
 @jitable

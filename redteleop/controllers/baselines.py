@@ -16,7 +16,7 @@
   "observers-off", "subtask-off", "no-jphi"; :func:`compare`, :func:`format_table` and :func:`plot_comparison` are its engine,
   also used by ``notebooks/06_baselines.ipynb``.
 
-Every controller here gets (t, q, v) and nothing else (:mod:`redteleop.protocol`).
+Every controller here gets (t, q, v) and nothing else (:mod:`redteleop.controllers.protocol`).
 """
 
 from __future__ import annotations
@@ -30,11 +30,11 @@ from typing import Callable, Iterable, Sequence
 import numpy as np
 import pinocchio as pin
 
-from .controller import Gains, RedundantTeleopController
-from .errors import NonFiniteError, RedteleopError, ShapeError
-from .forces import FreeSpace
-from .metrics import joint_margins, task_errors
-from .model import Teleoperator
+from .paper import Gains, RedundantTeleopController
+from ..errors import NonFiniteError, RedteleopError, ShapeError
+from ..forces import FreeSpace
+from ..sim.metrics import joint_margins, error_norms
+from ..model import Teleoperator
 
 # ---------------------------------------------------------------------------------------
 # The classic baseline
@@ -289,7 +289,7 @@ CONTROLLERS: dict[str, Callable] = {
 
 #: Robot pairs (master, slave) of the comparison.
 PAIRS: tuple[tuple[str, str], ...] = (("panda", "panda"), ("panda", "xarm7"))
-#: Fraction of the run used for the late RMS figures (as redteleop.metrics.summary).
+#: Fraction of the run used for the late RMS figures (as redteleop.sim.metrics.summary).
 LATE = 0.25
 
 
@@ -317,7 +317,7 @@ def run_metrics(log, tele: Teleoperator, operator=None, environment=None) -> dic
     m = tele.m
     K = log.steps
     k0 = min(int((1.0 - LATE) * K), K - 1)
-    e1, e2 = task_errors(log, m)
+    e1, e2 = error_norms(log, m)
     q, v, tau = log["q"], log["v"], log["tau"]
     n1 = tele.n[0]
     stride = max(K // 2000, 1)   # the force magnitudes are smooth: 2000 samples are plenty
@@ -353,7 +353,7 @@ def measure(setup, name: str, controller) -> dict:
     """Run ``controller`` on ``setup`` (its tele, forces, q0, dt, duration, limits) and
     return one row of the table; a RedteleopError (divergence, singularity) is recorded
     as a failure with its message and the metrics of the run up to it."""
-    from .simulation import simulate
+    from ..sim.simulation import simulate
 
     reset = controller.reset
     xi0 = setup.scenario.get("initial", {}).get("xi_d0")
@@ -391,7 +391,7 @@ def compare(scenarios: Iterable[str] | None = None, pairs: Sequence[tuple[str, s
     (a user's own controllers join the table this way). ``duration`` shortens every run.
     ``progress(row)`` is called after each run.
     """
-    from . import scenario as scn
+    from .. import scenario as scn
 
     if controllers is None:
         controllers = dict(CONTROLLERS)

@@ -2,8 +2,8 @@
 
 Any object with these two methods runs in the simulation; no base class is needed
 (``typing.Protocol`` is structural). The paper's controller
-(:class:`~redteleop.controller.RedundantTeleopController`), the baselines of
-:mod:`redteleop.baselines` and a user's own class all satisfy it::
+(:class:`~redteleop.controllers.paper.RedundantTeleopController`), the baselines of
+:mod:`redteleop.controllers.baselines` and a user's own class all satisfy it::
 
     class GravityOnly:
         def __init__(self, tele):
@@ -37,7 +37,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from .errors import RedteleopError
+from ..errors import RedteleopError
 
 
 @runtime_checkable

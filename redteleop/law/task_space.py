@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import jitable
+from .._jit import jitable
 
 
 @jitable

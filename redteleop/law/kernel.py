@@ -18,11 +18,11 @@ step (numba's NRT_incref/NRT_decref alone are ~13 % of a kernel-only profile und
 them through their factors (measured: 4 % slower). Fewer, larger arrays (both arms
 batched in one padded kernel) is the way down from here.
 
-State layout (flat, see ``redteleop.controller.ControllerState``), N = n1 + n2, K = 2m:
+State layout (flat, see ``redteleop.controllers.paper.ControllerState``), N = n1 + n2, K = 2m:
 theta_f_hat[N], int theta_f_tilde[N], int sgn theta_f_tilde[N], theta_f_tilde(t0)[N],
 xi_d[K], eta_d[K], Phi = int phi[m], int s_T[K], int sgn s_T[K], s_T(t0)[K], t0.
 
-Gains vector layout (``redteleop.controller.Gains.vector``):
+Gains vector layout (``redteleop.controllers.paper.Gains.vector``):
 [K_s + 1, beta_1 + beta_2, K_T + 1, beta_3 + beta_4, K_N, K_g, k_1, k_2, sign_epsilon,
  gamma, subtask_ramp, J_phi term on/off], then B_T (2m) and C_T (2m).
 """
@@ -31,15 +31,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import HAVE_NUMBA, address_as_voidptr, all_finite, bmv, dot, jitable, matvec, numba
-from .assist import circle_field
+from .._jit import HAVE_NUMBA, address_as_voidptr, all_finite, bmv, dot, jitable, matvec, numba
+from ..fields import circle_field
 from .coordinates import frame_jacobians, task_coordinates
 from .nullspace import null_control, null_error_rate
 from .observers import rise_estimate, signum
 from .projector import arm_projector
-from .subtask_law import activation, joint_limit_terms, smoothstep, subtask_control
+from .subtask_control import activation, joint_limit_terms, smoothstep, subtask_control
 from .target import target_acceleration, target_velocity
-from .task import task_control, task_errors
+from .task_space import task_control, task_errors
 
 N_SCALAR_GAINS = 12
 
@@ -247,7 +247,7 @@ def _arm_block(consts, o, n):
 
 @jitable
 def circle_assist(xi_1, circle, m):
-    """``redteleop.assist.CircleField`` at xi_1 (the same field, evaluated in the kernel):
+    """``redteleop.fields.CircleField`` at xi_1 (the same field, evaluated in the kernel):
     it acts on the position, phi = 0 on the orientation coordinate of the pose task."""
     phi3, dphi3 = circle_field(xi_1[:3] - circle[0:3], circle[3:6], circle[6], circle[7],
                                circle[8], circle[9], circle[10])
