@@ -45,7 +45,7 @@ import pinocchio as pin
 
 HERE = Path(__file__).resolve().parent
 
-from reference import ReferenceController  # the script's folder is on sys.path
+from reference import ReferenceController  # noqa: E402 - the script's folder is on sys.path
 
 import redteleop  # noqa: E402
 from redteleop import RedundantTeleopController, Teleoperator, simulate  # noqa: E402

@@ -25,7 +25,8 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "dt_study.json")
     args = p.parse_args()
     rows = []
-    print(f"{'eps':>6s} {'dt':>8s} {'RMS|F^-F|':>10s} {'rel':>7s} {'rel F_T':>8s} {'e1 final':>10s} {'e2 final':>10s} {'|eN| late':>10s}")
+    print(f"{'eps':>6s} {'dt':>8s} {'RMS|F^-F|':>10s} {'rel':>7s} {'rel F_T':>8s} "
+          f"{'e1 final':>10s} {'e2 final':>10s} {'|eN| late':>10s}")
     for eps in args.eps:
         for dt in args.dts:
             setup = scn.build(scn.load_scenario(args.scenario), dt=dt, duration=args.duration,

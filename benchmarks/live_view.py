@@ -3,7 +3,10 @@ call on the control loop's side.
 
     python benchmarks/live_view.py [--browser]   # --browser: a headless chromium connected
 """
-import subprocess, time, sys, numpy as np
+import subprocess
+import time
+import sys
+import numpy as np
 from redteleop import viz
 from redteleop.sim import scenario as scn
 
@@ -20,7 +23,7 @@ if "--browser" in sys.argv:
     time.sleep(3.0)
 try:
     q = tele.q_home
-    for i in range(10):
+    for _ in range(10):
         view.display(q)
     N = 300
     costs = []
@@ -32,9 +35,13 @@ try:
     print(f"display of both arms alone: mean {costs.mean():.2f} ms, median {np.median(costs):.2f} ms, "
           f"p95 {np.percentile(costs, 95):.2f} ms ({N} frames)")
     scn.run(setup)
-    t0 = time.perf_counter(); scn.run(setup); base = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    scn.run(setup)
+    base = time.perf_counter() - t0
     live = viz.LiveView(tele, viewer=view, fps=30, controller=setup.controller)
-    t0 = time.perf_counter(); scn.run(setup, monitor=live); withlive = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    scn.run(setup, monitor=live)
+    withlive = time.perf_counter() - t0
     live.close()
     print(f"3 s run: {base:.2f} s wall without a monitor, {withlive:.2f} s with LiveView; {live.frames} frames "
           f"({live.frames / withlive:.1f} per s), {1e3 * live.frame_cost:.1f} ms per frame during the run")
@@ -45,4 +52,5 @@ try:
 finally:
     view.close()
     if browser is not None:
-        browser.kill(); browser.wait()
+        browser.kill()
+        browser.wait()

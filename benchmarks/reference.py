@@ -205,7 +205,7 @@ class ReferenceController:
 
     def step(self, t, q, v):
         tele, g, dt = self.tele, self.gains, self.dt
-        m, N, K = tele.m, tele.nv, 2 * tele.m
+        m, N = tele.m, tele.nv
         q = np.asarray(q, dtype=float)
         v = np.asarray(v, dtype=float)
         on = 1.0 if g.observers else 0.0

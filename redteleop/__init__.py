@@ -18,7 +18,7 @@ from .controllers import baselines
 
 __version__ = "0.1.0"
 
-__all__ = ["Controller", "ReproducibilityWarning", "Gains", "Log", "RedundantTeleopController", "forces", "simulate", "Arm", "DivergenceError", "FrameError", "GainError", "NonFiniteError",
-           "RedteleopError", "RobotConfigError", "ScenarioError", "ShapeError",
-           "SingularityError", "Snapshot", "Teleoperator", "available_robots",
-           "load_robot_spec", "__version__"]
+__all__ = ["Arm", "Controller", "DivergenceError", "FrameError", "GainError", "Gains", "Log", "NonFiniteError",
+           "RedteleopError", "RedundantTeleopController", "ReproducibilityWarning", "RobotConfigError",
+           "ScenarioError", "ShapeError", "SingularityError", "Snapshot", "Teleoperator", "available_robots",
+           "baselines", "forces", "load_robot_spec", "scenario", "simulate", "__version__"]

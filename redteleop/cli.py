@@ -27,6 +27,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--sign-epsilon", type=float, help="smooth sgn: tanh(e/eps) (0 = exact sgn, the paper)")
     r.add_argument("--backend", choices=["auto", "numba", "numpy"],
                    help="law backend (default auto; with --from, the one the log records)")
+    r.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
+                   help="set a scenario key by its dotted path, e.g. --set gains.Ks=80 --set operator.stiffness=300 "
+                        "(repeatable; validated like the TOML)")
     r.add_argument("--out", type=Path, help="write the log (npz)")
     r.add_argument("--plot", type=Path, help="write a multi-panel figure (png)")
     r.add_argument("--from", dest="from_log", type=Path,
@@ -57,12 +60,13 @@ def _run(args) -> int:
     gains = {"sign_epsilon": args.sign_epsilon} if args.sign_epsilon is not None else None
     overrides = dict(master=args.master, slave=args.slave, task=args.task, dt=args.dt,
                      duration=args.duration, gains=gains)
+    settings = [scn.parse_setting(text) for text in args.settings]
     if args.from_log is not None:
         if args.scenario is not None:
             raise RedteleopError(f"give a scenario ({args.scenario!r}) or --from LOG, not both")
-        setup = scn.from_log(Log.load(args.from_log), backend=args.backend, **overrides)
+        setup = scn.from_log(Log.load(args.from_log), backend=args.backend, settings=settings, **overrides)
     else:
-        scenario = scn.load_scenario(args.scenario or "free-motion")
+        scenario = scn.apply_settings(scn.load_scenario(args.scenario or "free-motion"), settings)
         setup = scn.build(scenario, backend=args.backend or "auto", **overrides)
     monitor = None
     if args.live:

@@ -129,7 +129,7 @@ def panel_e_N_dot(ax, log: Mapping, tele: Teleoperator) -> None:
     dt = float(t_all[1] - t_all[0]) if len(t_all) > 1 else 1.0
     width = max(int(round(0.2 / dt)), 1)   # 200 ms: many periods of the sgn limit cycle
     ax.semilogy(t, _positive(total), color="0.7", lw=0.5, label="||e_N_dot|| both arms, every step")
-    for i, (role, s) in enumerate(zip(("master", "slave"), tele.slices)):
+    for role, s in zip(("master", "slave"), tele.slices):
         rms = _running_rms(np.linalg.norm(e[:, s], axis=1), width)[rows]
         ax.semilogy(t, _positive(rms), color=ROLE_COLORS[role], lw=1.5, label=f"{role} rows, 200 ms RMS")
     ax.semilogy(t, _positive(_running_rms(total_all, width)[rows]), color="k", lw=1.5, label="both arms, 200 ms RMS")

@@ -99,7 +99,7 @@ def test_pseudo_inverse_identities(tele, rng):
     assert len(samples) >= N_IDENTITY
     worst = dict.fromkeys(IDENTITIES, 0.0)
     worst_at = {}
-    for q, v, snap in samples:
+    for q, _v, snap in samples:
         # the projector block structure: P is 2n x 2n, J_phi too, both block diagonal
         assert snap.P.shape == (tele.nv, tele.nv) and snap.J_phi.shape == (tele.nv, tele.nv)
         assert snap.Jf_pinv.shape == (tele.nv, 2 * tele.m)

@@ -23,7 +23,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from redteleop import Gains, RedundantTeleopController, simulate
+from redteleop import Gains, RedundantTeleopController
 from redteleop.sim import scenario as scn
 from redteleop.sim.metrics import joint_margins, error_norms
 
@@ -122,7 +122,7 @@ def test_theorem3_needs_the_jphi_term(free_motion):
 def test_theorem4_subtask_bounded(free_motion, joint_limit):
     """y_a ultimately bounded (85); and the joint-limit sub-task pulls a joint that starts
     3 % of its range from a limit away from it (y_a falls: the margin grows)."""
-    for setup, log in (free_motion, joint_limit):
+    for _setup, log in (free_motion, joint_limit):
         y = log["y_a"]
         assert np.all(np.isfinite(y)) and np.all(y > 0)
         assert y.max() <= max(y[0], 2.0) + 1e-9  # y_ai <= 1 for rho >= 0

@@ -17,7 +17,7 @@ Tuning notes:
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, fields
 from typing import Sequence
 
 import numpy as np
@@ -32,7 +32,7 @@ from ..law.kernel import (BAD_INPUT, INPUT_LAYOUT, N_SCALAR_GAINS, ROTATION, SIN
                   pack_constants, state_size, step_kernel)
 from ..model import Teleoperator
 from ..law.coordinates import ROTATION_ANGLE_LIMIT
-from ..subtasks import JointLimits, SubTask
+from ..subtasks import JointLimits
 
 
 @dataclass
@@ -121,8 +121,10 @@ def check_gains(gains: Gains, dt: float, m: int) -> None:
     # Discrete-time stability of the explicitly integrated parts (pitfall 4).
     for name, rate in (("Ks", gains.Ks + 1.0), ("K_T", gains.K_T + 1.0), ("K_N", gains.K_N)):
         if rate * dt >= 2.0:
-            raise GainError(f"explicit integration is unstable: ({name}{' + 1' if name != 'K_N' else ''}) * dt = "
-                            f"{rate * dt:.3g} >= 2 (dt = {dt:g}); lower {name} below {2.0 / dt - (1.0 if name != 'K_N' else 0.0):.4g} or dt")
+            plus = " + 1" if name != "K_N" else ""
+            bound = 2.0 / dt - (1.0 if plus else 0.0)
+            raise GainError(f"explicit integration is unstable: ({name}{plus}) * dt = "
+                            f"{rate * dt:.3g} >= 2 (dt = {dt:g}); lower {name} below {bound:.4g} or dt")
     B = gains.diagonal("B_T", m)
     C = gains.diagonal("C_T", m)
     for b, c in zip(B, C):
@@ -358,8 +360,8 @@ class RedundantTeleopController:
 
     def step_into(self, t: float, q, v, out: np.ndarray) -> np.ndarray:
         """:meth:`step` writing the torque and every signal of the step into ``out`` (a
-        float64 vector of :attr:`output_size` values, e.g. the log's row in ``simulate``), which :meth:`signals` then reads; returns the
-        torque, ``out[:nv]``."""
+        float64 vector of :attr:`output_size` values, e.g. the log's row in ``simulate``),
+        which :meth:`signals` then reads; returns the torque, ``out[:nv]``."""
         if not self._ready:
             raise RedteleopError("call reset(q0, v0, t0) before step()")
         nv = self._N

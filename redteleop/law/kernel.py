@@ -284,7 +284,6 @@ def step_kernel(t, q, v, consts, state, out,
     dt = consts[0]
     pose = consts[1] > 0.5
     m = 6 if pose else 3
-    K = 2 * m
     o = N_HEAD
     circle = consts[o:o + N_CIRCLE]
     o += N_CIRCLE

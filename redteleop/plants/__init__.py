@@ -1,6 +1,31 @@
 """Plants: what the controller drives. A plant owns the hidden operator and environment
-forces; the controller gets (t, q, v) and nothing else."""
+forces; the controller gets (t, q, v) and nothing else.
+
+A plant is any object with the two methods of :class:`PlantLike`; ``simulate(...,
+plant=...)`` drives it. The shipped one, :class:`Plant`, is semi-implicit Euler on
+``pinocchio.aba`` for both arms at once.
+"""
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
 
 from .euler import Plant, semi_implicit_euler
 
-__all__ = ["Plant", "semi_implicit_euler"]
+
+@runtime_checkable
+class PlantLike(Protocol):
+    """What ``simulate`` needs of a plant."""
+
+    def force_into(self, t: float, q: np.ndarray, v: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """The hidden forces F = [F_H; F_E] (joint space, both arms) at (t, q, v), written
+        into ``out`` (the log's row) and returned. A plant whose environment force comes
+        out of its own step (contact) may add it to ``out`` in :meth:`advance`."""
+
+    def advance(self, q, v, tau, F, dt: float, v_max, tau_max, q_next, v_next) -> int:
+        """Advance (q, v) by dt under the torque tau and F into (q_next, v_next): 0 done;
+        1 a torque is non-finite or above ``tau_max`` (nothing integrated); 2 the new state
+        is non-finite or a joint speed is above ``v_max``."""
+
+
+__all__ = ["Plant", "PlantLike", "semi_implicit_euler"]

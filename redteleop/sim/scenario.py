@@ -170,6 +170,52 @@ def validate(raw: dict) -> dict:
     return raw
 
 
+def parse_setting(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` of ``redteleop run --set`` (and of sweeps): KEY a dotted scenario path
+    (``gains.Ks``, ``operator.stiffness``, ``dt``), VALUE a TOML value (``80``, ``[1, 2]``,
+    ``true``, ``"pose"``); a bare word is taken as a string (``task=pose``)."""
+    key, sep, value = str(text).partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ScenarioError(f"--set {text!r}: expected KEY=VALUE, e.g. gains.Ks=80")
+    try:
+        parsed = tomllib.loads(f"v = {value.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        parsed = value.strip()
+    return key, parsed
+
+
+def apply_settings(scenario: dict, settings) -> dict:
+    """A copy of ``scenario`` with ``settings`` (a mapping or pairs of dotted key -> value)
+    applied and the result validated: an unknown key or a wrong value is a ScenarioError
+    naming the dotted key."""
+    sc = copy.deepcopy(scenario)
+    items = settings.items() if isinstance(settings, dict) else settings
+    for key, value in items:
+        parts = str(key).split(".")
+        if len(parts) > 2 or not all(parts):
+            raise ScenarioError(f"setting {key!r}: expected KEY or TABLE.KEY (e.g. dt, gains.Ks)")
+        table, name = ("", parts[0]) if len(parts) == 1 else tuple(parts)
+        if table not in SCHEMA or table == "" and name in SCHEMA and SCHEMA[""].get(name) is dict:
+            raise ScenarioError(f"setting {key!r}: unknown scenario table {parts[0]!r}; "
+                                f"known: {sorted(t for t in SCHEMA if t)}")
+        if name not in SCHEMA[table]:
+            known = sorted(SCHEMA[table]) if table else sorted(k for k, v in SCHEMA[""].items() if v is not dict)
+            raise ScenarioError(f"setting {key!r}: unknown key {name!r}"
+                                f"{' in [' + table + ']' if table else ''}; known: {known}")
+        if table:
+            sub = sc.setdefault(table, {})
+            if not isinstance(sub, dict):
+                raise ScenarioError(f"setting {key!r}: [{table}] is not a table in this scenario")
+            sub[name] = value
+        else:
+            sc[name] = value
+    try:
+        return validate(sc)
+    except ScenarioError as err:
+        raise ScenarioError(f"setting: {err}") from None
+
+
 def load_scenario(name_or_path: str | Path) -> dict:
     """A scenario by name (``available_scenarios()``) or from a TOML file, validated."""
     text = str(name_or_path)
@@ -380,7 +426,7 @@ def _check_recorded(log) -> None:
                           ReproducibilityWarning, stacklevel=3)
 
 
-def from_log(log, *, backend: str | None = None, **overrides) -> Setup:
+def from_log(log, *, backend: str | None = None, settings=(), **overrides) -> Setup:
     """Rebuild the setup a log was made with (``redteleop run --from``): its scenario with
     the overrides it ran with, on the backend it ran on (``backend`` or ``overrides`` of
     :func:`build` change that, and the new log records the change)."""
@@ -393,4 +439,4 @@ def from_log(log, *, backend: str | None = None, **overrides) -> Setup:
         raise ScenarioError(f"the scenario this log records is not valid: {err}") from None
     _check_recorded(log)
     backend = backend or log.meta.get("backend", "auto")
-    return build(copy.deepcopy(sc), backend=backend, **overrides)
+    return build(apply_settings(sc, settings), backend=backend, **overrides)

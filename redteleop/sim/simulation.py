@@ -156,7 +156,7 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
              dt: float | None = None, operator=None, environment=None, *, t0: float = 0.0,
              progress: bool | None = None, velocity_factor: float = 3.0, torque_factor: float = 5.0,
              monitor: Callable[[int, float, np.ndarray], None] | None = None,
-             meta: dict | None = None) -> Log:
+             meta: dict | None = None, plant=None) -> Log:
     """Run ``controller`` (any object with ``reset(q0, v0, t0)`` and ``step(t, q, v)``)
     against the plant for ``duration`` seconds with the semi-implicit Euler step ``dt``.
 
@@ -166,6 +166,9 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
     torque above ``torque_factor`` x the effort limit; any RedteleopError raised during
     the run (e.g. SingularityError) carries the log up to that step as ``err.log``.
     ``monitor(k, t, q)`` is called after every step (a live viewer hooks in here).
+    ``plant``: a plant of one's own (``redteleop.plants.PlantLike``, e.g. a MuJoCo plant
+    with contact) that owns the forces; then ``operator`` and ``environment`` are its
+    business and must not be given here.
     """
     if dt is None:
         dt = getattr(controller, "dt", None)
@@ -187,7 +190,13 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
     if v0 is None:
         v0 = np.zeros(tele.nv)
     q, v = tele.check_state(q0, v0, "q0/v0: ")
-    plant = Plant(tele, operator, environment)
+    if plant is None:
+        plant = Plant(tele, operator, environment)
+    elif operator is not None or environment is not None:
+        raise RedteleopError("simulate: give the force models to the plant, not to simulate, when passing plant=")
+    elif not (callable(getattr(plant, "force_into", None)) and callable(getattr(plant, "advance", None))):
+        raise RedteleopError(f"simulate: plant {plant!r} has no force_into(t, q, v, out) and advance(...) "
+                             "(redteleop.plants.PlantLike)")
     steps = int(round(duration / dt))
     controller.reset(q.copy(), v.copy(), t0)
     signals = getattr(controller, "signals", None)
@@ -225,6 +234,7 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
         rows["F"] = FF
     sig_keys: tuple = ()
     need_x = not flat
+    arm_data = tuple(a.create_data() for a in tele.arms) if need_x else ()
     step, force_into, advance = controller.step, plant.force_into, plant.advance
     step_into = controller.step_into if flat else None  # flat: the log's rows are its output
 
@@ -277,7 +287,7 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
                     for key in sig_keys:
                         rows[key][k] = sig[key]
             if need_x:
-                rows["x"][k] = np.concatenate([tele.arm_terms(i, plant._data[i], q[s], v[s]).x
+                rows["x"][k] = np.concatenate([tele.arm_terms(i, arm_data[i], q[s], v[s]).x
                                                for i, s in enumerate(tele.slices)])
             q_next, v_next = Qs[k + 1], Vs[k + 1]
             status = advance(q, v, tau, F, dt, vmax, tmax, q_next, v_next)
