@@ -71,8 +71,14 @@ class ReferenceController:
     or a pair of objects with ``evaluate(q, v) -> (rho, grad, hess_v)``), same ``reset`` and
     ``step`` semantics, the same signals in ``last``."""
 
-    def __init__(self, tele, dt: float, gains: Gains | None = None, subtask=None, assist=None):
+    def __init__(self, tele, dt: float, gains: Gains | None = None, subtask=None, assist=None,
+                 reflection: float = 0.0, motion_scale: float = 1.0, tau_max=None, f_max: float = np.inf):
+        """``reflection`` k_f, ``motion_scale`` k_p, ``tau_max`` (None: no torque limit) and
+        ``f_max`` as in ``redteleop.law.feedback`` (always engaged: no clutch here)."""
         self.tele = tele
+        self.k_f = float(reflection)
+        self.tau_max = None if tau_max is None else np.asarray(tau_max, dtype=float)
+        self.f_max = float(f_max)
         self.dt = float(dt)
         self.gains = Gains() if gains is None else gains
         self.assist = assist
@@ -82,7 +88,9 @@ class ReferenceController:
         self.last: dict = {}
         m = tele.m
         I = np.eye(m)
-        self.S = np.block([[I, np.zeros((m, m))], [I, -I]])           # (43)
+        K_p = np.eye(m)
+        K_p[:3, :3] *= motion_scale                                    # position rows scaled
+        self.S = np.block([[I, np.zeros((m, m))], [K_p, -I]])         # (43), with motion scaling
         self.S_inv = np.linalg.inv(self.S)
         self.B_T = np.diag(self.gains.diagonal("B_T", m))
         self.C_T = np.diag(self.gains.diagonal("C_T", m))
@@ -247,13 +255,17 @@ class ReferenceController:
         s_T = e_T_dot + e_T                                                        # (44)
         F_T_hat = on * (-(g.K_T + 1) * (s_T - self.s_T0 + self.int_sT)
                         - (g.beta3 + g.beta4) * self.int_sgn_sT)                   # (64)
-        eta_d_dot = F_T_hat - B_T @ self.eta_d - C_T @ lam                        # (52)
+        # Tool-point forces from F_hat (dynamically consistent inverse), reflection (52').
+        A = J @ M_inv @ J.T
+        f_hat = np.linalg.inv(A) @ J @ M_inv @ F_hat
+        reflected = np.concatenate([self.k_f * A[:m, :m] @ f_hat[m:], np.zeros(m)])
+        eta_d_dot = F_T_hat + reflected - B_T @ self.eta_d - C_T @ lam            # (52')
         phi_dot = dphi @ xi_d_dot[:m]
         xi2_ddot = eta_d_dot[m:]
         u_T_bar = s_T - e_T                                                        # (61)
         u_T = (-J_f_dot @ theta_f
                + S_inv @ (gamma * np.concatenate([phi_dot, np.zeros(m)]) - B_T @ self.eta_d - C_T @ lam
-                          - np.concatenate([np.zeros(m), xi2_ddot]))
+                          + reflected - np.concatenate([np.zeros(m), xi2_ddot]))
                + S_inv @ u_T_bar)                                                  # (58)
 
         # Sub-task (77)-(83) with its C2 ramp.
@@ -272,9 +284,18 @@ class ReferenceController:
         u_N = -jphi @ (g_sub - theta_f) + g_sub_dot + g.K_N * e_N_dot - F_hat      # (75)
         u = J_f_pinv @ u_T + P @ u_N                                               # (50)
         tau = u + nle - M_dot @ v                                                  # (30)
+        clipped = self.tau_max is not None and bool(np.any(np.abs(tau) > self.tau_max))
+        if clipped:  # saturation: the observer integrates what the arms received
+            tau_out = np.clip(tau, -self.tau_max, self.tau_max)
+            u = u + (tau_out - tau)
+            tau = tau_out
+        frozen = clipped or float(np.linalg.norm(f_hat[m:])) > self.f_max
+        # anti-windup: no row of (64) whose integration grows |F_T_hat| advances
+        advance = (F_T_hat * s_T >= 0.0).astype(float) if frozen else np.ones(2 * m)
 
         self.last = {"F_hat": F_hat, "F_T_hat": F_T_hat, "e_T": e_T, "s_T": s_T, "e_N_dot": e_N_dot,
-                     "g": g_sub, "y_a": y_a, "sigma_min": sigma_min, "x": x, "xi_d": self.xi_d.copy()}
+                     "g": g_sub, "y_a": y_a, "sigma_min": sigma_min, "x": x, "xi_d": self.xi_d.copy(),
+                     "f_hat": f_hat}
 
         # Explicit Euler of every integral, with the plant's step.
         eps = g.sign_epsilon
@@ -284,8 +305,8 @@ class ReferenceController:
         self.xi_d = self.xi_d + dt * xi_d_dot
         self.eta_d = self.eta_d + dt * eta_d_dot
         self.Phi = self.Phi + dt * phi
-        self.int_sT = self.int_sT + dt * s_T
-        self.int_sgn_sT = self.int_sgn_sT + dt * _sgn(s_T, eps)
+        self.int_sT = self.int_sT + dt * advance * s_T
+        self.int_sgn_sT = self.int_sgn_sT + dt * advance * _sgn(s_T, eps)
         return tau
 
     def signals(self) -> dict:

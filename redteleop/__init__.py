@@ -8,6 +8,7 @@ from .errors import (DivergenceError, FrameError, GainError, NonFiniteError, Red
 from .model import Snapshot, Teleoperator
 from .robot import Arm, available_robots, load_robot_spec
 from .controllers.paper import Gains, RedundantTeleopController
+from .controllers.safety import SafetyLimits
 from .controllers.protocol import Controller
 from .sim.simulation import Log, simulate
 from . import forces
@@ -19,6 +20,6 @@ from .controllers import baselines
 __version__ = "0.1.0"
 
 __all__ = ["Arm", "Controller", "DivergenceError", "FrameError", "GainError", "Gains", "Log", "NonFiniteError",
-           "RedteleopError", "RedundantTeleopController", "ReproducibilityWarning", "RobotConfigError",
+           "RedteleopError", "RedundantTeleopController", "ReproducibilityWarning", "RobotConfigError", "SafetyLimits",
            "ScenarioError", "ShapeError", "SingularityError", "Snapshot", "Teleoperator", "available_robots",
            "baselines", "forces", "load_robot_spec", "scenario", "simulate", "__version__"]

@@ -28,6 +28,7 @@ PANELS: dict[str, str] = {
     "subtask": "Sub-task y_a and joint-limit margins (77), (78)",
     "paths_xy": "End-effector paths, top view (x-y)",
     "paths_yz": "End-effector paths, front view (y-z)",
+    "contact": "Tool-point forces (N): operator on the master, environment on the slave, estimate",
 }
 ROLE_COLORS = {"master": "#1f77b4", "slave": "#ff7f0e", "target": "#d62728", "hand": "#2ca02c",
                "contour": "#9467bd", "wall": "#7f7f7f"}
@@ -321,6 +322,41 @@ def panel_paths(ax, log: Mapping, tele: Teleoperator, plane: str = "xy", scene: 
     ax.text(0.01, 0.01, "o start, s end", transform=ax.transAxes, fontsize=7, color="0.4")
 
 
+def panel_contact(ax, log: Mapping, tele: Teleoperator) -> None:
+    """|f_h| (the operator's force at the master's tool point) and |f_e| (the
+    environment's at the slave's), from the plant's logged truth through the dynamically
+    consistent inverse, and the controller's estimate |f_e_hat| (50 ms running mean): what
+    the operator feels against what the environment receives."""
+    from .sim.contact import tool_forces
+
+    if not {"q", "v", "F"} <= set(log):
+        _missing(ax, "q, v, F")
+        return
+    full = getattr(log, "full", log)
+    stride = max(len(full["t"]) // 1500, 1)
+    tf = tool_forces(full, tele, stride)
+    ax.plot(tf.t, np.linalg.norm(tf.operator, axis=1), color=ROLE_COLORS["hand"], lw=1.2, label="|f_h| operator")
+    ax.plot(tf.t, np.linalg.norm(tf.environment, axis=1), color=ROLE_COLORS["slave"], lw=1.2, label="|f_e| environment")
+    if "f_hat" in full:
+        m = tele.m
+        t = np.asarray(full["t"])
+        width = max(int(round(0.05 / max(float(np.median(np.diff(t))), 1e-9))), 1) if len(t) > 1 else 1
+        est = np.linalg.norm(np.asarray(full["f_hat"])[:, m:m + 3], axis=1)
+        c = np.concatenate([[0.0], np.cumsum(est)])
+        k = np.arange(1, len(est) + 1)
+        lo = np.maximum(k - width, 0)
+        mean = (c[k] - c[lo]) / (k - lo)  # trailing mean: no edge effect at the end
+        ax.plot(t[::stride], mean[::stride], color=ROLE_COLORS["slave"], lw=0.8, ls="--",
+                label="|f_e_hat| estimate (50 ms mean)")
+    kf = (getattr(log, "meta", {}) or {}).get("reflection")
+    if kf:
+        ax.text(0.01, 0.97, f"reflection k_f = {kf:g}", transform=ax.transAxes, fontsize=8, va="top")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("N")
+    ax.legend(loc="best", fontsize=7)
+    ax.grid(True, alpha=0.3)
+
+
 def plot_run(log: Mapping, tele: Teleoperator, path: str | Path | None = None, scene: Mapping | None = None,
              title: str | None = None):
     """The multi-panel figure of a run (``redteleop run ... --plot run.png``).
@@ -335,9 +371,9 @@ def plot_run(log: Mapping, tele: Teleoperator, path: str | Path | None = None, s
     if scene is None:
         scene = (getattr(log, "meta", {}) or {}).get("scene")
     full, log = log, _Thinned(log)
-    fig = Figure(figsize=(15, 18), layout="constrained")
+    fig = Figure(figsize=(15, 22), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(4, 2)
+    axes = fig.subplots((len(PANELS) + 1) // 2, 2)
     draw = {
         "errors": lambda ax: panel_errors(ax, log, tele),
         "e_N_dot": lambda ax: panel_e_N_dot(ax, log, tele),
@@ -347,11 +383,14 @@ def plot_run(log: Mapping, tele: Teleoperator, path: str | Path | None = None, s
         "subtask": lambda ax: panel_subtask(ax, log, tele),
         "paths_xy": lambda ax: panel_paths(ax, log, tele, "xy", scene),
         "paths_yz": lambda ax: panel_paths(ax, log, tele, "yz", scene),
+        "contact": lambda ax: panel_contact(ax, full, tele),
     }
     for ax, (key, label) in zip(axes.flat, PANELS.items()):
         draw[key](ax)
         ax.set_title(label, fontsize=10, loc="left")
         ax.set_gid(key)
+    for ax in list(axes.flat)[len(PANELS):]:
+        ax.set_axis_off()
     meta = getattr(full, "meta", {}) or {}
     if title is None:
         sc = (meta.get("scenario") or {}).get("name", "run")

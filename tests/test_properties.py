@@ -119,6 +119,9 @@ def valid_value(kind, m: int):
         "bool": st.booleans(),
         "pos_or_vec": st.one_of(POS, st.lists(st.floats(1e-3, 1e3), min_size=2 * m, max_size=2 * m)),
         "pos_pair": st.lists(st.floats(1e-3, 1e3), min_size=2, max_size=2),
+        "intervals": st.lists(st.tuples(st.floats(0.0, 10.0), st.floats(1e-3, 5.0)).map(lambda p: [p[0], p[0] + p[1]]),
+                              max_size=3),
+        "force_limit": st.one_of(st.sampled_from(["effort", "none"]), POS),
     }[kind]
 
 
@@ -139,6 +142,8 @@ INVALID = {
     "bool": BAD([1, 0, "true", 1.0]),
     "pos_or_vec": BAD([0, -1.0, math.nan, "x", [], [1.0, -1.0, 1.0, 1.0, 1.0, 1.0], [1.0, 2.0]]),
     "pos_pair": BAD([1.0, [1.0], [1.0, 0.0], [1.0, 2.0, 3.0], ["a", 1.0]]),
+    "intervals": BAD([1.0, [1.0, 2.0], [[2.0, 1.0]], [[-1.0, 1.0]], [[1.0, 1.0]], [[0.0, math.nan]], "x"]),
+    "force_limit": BAD([0, -1.0, math.nan, "Effort", True, [1.0]]),
 }
 
 

@@ -33,6 +33,7 @@ import pinocchio as pin
 from .paper import Gains, RedundantTeleopController
 from ..errors import NonFiniteError, RedteleopError, ShapeError
 from ..forces import FreeSpace
+from ..sim.contact import contact_metrics, force_at
 from ..sim.metrics import joint_margins, error_norms
 from ..model import Teleoperator
 
@@ -266,15 +267,24 @@ def no_jphi_term(tele: Teleoperator, dt: float, gains: Gains | None = None, **kw
     return RedundantTeleopController(tele, dt, _with(gains, jphi_term=False), **kw)
 
 
-def _paper_kwargs(setup) -> dict:
-    """The scenario's own configuration of the paper's law (gains, sub-task, assist)."""
+def _paper_kwargs(setup, **changes) -> dict:
+    """The scenario's own configuration of the paper's law (gains, sub-task, assist, force
+    feedback, motion scale, limits), with ``changes``."""
     c = setup.controller
-    return {"gains": copy.deepcopy(c.gains), "subtask": c.subtasks, "assist": c.assist, "backend": c.backend}
+    kw = {"gains": copy.deepcopy(c.gains), "subtask": c.subtasks, "assist": c.assist, "backend": c.backend,
+          "reflection": c.reflection, "motion_scale": c.motion_scale, "limits": c.limits,
+          "clutch_ramp": c.clutch_ramp}
+    kw.update(changes)
+    return kw
 
 
 #: name -> (Setup -> controller): every controller compared, on the scenario's own setup.
 CONTROLLERS: dict[str, Callable] = {
     "paper": lambda s: paper_controller(s.tele, s.dt, **_paper_kwargs(s)),
+    "paper-kf0": lambda s: paper_controller(s.tele, s.dt, **_paper_kwargs(s, reflection=0.0)),
+    "paper-kf1": lambda s: paper_controller(s.tele, s.dt, **_paper_kwargs(s, reflection=1.0)),
+    "paper-kf0.5": lambda s: paper_controller(s.tele, s.dt, **_paper_kwargs(s, reflection=0.5)),
+    "paper-kf0-nolimit": lambda s: paper_controller(s.tele, s.dt, **_paper_kwargs(s, reflection=0.0, limits=None)),
     "impedance": lambda s: CartesianImpedance(s.tele, s.dt),
     "impedance-bilateral": lambda s: CartesianImpedance(s.tele, s.dt, feedback=1.0),
     "impedance-home": lambda s: CartesianImpedance(s.tele, s.dt, posture=None),
@@ -339,6 +349,12 @@ def run_metrics(log, tele: Teleoperator, operator=None, environment=None) -> dic
         out["operator_force_rms"] = _rms(_endpoint_forces(tele, 0, q, log["F"], stride))
     if environment is not None and not isinstance(environment, FreeSpace):
         out["contact_force_max"] = float(np.max(_endpoint_forces(tele, 1, q, log["F"], stride)))
+    contact = contact_metrics(log, tele, LATE)
+    if contact:
+        out.update(contact)
+        times = [t for t in (8.0, 20.0) if t <= log["t"][-1] + 1e-9]
+        for t, f in zip(times, force_at(log, tele, times)):
+            out[f"contact_force_{t:g}s"] = float(f)
     return out
 
 
@@ -391,7 +407,7 @@ def compare(scenarios: Iterable[str] | None = None, pairs: Sequence[tuple[str, s
     (a user's own controllers join the table this way). ``duration`` shortens every run.
     ``progress(row)`` is called after each run.
     """
-    from .. import scenario as scn
+    from ..sim import scenario as scn
 
     if controllers is None:
         controllers = dict(CONTROLLERS)
@@ -432,6 +448,10 @@ COLUMNS = (
     ("wrist s (rad/s)", "wrist_speed_slave", 1.0, "{:.2f}"),
     ("F_H rms (N)", "operator_force_rms", 1.0, "{:.2f}"),
     ("F_E max (N)", "contact_force_max", 1.0, "{:.2f}"),
+    ("F_E 8s (N)", "contact_force_8s", 1.0, "{:.2f}"),
+    ("F_E 20s (N)", "contact_force_20s", 1.0, "{:.2f}"),
+    ("|fE|/|fH|", "force_ratio_late", 1.0, "{:.3f}"),
+    ("e2 contact (mm)", "e2_contact_late", 1e3, "{:.3g}"),
     ("us/step", "us_per_step", 1.0, "{:.0f}"),
 )
 

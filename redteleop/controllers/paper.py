@@ -28,11 +28,12 @@ from .._jit import HAVE_NUMBA, compile_law, numba_disabled
 from ..fields import CircleField, VelocityField
 from ..errors import GainError, NonFiniteError, RedteleopError, ShapeError, SingularityError
 from ..law.coordinates import frame_jacobians
-from ..law.kernel import (BAD_INPUT, INPUT_LAYOUT, N_SCALAR_GAINS, ROTATION, SINGULAR, output_size, pack_arm,
-                  pack_constants, state_size, step_kernel)
+from ..law.kernel import (BAD_INPUT, INPUT_LAYOUT, N_SCALAR_GAINS, N_TELEOP, ROTATION, SINGULAR, output_size,
+                          pack_arm, pack_constants, state_size, step_kernel, teleop_offset, teleop_size)
 from ..model import Teleoperator
 from ..law.coordinates import ROTATION_ANGLE_LIMIT
 from ..subtasks import JointLimits
+from .safety import SafetyLimits
 
 
 @dataclass
@@ -146,7 +147,8 @@ class ControllerState:
         self._slices = {}
         for name, size in (("theta_f_hat", N), ("int_theta_f_tilde", N), ("int_sgn_theta_f_tilde", N),
                            ("theta_f_tilde0", N), ("xi_d", K), ("eta_d", K), ("Phi", m),
-                           ("int_s_T", K), ("int_sgn_s_T", K), ("s_T0", K), ("t0", 1)):
+                           ("int_s_T", K), ("int_sgn_s_T", K), ("s_T0", K), ("t0", 1),
+                           ("hold", m), ("anchor", m), ("clutch", 3)):
             self._slices[name] = slice(o, o + size)
             o += size
 
@@ -165,7 +167,12 @@ class ControllerState:
         return new
 
 
-SIGNALS = ("F_hat", "F_T_hat", "e_T", "s_T", "e_N_dot", "g", "y_a", "sigma_min", "x", "xi_d")
+SIGNALS = ("F_hat", "F_T_hat", "e_T", "s_T", "e_N_dot", "g", "y_a", "sigma_min", "x", "xi_d", "f_hat", "kappa",
+           "frozen")
+
+
+#: The default of ``RedundantTeleopController(limits=...)``: the robot files' effort limits.
+DEFAULT_LIMITS = SafetyLimits()
 
 
 class RedundantTeleopController:
@@ -176,10 +183,20 @@ class RedundantTeleopController:
     ``assist``: None (gamma = 0) or a velocity field (gamma = 1), e.g.
     :class:`~redteleop.fields.CircleField`.
     ``backend``: "auto" (numba when installed), "numba" or "numpy": the same law either way.
+
+    Teleoperation beyond the paper (``redteleop.law.feedback``; all of them leave the
+    paper's torques bit for bit at their defaults while no limit is reached):
+    ``reflection`` k_f >= 0 feeds the slave's estimated environment force back to the
+    operator through the master's target system (52'); ``motion_scale`` k_p > 0 makes the
+    slave's displacement k_p times the master's (position rows); ``limits`` a
+    :class:`SafetyLimits` (default: the effort limits) or None (no limit);
+    ``clutch_ramp`` (s) the C3 ramp of the coupling when :meth:`clutch` changes it.
     """
 
     def __init__(self, tele: Teleoperator, dt: float, gains: Gains | None = None,
-                 subtask=None, assist: VelocityField | None = None, backend: str = "auto"):
+                 subtask=None, assist: VelocityField | None = None, backend: str = "auto", *,
+                 reflection: float = 0.0, motion_scale: float = 1.0,
+                 limits: SafetyLimits | None = DEFAULT_LIMITS, clutch_ramp: float = 1.0):
         self.tele = tele
         self.dt = float(dt) if isinstance(dt, (int, float)) else dt
         self.gains = Gains() if gains is None else gains
@@ -201,6 +218,18 @@ class RedundantTeleopController:
             raise RedteleopError("assist must be a velocity field: a callable xi_1 -> (phi, dphi)")
         self.assist = assist
         self.gamma = 0.0 if assist is None else 1.0
+        for name, value, low in (("reflection", reflection, 0.0), ("motion_scale", motion_scale, None),
+                                 ("clutch_ramp", clutch_ramp, 0.0)):
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or not np.isfinite(value) \
+                    or (value < low if low is not None else value <= 0):
+                need = f">= {low:g}" if low is not None else "> 0"
+                raise RedteleopError(f"{name} must be a finite number {need}, got {value!r}")
+        if limits is not None and not isinstance(limits, SafetyLimits):
+            raise RedteleopError(f"limits must be a redteleop.SafetyLimits or None, got {type(limits).__name__}")
+        self.reflection = float(reflection)
+        self.motion_scale = float(motion_scale)
+        self.limits = limits
+        self.clutch_ramp = float(clutch_ramp)
         self._gains_vec = self.gains.vector(tele.m, self.gamma)
         if backend not in ("auto", "numba", "numpy"):
             raise RedteleopError(f"backend must be 'auto', 'numba' or 'numpy', got {backend!r}")
@@ -247,8 +276,17 @@ class RedundantTeleopController:
         else:
             mode, circle = 2, None
         self._assist_mode = mode
+        resolved = limits.resolve(tele) if limits is not None else SafetyLimits(None, task_force=None).resolve(tele)
+        kp = np.ones(m)
+        kp[:3] = self.motion_scale  # position rows; orientation rows are not scaled
+        teleop = np.concatenate([[self.reflection, 1.0 if resolved.torque_on else 0.0, resolved.task_force, 1.0,
+                                  self.clutch_ramp], kp, resolved.tau_max])
         self._consts = pack_constants(self.dt, tele.task == "pose", tele.delta, ROTATION_ANGLE_LIMIT,
-                                      self._gains_vec, blocks, in_kernel, mode, tele.n, circle)
+                                      self._gains_vec, blocks, in_kernel, mode, tele.n, circle, teleop)
+        # the teleoperation block of the constants, changed in place by clutch()
+        start = teleop_offset(m)
+        self._teleop = self._consts[start:start + teleop_size(*tele.n, m)]
+        self._kp = self._teleop[N_TELEOP:N_TELEOP + m]
         # the sub-tasks evaluated in Python, their slice and buffer
         self._subs = tuple((st, s, buf) for jl, st, s, buf in zip(in_kernel, self.subtasks, tele.slices, subs) if not jl)
         self._phi = (np.zeros(m), np.zeros((m, m)))
@@ -257,12 +295,14 @@ class RedundantTeleopController:
         self._out_size = output_size(n1, n2, m)
         layout, o = [], N
         for name, size in (("F_hat", N), ("F_T_hat", K), ("e_T", K), ("s_T", K), ("e_N_dot", N),
-                           ("g", N), ("y_a", 0), ("sigma_min", 0), ("x", K), ("xi_d", K)):
+                           ("g", N), ("y_a", 0), ("sigma_min", 0), ("x", K), ("xi_d", K), ("angle", 0),
+                           ("f_hat", K), ("kappa", 0), ("frozen", 0)):
             layout.append((name, o if size == 0 else slice(o, o + size)))
             o += max(size, 1)
-        self._layout = tuple(layout)
+        assert o == self._out_size
+        self._i_angle = dict(layout)["angle"]
+        self._layout = tuple(item for item in layout if item[0] != "angle")
         self._i_sigma = dict(layout)["sigma_min"]
-        self._i_angle = o
         self._N = N
         self._pin = (pin.computeCoriolisMatrix, pin.crba, pin.computeGeneralizedGravity, tele.model, data)
         # Each arm's blocks of the combined arrays, as numpy views (the numpy backend's
@@ -323,11 +363,20 @@ class RedundantTeleopController:
         m = tele.m
         xi_dot = st.eta_d.copy()
         if self.assist is not None:
-            st.xi_d  # noqa: B018 - documented: phi enters xi_dot through (51)
-            phi, _ = self.assist(st.xi_d[:m])
+            phi, _ = self.assist(st.xi_d[:m])  # phi enters xi_dot through (51)
             xi_dot[:m] += phi
-        e = np.concatenate([st.xi_d[:m] - snap.x[:m], snap.x[m:] - snap.x[:m]])
-        e_dot = np.concatenate([xi_dot[:m] - snap.xdot[:m], snap.xdot[m:] - snap.xdot[:m]])
+        # the slave's coordination target (redteleop.law.feedback.slave_reference): K_p x_m
+        # engaged; declutched, the slave holds where it starts
+        engaged = self._teleop[3]
+        st.clutch[:] = (engaged, engaged, float(t0))
+        if engaged:
+            r, r_dot = self._kp * snap.x[:m], self._kp * snap.xdot[:m]
+        else:
+            st.hold[:] = snap.x[m:]
+            st.anchor[:] = snap.x[:m]
+            r, r_dot = st.hold.copy(), np.zeros(m)
+        e = np.concatenate([st.xi_d[:m] - snap.x[:m], snap.x[m:] - r])
+        e_dot = np.concatenate([xi_dot[:m] - snap.xdot[:m], snap.xdot[m:] - r_dot])
         st.s_T0[:] = e_dot + e
         st.t0[0] = float(t0)
         self._ready = True
@@ -390,6 +439,21 @@ class RedundantTeleopController:
                                        "home, the pose coordinate is singular at pi")
             raise NonFiniteError(f"t = {t:.4f} s: the control law produced a non-finite torque")
         return out[:nv]
+
+    def clutch(self, engaged: bool) -> None:
+        """Engage or release the clutch from the next step on. Released, the slave holds
+        its pose while the master follows the operator alone; engaged again, the coupling
+        resumes from the current offset (absorbed, no torque step): the slave then follows
+        the master's displacement since re-engagement times k_p. The coupling moves along
+        a C3 ramp of ``clutch_ramp`` s."""
+        if not isinstance(engaged, (bool, np.bool_)):
+            raise RedteleopError(f"clutch(engaged): expected True or False, got {engaged!r}")
+        self._teleop[3] = 1.0 if engaged else 0.0
+
+    @property
+    def engaged(self) -> bool:
+        """Whether the clutch is (or is being) engaged."""
+        return bool(self._teleop[3])
 
     @property
     def output_size(self) -> int:

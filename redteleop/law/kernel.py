@@ -38,22 +38,34 @@ from .nullspace import null_control, null_error_rate
 from .observers import rise_estimate, signum
 from .projector import arm_projector
 from .subtask_control import activation, joint_limit_terms, smoothstep, subtask_control
+from .feedback import clutch_coupling, reflect, saturate, slave_reference, tool_force, windup_mask
 from .target import target_acceleration, target_velocity
 from .task_space import task_control, task_errors
 
 N_SCALAR_GAINS = 12
 
 
+#: Head of the teleoperation vector (``redteleop.law.feedback``): k_f, torque limit on (0/1),
+#: task-force limit (N, inf for none), clutch target (1 engaged, 0 declutched), clutch
+#: ramp (s); then k_p per task row (m) and the torque limits (n1 + n2).
+N_TELEOP = 5
+
+
+@jitable
+def teleop_size(n1, n2, m):
+    return N_TELEOP + m + n1 + n2
+
+
 @jitable
 def state_size(n1, n2, m):
-    return 4 * (n1 + n2) + 5 * (2 * m) + m + 1
+    return 4 * (n1 + n2) + 5 * (2 * m) + m + 1 + 2 * m + 3
 
 
 @jitable
 def control_step(t, dt, pose, gains, state, out, v, g_grav,
                  M1, C1, J61, J6d1, p1, R1, ph1, Rh1,
                  M2, C2, J62, J6d2, p2, R2, ph2, Rh2,
-                 rho1, grad1, hv1, rho2, grad2, hv2, phi, dphi):
+                 rho1, grad1, hv1, rho2, grad2, hv2, phi, dphi, tp):
     """Torque (30) at (t, q, v) and the paper's signals, written into ``out`` (layout of
     :func:`output_size`); the state advanced by dt in place. Returns (sigma_min, angle).
 
@@ -62,7 +74,10 @@ def control_step(t, dt, pose, gains, state, out, v, g_grav,
     (LOCAL_WORLD_ALIGNED), the frame placement (p_i, R_i), the home placement (ph_i, Rh_i),
     and the sub-task value rho_i, gradient grad_i and Hessian-times-velocity hv_i. phi,
     dphi: velocity field and its Jacobian at xi_1. Every stacked matrix of the paper is
-    block diagonal, blkdiag(A_1, A_2), and is applied as such (``bmv``).
+    block diagonal, blkdiag(A_1, A_2), and is applied as such (``bmv``). tp: the
+    teleoperation vector (force reflection, motion scaling, clutch, limits; see
+    ``N_TELEOP``), which leaves the paper's law bit for bit at k_f = 0, k_p = 1, engaged
+    and no limit reached.
     """
     n1 = M1.shape[0]
     N = v.shape[0]
@@ -105,6 +120,18 @@ def control_step(t, dt, pose, gains, state, out, v, g_grav,
     sT0 = state[o:o + K]
     o += K
     t0 = state[o]
+    o += 1
+    hold = state[o:o + m]
+    o += m
+    anchor = state[o:o + m]
+    o += m
+    clutch = state[o:o + 3]   # kappa0, kappa1, t_switch
+
+    k_f = tp[0]
+    limits_on = tp[1] > 0.5
+    f_max = tp[2]
+    kp = tp[N_TELEOP:N_TELEOP + m]
+    tau_max = tp[N_TELEOP + m:N_TELEOP + m + N]
 
     # Model: task coordinates (4)-(9) and the J_f structure (17), (20)-(28), per arm.
     x1, J1, Jd1, ang1 = task_coordinates(pose, p1, R1, J61, J6d1, v[:n1], ph1, Rh1)
@@ -121,12 +148,29 @@ def control_step(t, dt, pose, gains, state, out, v, g_grav,
     # target acceleration (52), (53), control (58), (61).
     x = np.concatenate((x1, x2))
     x_dot = bmv(J1, J2, v)
+    # The clutch (redteleop.law.feedback): a change of its target re-anchors the slave's
+    # reference where it stands (no jump of e_2) and ramps the coupling kappa.
+    if tp[3] != clutch[1]:
+        kap, _, _ = clutch_coupling(t, clutch[0], clutch[1], clutch[2], tp[4])
+        for i in range(m):
+            hold[i] += kap * kp[i] * (x[i] - anchor[i])
+            anchor[i] = x[i]
+        clutch[0] = kap
+        clutch[1] = tp[3]
+        clutch[2] = t
+    kappa, kappa_dot, kappa_ddot = clutch_coupling(t, clutch[0], clutch[1], clutch[2], tp[4])
+    r, r_dot, a_ff = slave_reference(x1, x_dot[:m], hold, anchor, kp, kappa, kappa_dot, kappa_ddot)
     xi_dot = target_velocity(eta_d, gamma, phi)
-    e_T, e_T_dot, s_T = task_errors(x, x_dot, xi_d, xi_dot)
+    e_T, e_T_dot, s_T = task_errors(x, x_dot, xi_d, xi_dot, r, r_dot)
     F_T_hat = rise_estimate(s_T, sT0, int_sT, int_sgn_T, KT1 - 1.0, beta_T)
-    eta_dot, lam = target_acceleration(xi_d, eta_d, Phi, F_T_hat, B_T, C_T, gamma)
+    # The tool-point forces the joint-space estimate implies, and the reflection (52').
+    A1, f_h = tool_force(Jf1, J1, F_hat[:n1])
+    A2, f_e = tool_force(Jf2, J2, F_hat[n1:])
+    F_T_in = reflect(F_T_hat, A1, f_e, k_f * kappa)
+    eta_dot, lam = target_acceleration(xi_d, eta_d, Phi, F_T_in, B_T, C_T, gamma)
     phi_dot = matvec(dphi, xi_dot[:m])
-    u_T = task_control(bmv(Jfd1, Jfd2, theta_f), eta_dot, F_T_hat, phi_dot, gamma, e_T, s_T)
+    u_T = task_control(bmv(Jfd1, Jfd2, theta_f), eta_dot, F_T_hat, phi_dot, gamma, e_T, s_T,
+                       kappa * kp, a_ff)
 
     # Sub-task (77)-(83), started with a C2 ramp.
     y1, dy1, dyr1 = activation(rho1, grad1, hv1, v[:n1], k1)
@@ -145,7 +189,12 @@ def control_step(t, dt, pose, gains, state, out, v, g_grav,
     e_N_dot = null_error_rate(P1, P2, w)
     u_N = null_control(Jphi1, Jphi2, w, jphi_on, g_dot, e_N_dot, F_hat, K_N)
     u = bmv(Jfp1, Jfp2, u_T) + bmv(P1, P2, u_N)
-    out[:N] = u + g_grav - bmv(C1.T, C2.T, v)
+    tau_cmd = u + g_grav - bmv(C1.T, C2.T, v)
+    tau, clipped = saturate(tau_cmd, tau_max, limits_on)
+    out[:N] = tau
+    if clipped:  # the observer (32) integrates the input the arms received
+        u = u + (tau - tau_cmd)
+    frozen = clipped or dot(f_e, f_e) > f_max * f_max
 
     # The signals of the step, then the controller's integrals advanced by dt (explicit
     # Euler, the plant's step).
@@ -170,6 +219,12 @@ def control_step(t, dt, pose, gains, state, out, v, g_grav,
     out[o:o + K] = xi_d
     o += K
     out[o] = max(ang1, ang2)
+    o += 1
+    out[o:o + m] = f_h
+    out[o + m:o + 2 * m] = f_e
+    o += 2 * m
+    out[o] = kappa
+    out[o + 1] = 1.0 if frozen else 0.0
 
     theta_f_hat += dt * (u + F_hat)                                        # (32)
     int_tf += dt * tf_tilde
@@ -177,8 +232,13 @@ def control_step(t, dt, pose, gains, state, out, v, g_grav,
     xi_d += dt * xi_dot
     eta_d += dt * eta_dot
     Phi += dt * phi
-    int_sT += dt * s_T
-    int_sgn_T += dt * signum(s_T, eps)
+    if frozen:  # anti-windup: no row of (64) grows |F_T_hat| while a limit is reached
+        advance = windup_mask(F_T_hat, s_T, True)
+        int_sT += dt * (advance * s_T)
+        int_sgn_T += dt * (advance * signum(s_T, eps))
+    else:
+        int_sT += dt * s_T
+        int_sgn_T += dt * signum(s_T, eps)
     return min(s1, s2), max(ang1, ang2)
 
 
@@ -205,8 +265,10 @@ def arm_constants_size(n):
 
 @jitable
 def output_size(n1, n2, m):
-    """tau, F_hat, F_T_hat, e_T, s_T, e_N_dot, g, y_a, sigma_min, x, xi_d, angle."""
-    return 4 * (n1 + n2) + 5 * (2 * m) + 3
+    """tau, F_hat, F_T_hat, e_T, s_T, e_N_dot, g, y_a, sigma_min, x, xi_d, angle, f_hat
+    (the estimated tool-point forces, master then slave), kappa (clutch coupling),
+    frozen (1 while a limit froze the task observer's integrals)."""
+    return 4 * (n1 + n2) + 5 * (2 * m) + 3 + 2 * m + 2
 
 
 def pack_arm(R_frame, p_frame, p_home, R_home, support, joint_limits=None) -> np.ndarray:
@@ -220,14 +282,25 @@ def pack_arm(R_frame, p_frame, p_home, R_home, support, joint_limits=None) -> np
 
 
 def pack_constants(dt, pose, delta, angle_limit, gains, arms, jl_in_kernel, assist_mode,
-                   n, circle=None) -> np.ndarray:
-    """The constants vector of :func:`step_kernel` (packed once, at construction)."""
+                   n, circle=None, teleop=None) -> np.ndarray:
+    """The constants vector of :func:`step_kernel` (packed once, at construction; the
+    teleoperation block, see ``N_TELEOP``, is also changed in place by the controller's
+    clutch)."""
     head = [float(dt), 1.0 if pose else 0.0, float(delta), float(angle_limit),
             1.0 if jl_in_kernel[0] else 0.0, 1.0 if jl_in_kernel[1] else 0.0, float(assist_mode),
             float(n[0]), float(n[1])]
     circle = np.zeros(N_CIRCLE) if circle is None else np.asarray(circle, dtype=float)
     assert len(head) == N_HEAD and circle.shape == (N_CIRCLE,)
-    return np.concatenate([head, circle, gains, arms[0], arms[1]])
+    m = 6 if pose else 3
+    if teleop is None:  # the paper's law: no reflection, k_p = 1, engaged, no limit
+        teleop = np.concatenate([[0.0, 0.0, np.inf, 1.0, 0.0], np.ones(m), np.full(n[0] + n[1], np.inf)])
+    assert len(teleop) == N_TELEOP + m + n[0] + n[1]
+    return np.concatenate([head, circle, gains, teleop, arms[0], arms[1]])
+
+
+def teleop_offset(m) -> int:
+    """Where the teleoperation block starts in the constants vector."""
+    return N_HEAD + N_CIRCLE + gains_size(m)
 
 
 @jitable
@@ -289,6 +362,8 @@ def step_kernel(t, q, v, consts, state, out,
     o += N_CIRCLE
     gains = consts[o:o + gains_size(m)]
     o += gains_size(m)
+    tp = consts[o:o + teleop_size(n1, n2, m)]
+    o += teleop_size(n1, n2, m)
     Rf1, pf1, ph1, Rh1, sup1, lo1, hi1, sc1, hd1 = _arm_block(consts, o, n1)
     o += arm_constants_size(n1)
     Rf2, pf2, ph2, Rh2, sup2, lo2, hi2, sc2, hd2 = _arm_block(consts, o, n2)
@@ -317,7 +392,7 @@ def step_kernel(t, q, v, consts, state, out,
         t, dt, pose, gains, state, out, v, np.concatenate((g1, g2)),
         M1, C1, J61, J6d1, p1, R1, ph1, Rh1,
         M2, C2, J62, J6d2, p2, R2, ph2, Rh2,
-        rho1, grad1, hv1, rho2, grad2, hv2, phi, dphi)
+        rho1, grad1, hv1, rho2, grad2, hv2, phi, dphi, tp)
     if sigma < consts[2]:
         return SINGULAR
     if angle > consts[3]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model import Teleoperator
+from .contact import contact_metrics
 
 
 def _rms(a: np.ndarray) -> float:
@@ -64,6 +65,7 @@ def summary(log, tele: Teleoperator, late: float = 0.25) -> dict[str, float]:
     out["tau_over_limit_max"] = float(np.max(np.abs(log["tau"]) / tele.effort_limit))
     out["v_over_limit_max"] = float(np.max(np.abs(log["v"]) / tele.velocity_limit))
     out["F_norm_max"] = float(np.max(np.linalg.norm(F, axis=1)))
+    out.update(contact_metrics(log, tele, late))
     return out
 
 
@@ -95,6 +97,14 @@ def format_summary(s: dict[str, float], title: str = "") -> str:
                      f"{s['y_a_min']:.4f}..{s['y_a_max']:.4f}")
     lines.append(f"{'joint-limit margin (initial/final/min)':34s} {s['joint_margin_initial']:11.4f} "
                  f"{s['joint_margin_final']:11.4f} {s['joint_margin_min']:11.4f}")
+    if "contact_force_max" in s:
+        lines.append(f"{'contact force N (max / late)':34s} {s['contact_force_max']:11.3f} {'':11s} "
+                     f"{s['contact_force_late']:11.3f}")
+        row("operator force at master tool, N", s["operator_force_late"], "{:11.3f}")
+        if "force_ratio_late" in s:
+            row("|f_contact| / |f_operator| (late)", s["force_ratio_late"], "{:11.3f}")
+            row("||e2|| in contact (late RMS)", s["e2_contact_late"])
+        row("energy into the environment, J", s["contact_energy"], "{:11.4f}")
     row("max |tau| / effort limit", s["tau_over_limit_max"], "{:11.3f}")
     row("max |v| / velocity limit", s["v_over_limit_max"], "{:11.3f}")
     return "\n".join(lines)

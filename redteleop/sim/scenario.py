@@ -20,6 +20,7 @@ import numpy as np
 
 from ..fields import CircleField
 from ..controllers.paper import Gains, RedundantTeleopController
+from ..controllers.safety import SafetyLimits
 from ..errors import FrameError, ReproducibilityWarning, RobotConfigError, ScenarioError
 from ..forces import FreeSpace, SoftWall, SpringOperator
 from ..model import TASKS, Teleoperator
@@ -41,7 +42,7 @@ SCHEMA: dict[str, dict[str, Any]] = {
     "": {"name": str, "description": str, "master": str, "slave": str, "task": tuple(TASKS),
          "duration": "pos", "dt": "pos", "seed": int,
          "initial": dict, "operator": dict, "environment": dict, "subtask": dict,
-         "assist": dict, "gains": dict, "limits": dict},
+         "assist": dict, "gains": dict, "limits": dict, "teleop": dict, "clutch": dict, "safety": dict},
     "initial": {"master_offset": "vec_or_num", "slave_offset": "vec_or_num",
                 "master_near_limit": "pairs", "slave_near_limit": "pairs", "xi_d0": "vec_or_current"},
     "operator": {"type": ("spring", "none"), "stiffness": "pos", "damping": "nonneg",
@@ -55,6 +56,13 @@ SCHEMA: dict[str, dict[str, Any]] = {
     "assist": {"type": ("circle", "none"), "center": "vec3", "normal": "dir3", "radius": "pos",
                "speed": "num", "gain": "pos", "length": "pos"},
     "limits": {"velocity_factor": "pos", "torque_factor": "pos", "delta": "nonneg"},
+    # force feedback and motion scaling (redteleop.law.feedback): RedundantTeleopController's
+    # reflection and motion_scale
+    "teleop": {"reflection": "nonneg", "motion_scale": "pos"},
+    # declutched time intervals [[t_start, t_end], ...] (s) and the coupling's ramp (s)
+    "clutch": {"declutched": "intervals", "ramp": "nonneg"},
+    # redteleop.SafetyLimits: torque "effort" or "none", its scale, the task-force limit
+    "safety": {"torque": ("effort", "none"), "torque_scale": "pos", "task_force": "force_limit"},
     # the ranges check_gains enforces, checked here so the message names the scenario key
     "gains": {"Ks": "pos", "beta1": "pos", "beta2": "pos", "K_T": "pos", "beta3": "pos",
               "beta4": "pos", "B_T": "pos_or_vec", "C_T": "pos_or_vec", "K_N": "pos",
@@ -68,7 +76,9 @@ _EXPECT = {"pos": "a positive number", "nonneg": "a number >= 0", "num": "a numb
            "pairs": "a list of [joint_index, fraction] pairs with -1 < fraction < 1",
            "bool": "true or false", "pos_or_vec": "a positive number or a list of positive numbers",
            "pos_pair": "a list of 2 positive numbers",
-           "vec_or_current": "a list of 2m numbers or \"current\""}
+           "vec_or_current": "a list of 2m numbers or \"current\"",
+           "intervals": "a list of [t_start, t_end] pairs with 0 <= t_start < t_end",
+           "force_limit": "a positive number of N, \"effort\" or \"none\""}
 
 
 def available_scenarios() -> list[str]:
@@ -120,6 +130,11 @@ def _ok(value, kind) -> bool:
         return (_number(value) and value > 0) or (_numbers(value) and len(value) > 0 and min(value) > 0)
     if kind == "pos_pair":
         return _numbers(value, 2) and min(value) > 0
+    if kind == "intervals":
+        return isinstance(value, list) and all(
+            _numbers(p, 2) and 0 <= p[0] < p[1] for p in value)
+    if kind == "force_limit":
+        return value in ("effort", "none") or (_number(value) and value > 0)
     if kind == "pairs":
         return isinstance(value, list) and all(
             isinstance(p, list) and len(p) == 2 and isinstance(p[0], int) and not isinstance(p[0], bool)
@@ -375,12 +390,49 @@ def build(scenario: dict, *, master: str | None = None, slave: str | None = None
     gains_obj = Gains.from_dict(sc.get("gains", {}))
     step = float(sc.get("dt", DEFAULT_DT))
     controller = RedundantTeleopController(tele, step, gains_obj, subtask=tuple(subtasks), assist=assist,
-                                           backend=backend)
+                                           backend=backend, **teleop_options(sc))
     q0 = initial_configuration(tele, sc.get("initial", {}))
     return Setup(scenario=sc, tele=tele, controller=controller, operator=operator, environment=environment,
                  q0=q0, duration=float(sc.get("duration", DEFAULT_DURATION)), dt=step,
                  velocity_factor=float(limits.get("velocity_factor", 3.0)),
                  torque_factor=float(limits.get("torque_factor", 5.0)), scene=scene)
+
+
+def teleop_options(sc: dict) -> dict:
+    """The controller keywords of the [teleop], [clutch] and [safety] tables."""
+    tp, cl, sf = sc.get("teleop", {}), sc.get("clutch", {}), sc.get("safety", {})
+    torque = None if sf.get("torque", "effort") == "none" else "effort"
+    force = sf.get("task_force", "effort")
+    limits = SafetyLimits(torque, sf.get("torque_scale", 1.0), None if force == "none" else force)
+    out = {"reflection": float(tp.get("reflection", 0.0)), "motion_scale": float(tp.get("motion_scale", 1.0)),
+           "limits": limits}
+    if "ramp" in cl:
+        out["clutch_ramp"] = float(cl["ramp"])
+    return out
+
+
+class ClutchSchedule:
+    """Releases and engages a controller's clutch at the [clutch] table's declutched
+    intervals, as a ``simulate`` monitor (called after each step with the time reached)."""
+
+    def __init__(self, controller, intervals, then=None):
+        self.controller = controller
+        self.intervals = [tuple(map(float, p)) for p in intervals]
+        self.then = then
+
+    def engaged_at(self, t: float) -> bool:
+        return not any(a <= t < b for a, b in self.intervals)
+
+    def __call__(self, k, t, q):
+        want = self.engaged_at(t)
+        if want != self.controller.engaged:
+            self.controller.clutch(want)
+        if self.then is not None:
+            self.then(k, t, q)
+
+    def close(self):
+        if self.then is not None and hasattr(self.then, "close"):
+            self.then.close()
 
 
 def run(setup: Setup, progress: bool | None = None, monitor=None):
@@ -394,6 +446,10 @@ def run(setup: Setup, progress: bool | None = None, monitor=None):
         # simulate calls reset(q0, v0, t0); pass xi_d0 through for this run only
         ctrl.reset = functools.partial(type(ctrl).reset, ctrl, xi_d0=xi0)
     scene_meta = {k: v for k, v in setup.scene.items() if k != "hand"}
+    intervals = setup.scenario.get("clutch", {}).get("declutched", [])
+    if intervals:
+        monitor = ClutchSchedule(ctrl, intervals, monitor)
+        ctrl.clutch(monitor.engaged_at(0.0))
     try:
         return simulate(setup.tele, ctrl, setup.q0, None, setup.duration, setup.dt, setup.operator,
                         setup.environment, progress=progress, monitor=monitor,

@@ -253,6 +253,11 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
         if hasattr(controller, "gains"):
             g = controller.gains
             out["gains"] = g.to_dict() if hasattr(g, "to_dict") else str(g)
+        for key in ("reflection", "motion_scale", "clutch_ramp"):
+            if hasattr(controller, key):
+                out[key] = getattr(controller, key)
+        if getattr(controller, "limits", None) is not None and hasattr(controller.limits, "to_dict"):
+            out["safety"] = controller.limits.to_dict()
         out.update(meta or {})
         return out
 

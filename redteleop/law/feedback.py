@@ -1,0 +1,156 @@
+"""Beyond the paper: force feedback from the estimates, motion scaling, clutch offset,
+torque saturation with anti-windup. Small functions over plain arrays like the paper's
+sections; every one of them is the identity (bit for bit) at k_f = 0, k_p = 1, offset 0
+and an inactive limit, so the paper's law is the special case.
+
+**Where the environment force enters (derivation).** The joint-space observer (37) gives
+F_hat = [F_H_hat; F_E_hat] -> F (Theorem 1). A force f at the tool point of arm i acts in
+joint space as J_i^T f and in the task space of (56) as F_T,i = J_f,i J_i^T f = A_i f with
+A_i = J_i M_i^-1 J_i^T = J_f,i M_i J_f,i^T (positive definite while sigma_min(J_f) > delta,
+Remark 2). Its dynamically consistent inverse recovers the tool-point force from any joint
+force:  f_hat_i = A_i^-1 J_f,i F_hat_i  (N at the tool point; f_hat_i = f exactly when
+F_i = J_i^T f). The master's target system (52) is the admittance through which the
+operator moves the master; its input is the upper half of F_T_hat, the master's own task
+force A_1 f_h. Reflection adds the slave's estimated environment force (the force the
+environment exerts on the slave), mapped into the master's task space by the master's own
+A_1 and scaled by k_f, as if the environment pushed on the master's tool:
+
+    eta_1_dot + B_T eta_1 + C_T lambda_1 = F_T_hat,1 + k_f A_1 f_e_hat          (52')
+
+The lower half of (52) is untouched (it cancels in (58)). Since u_T (58) is formed from
+eta_d_dot, the reflected term reaches the master's torque through J_f^+ u_T: the master
+pushes back on the hand. Steady state (eta = 0, F_T_hat = F_bar_T, e_T = 0):
+C_T xi_1 = A_1 (f_h + k_f f_e), i.e.  f_h = -k_f f_e + A_1^-1 C_T xi_1: the operator
+holds k_f times the environment force plus the target system's own spring (rendered as
+the stiffness A_1^-1 C_T, in N/m); with a small C_T the ratio |f_e| / |f_h| tends to
+1 / k_f.
+
+**Motion scaling and the clutch.** S (43) becomes S = [[I, 0], [K_p, -I]] with
+K_p = diag(k_p on the position rows, 1 on orientation rows); it is still its own inverse,
+so (58) keeps its form. e_2 = x_s - K_p x_m - o: the offset o (state) is set when the
+clutch re-engages so that e_2 does not jump; while declutched K_p = 0 and o is the
+slave's held pose, so the slave holds it while the master follows the operator alone.
+
+**Saturation and anti-windup.** tau is clipped to +-tau_max (the effort limits by
+default). The observer (32) must integrate the input the arm actually received, so
+theta_f_hat integrates u_applied = u + (tau_out - tau_cmd): F_hat stays an estimate of F,
+not of F plus the clipped torque. While a torque is clipped (or the estimated
+environment force exceeds the task-force limit), every integral of (64) that would grow
+|F_T_hat| is frozen (conditional integration): the estimate, hence the commanded force,
+stops growing against an obstacle that the coordination error cannot close.
+
+**What stability still covers.** Theorems 1, 3, 4 are unchanged (the extra input is
+known to the observer through u_applied). Theorem 2 shows e_T -> 0 for any bounded,
+twice-differentiable xi_d; (52') is the same stable linear filter with one more bounded
+input (|f_e_hat| is bounded when F is and A_1 is bounded away from singularity by
+Remark 2), so xi_d stays bounded and Theorem 2 still applies. What no theorem covers is
+the loop closed through the environment: the reflected force depends on x_s, which tracks
+xi_1. Against a spring environment K_e the loop adds the stiffness k_f A_1 K_e to the
+target system (stable in continuous time, and under explicit Euler while
+|1 + dt lambda| < 1 for its eigenvalues); against a rigid one stability is only measured
+(tests/test_contact.py, benchmarks/compare.py), not proved. Saturation and frozen
+integrals take the loop outside the theorems' assumptions while they are active.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._jit import jitable, matmul, matvec, spd_inverse
+
+
+@jitable
+def tool_force(Jf, J, F_hat_arm):
+    """(A, f_hat): A = J_f J^T = J M^-1 J^T (m x m) and the tool-point force
+    f_hat = A^-1 J_f F_hat of one arm (the dynamically consistent inverse)."""
+    A = matmul(Jf, J.T)
+    return A, matvec(spd_inverse(A), matvec(Jf, F_hat_arm))
+
+
+@jitable
+def reflect(F_T_in, A1, f_e, k_f):
+    """The target system's input (52'): F_T_hat with k_f A_1 f_e added to its master
+    (upper) half; F_T_hat itself when k_f = 0."""
+    if k_f == 0.0:
+        return F_T_in
+    out = F_T_in.copy()
+    r = matvec(A1, f_e)
+    for i in range(r.shape[0]):
+        out[i] += k_f * r[i]
+    return out
+
+
+@jitable
+def saturate(tau, tau_max, on):
+    """(tau_out, saturated): tau clipped to +-tau_max when ``on``; tau itself (the same
+    array) when no entry is beyond its limit or ``on`` is False."""
+    if not on:
+        return tau, False
+    hit = False
+    for j in range(tau.shape[0]):
+        if abs(tau[j]) > tau_max[j]:
+            hit = True
+    if not hit:
+        return tau, False
+    return np.minimum(np.maximum(tau, -tau_max), tau_max), True
+
+
+@jitable
+def windup_mask(F_T_hat, s_T, frozen):
+    """1 for the rows of (64) whose integrals may advance, 0 for those frozen: while
+    ``frozen``, a row whose integration would grow |F_T_hat| (it moves F_T_hat by
+    -(K + 1) s dt - beta sgn(s) dt, i.e. against sgn(s)) does not advance."""
+    mask = np.ones(s_T.shape[0])
+    if frozen:
+        for i in range(s_T.shape[0]):
+            if F_T_hat[i] * s_T[i] < 0.0:
+                mask[i] = 0.0
+    return mask
+
+
+@jitable
+def septic(t, t_start, duration):
+    """C3 ramp 0 -> 1 over [t_start, t_start + duration], 35 s^4 - 84 s^5 + 70 s^6 - 20 s^7:
+    (value, rate, second derivative); a step (1, 0, 0) for duration <= 0. C3 so that the
+    torque's rate (which carries the third derivative of the slave's reference) is
+    continuous at both ends of a clutch transition."""
+    if duration <= 0.0:
+        return 1.0, 0.0, 0.0
+    s = (t - t_start) / duration
+    if s <= 0.0:
+        return 0.0, 0.0, 0.0
+    if s >= 1.0:
+        return 1.0, 0.0, 0.0
+    u = 1.0 - s
+    value = s * s * s * s * (35.0 + s * (-84.0 + s * (70.0 - 20.0 * s)))
+    rate = 140.0 * s * s * s * u * u * u / duration
+    accel = 420.0 * s * s * u * u * (1.0 - 2.0 * s) / (duration * duration)
+    return value, rate, accel
+
+
+@jitable
+def clutch_coupling(t, kappa0, kappa1, t_switch, ramp):
+    """The coupling kappa(t) in [0, 1] of the slave to the master (1 engaged, 0 declutched),
+    moving from kappa0 to kappa1 along a C3 ramp that starts at t_switch, and its first two
+    derivatives. Constant (exactly, rates 0) when kappa0 == kappa1."""
+    r, rd, rdd = septic(t, t_switch, ramp)
+    span = kappa1 - kappa0
+    return kappa0 + span * r, span * rd, span * rdd
+
+
+@jitable
+def slave_reference(x_m, x_m_dot, hold, anchor, kp, kappa, kappa_dot, kappa_ddot):
+    """The slave's reference r = hold + kappa K_p (x_m - anchor) of the clutch: its rate
+    and the part of its acceleration that is not kappa K_p x_m_ddot (a feedforward):
+    (r, r_dot, r_ddot_known). Engaged at the start (hold = anchor = 0, kappa = 1) it is
+    K_p x_m, the paper's coordination target (with K_p = 1, x_m exactly)."""
+    m = x_m.shape[0]
+    r = np.empty(m)
+    r_dot = np.empty(m)
+    a_ff = np.empty(m)
+    for i in range(m):
+        d = x_m[i] - anchor[i]
+        r[i] = hold[i] + kappa * kp[i] * d
+        r_dot[i] = kappa_dot * kp[i] * d + kappa * kp[i] * x_m_dot[i]
+        a_ff[i] = kappa_ddot * kp[i] * d + 2.0 * kappa_dot * kp[i] * x_m_dot[i]
+    return r, r_dot, a_ff
