@@ -352,7 +352,8 @@ def run_metrics(log, tele: Teleoperator, operator=None, environment=None) -> dic
     contact = contact_metrics(log, tele, LATE)
     if contact:
         out.update(contact)
-        times = [t for t in (8.0, 20.0) if t <= log["t"][-1] + 1e-9]
+        t_end = log["t"][-1] + (log["t"][-1] - log["t"][-2])  # the time the last step reaches
+        times = [t for t in (8.0, 20.0) if t <= t_end + 1e-9]
         for t, f in zip(times, force_at(log, tele, times)):
             out[f"contact_force_{t:g}s"] = float(f)
     return out
