@@ -86,6 +86,9 @@ class ReferenceController:
         self.S_inv = np.linalg.inv(self.S)
         self.B_T = np.diag(self.gains.diagonal("B_T", m))
         self.C_T = np.diag(self.gains.diagonal("C_T", m))
+        # (64)'s sgn gain, one per row of s_T (Gains.beta3, beta4: a scalar, 2m values or
+        # the task default)
+        self.beta_T = self.gains.diagonal("beta3", m) + self.gains.diagonal("beta4", m)
 
     # -- the model quantities, stacked ------------------------------------------------
     def _task(self, i, q, v):
@@ -246,7 +249,7 @@ class ReferenceController:
         e_T_dot = xi_d_dot - x_bar_dot
         s_T = e_T_dot + e_T                                                        # (44)
         F_T_hat = on * (-(g.K_T + 1) * (s_T - self.s_T0 + self.int_sT)
-                        - (g.beta3 + g.beta4) * self.int_sgn_sT)                   # (64)
+                        - self.beta_T * self.int_sgn_sT)                           # (64)
         eta_d_dot = F_T_hat - B_T @ self.eta_d - C_T @ lam                        # (52)
         phi_dot = dphi @ xi_d_dot[:m]
         xi2_ddot = eta_d_dot[m:]

@@ -35,17 +35,50 @@ from ..law.coordinates import ROTATION_ANGLE_LIMIT
 from ..subtasks import JointLimits
 
 
+#: Default sgn gains (beta_3, beta_4) of the task-space observer (64) per kind of row of
+#: s_T (``Gains.beta3 = beta4 = None``). The tuning rule is in :class:`Gains`.
+TASK_OBSERVER_DEFAULTS = {"position": (5.0, 1.0), "orientation": (20.0, 5.0)}
+
+
+def task_rows(m: int) -> tuple[str, ...]:
+    """The kind of each of the 2m rows of s_T = [e_1 rows; e_2 rows] (46)-(48): "position"
+    for the end-effector position coordinates, "orientation" for the pose task's log3
+    coordinates (m = 6: [p; w] in each half)."""
+    if m == 3:
+        half = ("position",) * 3
+    elif m == 6:
+        half = ("position",) * 3 + ("orientation",) * 3
+    else:
+        raise GainError(f"task dimension m must be 3 (position) or 6 (pose), got {m}")
+    return half + half
+
+
 @dataclass
 class Gains:
     """Gains of (37), (52), (64), (75), (77), (83). Defaults work on two Pandas at
-    dt = 1e-3 (and smaller)."""
+    dt = 1e-3 (and smaller), in both tasks.
+
+    ``B_T``, ``C_T``, ``beta3`` and ``beta4`` take a scalar (every row) or 2m values, one
+    per row of s_T = [e_1; e_2]. ``beta3 = beta4 = None`` (default) is the task default,
+    per kind of row (:data:`TASK_OBSERVER_DEFAULTS`, :func:`task_rows`).
+
+    Tuning rule for the sgn gains (Theorems 1 and 2, a RISE condition per component):
+    beta1 > sup|F_dot_j| + sup|F_ddot_j| for every joint j of F (37), (41), and
+    beta3_i > sup|d/dt F_bar_T,i| + sup|d2/dt2 F_bar_T,i| for every row i of
+    F_bar_T = S J M^-1 F (64), (70). F_bar_T's rows are the task accelerations the hidden
+    forces cause: m/s^2 on the position rows, rad/s^2 on the orientation rows, where a few
+    N m on the light wrist give tens of rad/s^2, so the orientation rows need about ten
+    times the position rows' gain (beta3 = 2 there stalls the rotation at ~1e-2 rad).
+    ``redteleop.sim.conditions.condition_report`` checks a run against these bounds and
+    ``redteleop.tune`` proposes gains from them; beta_2, beta_4 add to the sgn gain the
+    law applies (beta_1 + beta_2, beta_3 + beta_4)."""
 
     Ks: float = 50.0        # (37) proportional-integral gain
-    beta1: float = 2.0      # (37) sgn gain, Theorem 1 wants beta1 > bound on |F_dot| + |F_ddot|
+    beta1: float = 10.0     # (37) sgn gain, Theorem 1: beta1 > bound on |F_dot| + |F_ddot| (per joint)
     beta2: float = 0.5      # (37)
     K_T: float = 50.0       # (64)
-    beta3: float = 2.0      # (64), Theorem 2 wants beta3 > bound on the task-force rates
-    beta4: float = 0.5      # (64)
+    beta3: float | Sequence[float] | None = None   # (64), Theorem 2: beta3 > bound on the task-force rates
+    beta4: float | Sequence[float] | None = None   # (64)
     B_T: float | Sequence[float] = 8.0    # (52) target damping, 1/s (scalar or 2m diagonal)
     C_T: float | Sequence[float] = 16.0   # (52) target stiffness, 1/s^2
     K_N: float = 10.0       # (75) null-space gain, 1/s
@@ -58,8 +91,9 @@ class Gains:
 
     def to_dict(self) -> dict:
         d = asdict(self)
-        for key in ("B_T", "C_T", "k"):
-            d[key] = np.asarray(d[key], dtype=float).tolist()
+        for key in ("B_T", "C_T", "k", "beta3", "beta4"):
+            if d[key] is not None:
+                d[key] = np.asarray(d[key], dtype=float).tolist()
         return d
 
     @classmethod
@@ -74,7 +108,16 @@ class Gains:
         return cls(**kwargs)
 
     def diagonal(self, key: str, m: int) -> np.ndarray:
-        value = np.asarray(getattr(self, key), dtype=float)
+        """The 2m per-row values of ``key`` (B_T, C_T, beta3, beta4) in a task of dimension m."""
+        value = getattr(self, key)
+        if value is None and key in ("beta3", "beta4"):
+            i = ("beta3", "beta4").index(key)
+            return np.array([TASK_OBSERVER_DEFAULTS[kind][i] for kind in task_rows(m)])
+        try:
+            value = np.asarray(value, dtype=float)
+        except (TypeError, ValueError) as err:
+            raise GainError(f"gain {key} must be a positive number or {2 * m} positive numbers, "
+                            f"got {value!r}") from err
         if value.ndim == 0:
             return np.full(2 * m, float(value))
         if value.shape != (2 * m,):
@@ -87,12 +130,13 @@ class Gains:
         k = np.asarray(self.k, dtype=float)
         if k.shape != (2,):
             raise GainError(f"k: expected (k_1, k_2), got {self.k!r}")
+        beta_T = self.diagonal("beta3", m) + self.diagonal("beta4", m)
         scalars = [on * (self.Ks + 1.0), on * (self.beta1 + self.beta2),
-                   on * (self.K_T + 1.0), on * (self.beta3 + self.beta4),
+                   on * (self.K_T + 1.0), on * float(np.max(beta_T)),
                    self.K_N, self.K_g, k[0], k[1], self.sign_epsilon, float(gamma),
                    self.subtask_ramp, 1.0 if self.jphi_term else 0.0]
         assert len(scalars) == N_SCALAR_GAINS
-        return np.concatenate([scalars, self.diagonal("B_T", m), self.diagonal("C_T", m)])
+        return np.concatenate([scalars, self.diagonal("B_T", m), self.diagonal("C_T", m), on * beta_T])
 
 
 def check_gains(gains: Gains, dt: float, m: int) -> None:
@@ -103,7 +147,7 @@ def check_gains(gains: Gains, dt: float, m: int) -> None:
         raise GainError(f"dt must be a positive number of seconds, got {dt!r}") from err
     if not np.isfinite(dt) or dt <= 0.0:
         raise GainError(f"dt must be a positive number of seconds, got {dt!r}")
-    for name in ("Ks", "beta1", "beta2", "K_T", "beta3", "beta4", "K_N"):
+    for name in ("Ks", "beta1", "beta2", "K_T", "K_N"):
         value = getattr(gains, name)
         if not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
             raise GainError(f"gain {name} must be a positive number, got {value!r}")
@@ -111,10 +155,11 @@ def check_gains(gains: Gains, dt: float, m: int) -> None:
         value = getattr(gains, name)
         if not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
             raise GainError(f"gain {name} must be a number >= 0, got {value!r}")
-    for name in ("B_T", "C_T"):
+    for name in ("B_T", "C_T", "beta3", "beta4"):
         diag = gains.diagonal(name, m)
         if not np.all(np.isfinite(diag)) or np.any(diag <= 0):
-            raise GainError(f"gain {name} must be positive (diagonal of a positive definite matrix), got {diag.tolist()}")
+            what = "diagonal of a positive definite matrix" if name[0] in "BC" else "one per row of s_T"
+            raise GainError(f"gain {name} must be positive ({what}), got {diag.tolist()}")
     k = np.asarray(gains.k, dtype=float)
     if k.shape != (2,) or np.any(~np.isfinite(k)) or np.any(k <= 0):
         raise GainError(f"gain k must be two positive numbers (k_1, k_2), got {gains.k!r}")

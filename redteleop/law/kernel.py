@@ -23,8 +23,10 @@ theta_f_hat[N], int theta_f_tilde[N], int sgn theta_f_tilde[N], theta_f_tilde(t0
 xi_d[K], eta_d[K], Phi = int phi[m], int s_T[K], int sgn s_T[K], s_T(t0)[K], t0.
 
 Gains vector layout (``redteleop.controllers.paper.Gains.vector``):
-[K_s + 1, beta_1 + beta_2, K_T + 1, beta_3 + beta_4, K_N, K_g, k_1, k_2, sign_epsilon,
- gamma, subtask_ramp, J_phi term on/off], then B_T (2m) and C_T (2m).
+[K_s + 1, beta_1 + beta_2, K_T + 1, max_i (beta_3 + beta_4)_i, K_N, K_g, k_1, k_2,
+ sign_epsilon, gamma, subtask_ramp, J_phi term on/off], then B_T (2m), C_T (2m) and the
+ per-row sgn gain beta_3 + beta_4 of (64) (2m; the law reads these rows, the scalar slot
+ only keeps the layout).
 """
 
 from __future__ import annotations
@@ -71,7 +73,6 @@ def control_step(t, dt, pose, gains, state, out, v, g_grav,
     Kf1 = gains[0]
     beta_f = gains[1]
     KT1 = gains[2]
-    beta_T = gains[3]
     K_N = gains[4]
     K_g = gains[5]
     k1 = gains[6]
@@ -82,6 +83,7 @@ def control_step(t, dt, pose, gains, state, out, v, g_grav,
     jphi_on = gains[11]
     B_T = gains[N_SCALAR_GAINS:N_SCALAR_GAINS + K]
     C_T = gains[N_SCALAR_GAINS + K:N_SCALAR_GAINS + 2 * K]
+    beta_T = gains[N_SCALAR_GAINS + 2 * K:N_SCALAR_GAINS + 3 * K]   # (64), one per row of s_T
 
     o = 0
     theta_f_hat = state[o:o + N]
@@ -195,7 +197,7 @@ OK, BAD_INPUT, SINGULAR, ROTATION, NONFINITE = 0, 1, 2, 3, 4
 
 @jitable
 def gains_size(m):
-    return N_SCALAR_GAINS + 4 * m
+    return N_SCALAR_GAINS + 6 * m
 
 
 @jitable

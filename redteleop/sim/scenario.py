@@ -56,8 +56,8 @@ SCHEMA: dict[str, dict[str, Any]] = {
                "speed": "num", "gain": "pos", "length": "pos"},
     "limits": {"velocity_factor": "pos", "torque_factor": "pos", "delta": "nonneg"},
     # the ranges check_gains enforces, checked here so the message names the scenario key
-    "gains": {"Ks": "pos", "beta1": "pos", "beta2": "pos", "K_T": "pos", "beta3": "pos",
-              "beta4": "pos", "B_T": "pos_or_vec", "C_T": "pos_or_vec", "K_N": "pos",
+    "gains": {"Ks": "pos", "beta1": "pos", "beta2": "pos", "K_T": "pos", "beta3": "pos_or_vec",
+              "beta4": "pos_or_vec", "B_T": "pos_or_vec", "C_T": "pos_or_vec", "K_N": "pos",
               "K_g": "nonneg", "k": "pos_pair", "sign_epsilon": "nonneg", "subtask_ramp": "nonneg",
               "observers": "bool", "jphi_term": "bool"},
 }
@@ -159,7 +159,8 @@ def validate(raw: dict) -> dict:
             _check_value(table, key, value, SCHEMA[table][key])
     # lengths fixed by the task dimension m
     m = TASKS[raw.get("task", "position")]
-    for table, key in (("gains", "B_T"), ("gains", "C_T"), ("initial", "xi_d0")):
+    for table, key in (("gains", "B_T"), ("gains", "C_T"), ("gains", "beta3"), ("gains", "beta4"),
+                       ("initial", "xi_d0")):
         value = raw.get(table, {}).get(key)
         if isinstance(value, list) and len(value) != 2 * m:
             raise ScenarioError(f"scenario key [{table}] {key}: expected {2 * m} values (2 m, "
