@@ -14,6 +14,8 @@ from . import forces
 # the modules users reached as redteleop.scenario and redteleop.baselines before the
 # subpackages
 from .sim import scenario
+from .sim.conditions import condition_report
+from .sim.tune import tune
 from .controllers import baselines
 
 __version__ = "0.1.0"
@@ -21,4 +23,4 @@ __version__ = "0.1.0"
 __all__ = ["Arm", "Controller", "DivergenceError", "FrameError", "GainError", "Gains", "Log", "NonFiniteError",
            "RedteleopError", "RedundantTeleopController", "ReproducibilityWarning", "RobotConfigError",
            "ScenarioError", "ShapeError", "SingularityError", "Snapshot", "Teleoperator", "available_robots",
-           "baselines", "forces", "load_robot_spec", "scenario", "simulate", "__version__"]
+           "baselines", "condition_report", "forces", "load_robot_spec", "scenario", "simulate", "tune", "__version__"]

@@ -1,4 +1,4 @@
-"""Command line: ``redteleop run``, ``redteleop view``, ``redteleop list``.
+"""Command line: ``redteleop run``, ``redteleop tune``, ``redteleop view``, ``redteleop list``.
 
 Bad input (any RedteleopError) gets one line on stderr and exit status 2; a bug (any
 other exception) keeps its traceback.
@@ -35,6 +35,17 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--from", dest="from_log", type=Path,
                    help="rerun the scenario a log records (its overrides and backend included)")
     r.add_argument("--live", action="store_true", help="show the run in a meshcat viewer while it runs")
+    t = sub.add_parser("tune", help="run a scenario, measure the force bounds, propose sgn gains that meet "
+                                    "Theorems 1 and 2 (offline diagnostic) and print the --set flags")
+    t.add_argument("scenario", help="scenario name or FILE.toml")
+    for flag, kw in (("--task", dict(choices=["position", "pose"], help="task coordinates")),
+                     ("--master", dict(help="master robot")), ("--slave", dict(help="slave robot")),
+                     ("--dt", dict(type=float, help="control and integration step, s")),
+                     ("--duration", dict(type=float, help="simulated time, s"))):
+        t.add_argument(flag, **kw)
+    t.add_argument("--margin", type=float, default=None, help="safety factor over the measured bounds (default 1.5)")
+    t.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
+                   help="set a scenario key before tuning (as for run)")
     v = sub.add_parser("view", help="replay a log in meshcat, or write a self-contained HTML replay")
     v.add_argument("log", type=Path)
     v.add_argument("--html", type=Path, help="write a standalone HTML animation instead of opening a viewer")
@@ -54,6 +65,7 @@ def _save(log, path: Path) -> None:
 
 def _run(args) -> int:
     from .sim import scenario as scn
+    from .sim.conditions import condition_report, format_conditions
     from .sim.metrics import format_summary, summary
     from .sim.simulation import Log
 
@@ -96,6 +108,8 @@ def _run(args) -> int:
              f"dt={setup.dt:g} s, {setup.duration:g} s, sgn={'tanh eps=' + str(eps) if eps else 'exact'}, "
              f"backend={setup.controller.backend}")
     print(format_summary(s, title))
+    print()
+    print(format_conditions(condition_report(log, setup.tele, setup.controller.gains)))
     if args.out is not None:
         _save(log, args.out)
         print(f"log saved to {args.out}")
@@ -107,6 +121,26 @@ def _run(args) -> int:
         except OSError as err:
             raise RedteleopError(f"cannot write the figure to {args.plot}: {err.strerror or err}") from err
         print(f"figure saved to {args.plot}")
+    return 0
+
+
+def _tune(args) -> int:
+    from .sim import scenario as scn
+    from .sim.conditions import format_conditions
+    from .sim.tune import DEFAULT_MARGIN, format_advice, tune
+
+    overrides = {k: getattr(args, k) for k in ("master", "slave", "task", "dt", "duration")
+                 if getattr(args, k) is not None}
+    settings = [scn.parse_setting(text) for text in args.settings]
+    margin = DEFAULT_MARGIN if args.margin is None else args.margin
+    advice = tune(args.scenario, margin=margin, settings=settings, **overrides)
+    print(format_conditions(advice.report, title="conditions on the run with the advised gains "
+                                                 "(offline diagnostic: reads the logged true forces)"))
+    print()
+    command = " ".join(["redteleop run", args.scenario] + [f"--{k} {v:g}" if isinstance(v, float) else f"--{k} {v}"
+                                                           for k, v in overrides.items()]
+                       + [f"--set '{s}'" for s in args.settings])
+    print(format_advice(advice, command))
     return 0
 
 
@@ -151,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.showwarning = _one_line_warning
-            return {"run": _run, "view": _view, "list": _list}[args.command](args)
+            return {"run": _run, "tune": _tune, "view": _view, "list": _list}[args.command](args)
     except RedteleopError as err:
         line = f"redteleop: {type(err).__name__}: {err}".splitlines()[0]
         if getattr(err, "saved", None):

@@ -118,7 +118,7 @@ def row_labels(m: int) -> list[str]:
     return [f"{'e1' if i < m else 'e2'} {kind} {axes[(i % m) % 3]}" for i, kind in enumerate(task_rows(m))]
 
 
-def _blocks(m: int):
+def row_blocks(m: int):
     """(label, row indices) of the blocks of s_T: e_1 / e_2, position / orientation."""
     kinds = task_rows(m)
     for half, rows in (("e1", range(m)), ("e2", range(m, 2 * m))):
@@ -144,7 +144,7 @@ def conditions(gains: Gains, bounds: Bounds, n: tuple[int, int], m: int, dt: flo
     # Theorem 2 (70), per row of F_bar_T; per block, the row with the least margin.
     beta3, beta4 = gains.diagonal("beta3", m), gains.diagonal("beta4", m)
     labels = row_labels(m)
-    for block, idx in _blocks(m):
+    for block, idx in row_blocks(m):
         for label, beta in (("beta3", beta3), ("beta3 + beta4", beta3 + beta4)):
             i = idx[int(np.argmin(beta[idx] - bounds.F_T_bar[idx]))]
             out.append(_condition(f"{label} > sup|dF_T_bar| + sup|d2F_T_bar| ({block})",

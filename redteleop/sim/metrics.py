@@ -22,6 +22,23 @@ def error_norms(log, m: int) -> tuple[np.ndarray, np.ndarray]:
     return e1, e2
 
 
+def error_parts(log, m: int, late: float = 0.25) -> dict[str, float]:
+    """Late RMS and final of ||e_1|| and ||e_2|| split into their position rows (m) and, in
+    the pose task (m = 6), their orientation rows (rad): keys like ``e2_orientation_late_rms``."""
+    x = log["x"]
+    K = len(x)
+    k0 = min(int((1.0 - late) * K), K - 1)
+    errors = {"e1": log["xi_d"][:, :m] - x[:, :m], "e2": x[:, m:] - x[:, :m]}
+    parts = {"position": slice(0, 3)} if m == 3 else {"position": slice(0, 3), "orientation": slice(3, 6)}
+    out = {}
+    for e, rows in errors.items():
+        for part, s in parts.items():
+            norm = np.linalg.norm(rows[:, s], axis=1)
+            out[f"{e}_{part}_late_rms"] = _rms(norm[k0:])
+            out[f"{e}_{part}_final"] = float(norm[-1])
+    return out
+
+
 def joint_margins(q: np.ndarray, tele: Teleoperator) -> np.ndarray:
     """Distance of every joint to its nearest limit, as a fraction of the range (rows x 2n)."""
     return np.minimum(q - tele.lower, tele.upper - q) / (tele.upper - tele.lower)

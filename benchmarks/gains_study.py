@@ -1,0 +1,83 @@
+"""Issue 16: the task observer's gains in both tasks. e_1 and e_2 (position and
+orientation parts, late RMS and final) with the old defaults (beta3 = 2, beta4 = 0.5 on
+every row, beta1 = 2) and the new ones, under smooth persistent forces of our own (a
+sinusoidal hand on the master, a sinusoidal push on the slave's tool point), for
+panda/panda and panda/xarm7, and the condition report of each run.
+
+    python benchmarks/gains_study.py [--duration 8] [--dt 1e-3] [--report]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pinocchio as pin
+
+from redteleop import Gains, RedundantTeleopController, Teleoperator, simulate
+from redteleop.forces import SpringOperator
+from redteleop.sim.conditions import condition_report, format_conditions
+from redteleop.sim.metrics import error_parts
+
+#: The defaults before issue 16.
+OLD_GAINS = dict(beta1=2.0, beta3=2.0, beta4=0.5)
+
+
+class SinusoidalPush:
+    """A smooth persistent force f(t) = ramp(t) a sin(w t + phi) (per axis, world frame)
+    at the arm's tool point, F = J^T f: C^infinity after a C2 ramp of 1 s."""
+
+    def __init__(self, arm, amplitude=(2.0, 1.5, 3.0), omega=(0.9, 1.3, 0.6), phase=(0.0, 1.0, 2.0)):
+        self.arm, self.data = arm, arm.create_data()
+        self.a, self.w, self.phi = (np.asarray(x, dtype=float) for x in (amplitude, omega, phase))
+
+    def __call__(self, t, q, v):
+        s = min(max(t, 0.0), 1.0)
+        ramp = s**3 * (10 - 15 * s + 6 * s * s)
+        J = pin.computeFrameJacobian(self.arm.model, self.data, q, self.arm.frame_id, pin.LOCAL_WORLD_ALIGNED)
+        return J[:3].T @ (ramp * self.a * np.sin(self.w * t + self.phi))
+
+
+def persistent_forces(tele):
+    """The study's forces: a hand of 100 N/m moving 2 cm at 0.1-0.27 Hz (1.5-3 N) on the
+    master, :class:`SinusoidalPush` (1.5-3 N at 0.6-1.3 rad/s) on the slave."""
+    hand = SpringOperator(tele.master, stiffness=100.0, damping=10.0, amplitude=(0.02, 0.02, 0.02),
+                          frequency=(0.1, 0.27, 0.2), phase=(0.0, 1.0, 2.0), ramp=1.0)
+    return hand, SinusoidalPush(tele.slave)
+
+
+def run(master, slave, task, gains=None, duration=8.0, dt=1e-3):
+    """(tele, log) of one run from 3 cm / 0.05 rad per joint off home, the study's forces."""
+    tele = Teleoperator(master, slave, task=task)
+    ctrl = RedundantTeleopController(tele, dt, gains)
+    hand, push = persistent_forces(tele)
+    q0 = tele.q_home + 0.05
+    log = simulate(tele, ctrl, q0, None, duration, dt, hand, push, progress=False)
+    return tele, log
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--duration", type=float, default=8.0)
+    p.add_argument("--dt", type=float, default=1e-3)
+    p.add_argument("--report", action="store_true", help="print each run's condition report")
+    args = p.parse_args()
+    cols = ["e1_position", "e1_orientation", "e2_position", "e2_orientation"]
+    print(f"{'pair':13s} {'task':8s} {'gains':5s} " + " ".join(f"{c + ' late/final':>27s}" for c in cols)
+          + "  conditions held")
+    for master, slave in (("panda", "panda"), ("panda", "xarm7")):
+        for task in ("position", "pose"):
+            for label, gains in (("old", Gains(**OLD_GAINS)), ("new", Gains())):
+                tele, log = run(master, slave, task, gains, args.duration, args.dt)
+                e = error_parts(log, tele.m)
+                rep = condition_report(log, tele, gains)
+                cells = [f"{e[c + '_late_rms']:.2e} / {e[c + '_final']:.2e}" if c + "_final" in e else "-"
+                         for c in cols]
+                print(f"{master + '/' + slave:13s} {task:8s} {label:5s} " + " ".join(f"{c:>27s}" for c in cells)
+                      + f"  {sum(c.held for c in rep)}/{len(rep)}")
+                if args.report:
+                    print(format_conditions(rep))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,115 @@
+"""Gain advisor: sgn gains of the observers (37), (64) that meet Theorems 1 and 2 on a
+scenario, from bounds measured on runs of it (an offline diagnostic, like
+:mod:`redteleop.sim.conditions`: it reads the true forces the plant logged).
+
+The rule: beta1 = margin x the largest measured sup|F_dot_j| + sup|F_ddot_j| over the
+joints of both arms; beta3 per block of rows of s_T (e_1 / e_2, position / orientation)
+= margin x the block's largest measured bound of F_bar_T; beta2 = beta1 / 4 and beta4 =
+beta3 / 4 (the extra sgn gain the law applies). Values are rounded up to two significant
+digits, so the printed ``--set`` flags are exactly the gains verified. The bounds depend
+on the gains (the forces depend on the arm's motion), so the advisor reruns the scenario
+with its gains and re-advises from the larger of the bounds until the report holds on the
+run with the advised gains (at most ``rounds`` runs). The other gains (K_s, K_T, K_N,
+B_T, C_T) are kept; ``check_gains`` checks the result at the scenario's dt, so the
+explicit-Euler limits (pitfall 4) hold.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from typing import NamedTuple
+
+import numpy as np
+
+from ..controllers.paper import Gains, check_gains
+from ..errors import RedteleopError
+from . import scenario as scn
+from .conditions import DEFAULT_SMOOTHING, DEFAULT_TAIL, Bounds, Condition, row_blocks, conditions, measure_bounds
+
+#: Default safety factor of the advisor over the measured bounds.
+DEFAULT_MARGIN = 1.5
+
+
+class Advice(NamedTuple):
+    """What :func:`tune` proposes: ``gains``, the ``settings`` (``--set`` flags, e.g.
+    ``gains.beta3=[...]``) that give them on the scenario, the ``bounds`` they were sized
+    on, the ``report`` of the run with them and the number of ``runs`` it took."""
+
+    gains: Gains
+    settings: list[str]
+    bounds: Bounds
+    report: list[Condition]
+    margin: float
+    runs: int
+
+
+def _round_up(x: float) -> float:
+    """x rounded up to two significant digits (a positive floor for x = 0)."""
+    if x <= 0.0 or not np.isfinite(x):
+        return 0.1
+    scale = 10.0 ** (math.floor(math.log10(x)) - 1)
+    return float(round(math.ceil(round(x / scale, 9)) * scale, 12))
+
+
+def advise(gains: Gains, bounds: Bounds, m: int, margin: float = DEFAULT_MARGIN) -> Gains:
+    """Gains with beta1..beta4 sized on ``bounds`` (the rule of the module docstring)."""
+    beta1 = _round_up(margin * float(np.max(bounds.F)))
+    beta3 = np.empty(2 * m)
+    for _, idx in row_blocks(m):
+        beta3[idx] = _round_up(margin * float(np.max(bounds.F_T_bar[idx])))
+    return replace(gains, beta1=beta1, beta2=_round_up(beta1 / 4), beta3=beta3.tolist(),
+                   beta4=[_round_up(b / 4) for b in beta3])
+
+
+def _flags(g: Gains) -> list[str]:
+    def fmt(v):
+        return "[" + ",".join(f"{x:g}" for x in v) + "]" if isinstance(v, list) else f"{v:g}"
+    return [f"gains.{k}={fmt(getattr(g, k))}" for k in ("beta1", "beta2", "beta3", "beta4")]
+
+
+def tune(scenario: str | dict, *, margin: float = DEFAULT_MARGIN, rounds: int = 4,
+         smoothing: float = DEFAULT_SMOOTHING, tail: float = DEFAULT_TAIL, settings=(), **overrides) -> Advice:
+    """Run ``scenario`` (a name, a TOML path or a loaded dict; ``settings``: ``--set``
+    pairs; ``overrides``: :func:`redteleop.sim.scenario.build`'s, e.g. ``task="pose"``),
+    measure the bounds, and propose sgn gains that meet the conditions with ``margin``
+    (> 1) over them, verified on a run with those gains."""
+    if not (isinstance(margin, (int, float)) and margin > 1.0 and np.isfinite(margin)):
+        raise RedteleopError(f"margin must be a number > 1 (a safety factor over the bounds), got {margin!r}")
+    if not (isinstance(rounds, int) and rounds >= 1):
+        raise RedteleopError(f"rounds must be a positive integer, got {rounds!r}")
+    base = scn.load_scenario(scenario) if not isinstance(scenario, dict) else scenario
+    base = scn.apply_settings(base, settings)
+    setup = scn.build(base, **overrides)
+    tele, dt, gains = setup.tele, setup.dt, setup.controller.gains
+    bounds = measure_bounds(scn.run(setup, progress=False), smoothing, tail)
+    for k in range(rounds):
+        gains = advise(gains, bounds, tele.m, margin)
+        check_gains(gains, dt, tele.m)
+        tuned = {**(overrides.get("gains") or {}), **_gain_dict(gains)}
+        setup = scn.build(base, **{**overrides, "gains": tuned})
+        measured = measure_bounds(scn.run(setup, progress=False), smoothing, tail)
+        report = conditions(gains, measured, tuple(tele.n), tele.m, dt, tele.delta)
+        if all(c.held for c in report):
+            return Advice(gains, _flags(gains), measured, report, float(margin), k + 2)
+        # the bounds grew with the gains: size the next round on the larger ones
+        bounds = Bounds(np.maximum(bounds.F, measured.F), np.maximum(bounds.F_T_bar, measured.F_T_bar),
+                        min(bounds.sigma_min, measured.sigma_min))
+    raise RedteleopError(f"no gains met the conditions within {rounds} rounds (the measured bounds keep growing "
+                         "with the gains, or sigma_min(J_f) fell below delta); try a smaller dt or a larger "
+                         "smoothing window")
+
+
+def _gain_dict(g: Gains) -> dict:
+    return {k: getattr(g, k) for k in ("beta1", "beta2", "beta3", "beta4")}
+
+
+def format_advice(advice: Advice, command: str = "") -> str:
+    """The advice as text: the gains, the bounds of the verifying run, the flags to use them."""
+    g = advice.gains
+    lines = [f"advised sgn gains (margin {advice.margin:g} x the measured bounds; run {advice.runs} verified them):",
+             f"  beta1 = {g.beta1:g}, beta2 = {g.beta2:g}   (largest joint bound {np.max(advice.bounds.F):.3g})",
+             f"  beta3 = {g.beta3}", f"  beta4 = {g.beta4}",
+             "use them with:",
+             "  " + (command + " " if command else "") + " ".join(f"--set '{s}'" for s in advice.settings)]
+    return "\n".join(lines)
