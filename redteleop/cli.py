@@ -137,9 +137,7 @@ def _tune(args) -> int:
     print(format_conditions(advice.report, title="conditions on the run with the advised gains "
                                                  "(offline diagnostic: reads the logged true forces)"))
     print()
-    command = " ".join(["redteleop run", args.scenario] + [f"--{k} {v:g}" if isinstance(v, float) else f"--{k} {v}"
-                                                           for k, v in overrides.items()]
-                       + [f"--set '{s}'" for s in args.settings])
+    command = " ".join(["redteleop run", args.scenario] + [f"--set '{s}'" for s in args.settings])
     print(format_advice(advice, command))
     return 0
 

@@ -33,7 +33,8 @@ DEFAULT_MARGIN = 1.5
 
 class Advice(NamedTuple):
     """What :func:`tune` proposes: ``gains``, the ``settings`` (``--set`` flags, e.g.
-    ``gains.beta3=[...]``) that give them on the scenario, the ``bounds`` they were sized
+    ``task=pose``, ``gains.beta3=[...]``) that give them on the scenario (with the
+    overrides it was tuned with), the ``bounds`` they were sized
     on, the ``report`` of the run with them and the number of ``runs`` it took."""
 
     gains: Gains
@@ -91,7 +92,10 @@ def tune(scenario: str | dict, *, margin: float = DEFAULT_MARGIN, rounds: int = 
         measured = measure_bounds(scn.run(setup, progress=False), smoothing, tail)
         report = conditions(gains, measured, tuple(tele.n), tele.m, dt, tele.delta)
         if all(c.held for c in report):
-            return Advice(gains, _flags(gains), measured, report, float(margin), k + 2)
+            # the scenario keys first: --set validates the gains' length with the task
+            keys = [f"{key}={overrides[key]:g}" if isinstance(overrides[key], float) else f"{key}={overrides[key]}"
+                    for key in ("master", "slave", "task", "dt", "duration") if overrides.get(key) is not None]
+            return Advice(gains, keys + _flags(gains), measured, report, float(margin), k + 2)
         # the bounds grew with the gains: size the next round on the larger ones
         bounds = Bounds(np.maximum(bounds.F, measured.F), np.maximum(bounds.F_T_bar, measured.F_T_bar),
                         min(bounds.sigma_min, measured.sigma_min))
