@@ -5,6 +5,11 @@ sinusoidal hand on the master, a sinusoidal push on the slave's tool point), for
 panda/panda and panda/xarm7, and the condition report of each run.
 
     python benchmarks/gains_study.py [--duration 8] [--dt 1e-3] [--report]
+    python benchmarks/gains_study.py --shipped    # the bounds behind the defaults
+
+``--shipped`` runs every shipped scenario in both tasks with the default gains and prints
+the largest measured bounds per kind (joint forces; position and orientation rows of
+F_bar_T) and whether every condition held: the defaults are 1.5x these maxima.
 """
 
 from __future__ import annotations
@@ -16,7 +21,9 @@ import pinocchio as pin
 
 from redteleop import Gains, RedundantTeleopController, Teleoperator, simulate
 from redteleop.forces import SpringOperator
-from redteleop.sim.conditions import condition_report, format_conditions
+from redteleop.controllers.paper import task_rows
+from redteleop.sim import scenario as scn
+from redteleop.sim.conditions import condition_report, format_conditions, measure_bounds
 from redteleop.sim.metrics import error_parts
 
 #: The defaults before issue 16.
@@ -56,12 +63,33 @@ def run(master, slave, task, gains=None, duration=8.0, dt=1e-3):
     return tele, log
 
 
+def shipped() -> None:
+    worst = {"F": 0.0, "position": 0.0, "orientation": 0.0}
+    for name in scn.available_scenarios():
+        for task in ("position", "pose"):
+            setup = scn.build(scn.load_scenario(name), task=task)
+            log = scn.run(setup, progress=False)
+            b = measure_bounds(log)
+            kinds = np.array(task_rows(setup.tele.m))
+            here = {"F": b.F.max(), **{k: b.F_T_bar[kinds == k].max() for k in set(kinds)}}
+            rep = condition_report(log, setup.tele)
+            print(f"{name:14s} {task:8s} " + "  ".join(f"{k} {v:6.3f}" for k, v in here.items())
+                  + f"   held {sum(c.held for c in rep)}/{len(rep)}")
+            for k, v in here.items():
+                worst[k] = max(worst[k], float(v))
+    print("largest:", "  ".join(f"{k} {v:.3f} (x1.5 = {1.5 * v:.2f})" for k, v in worst.items()))
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--duration", type=float, default=8.0)
     p.add_argument("--dt", type=float, default=1e-3)
     p.add_argument("--report", action="store_true", help="print each run's condition report")
+    p.add_argument("--shipped", action="store_true", help="the bounds on the shipped scenarios (defaults)")
     args = p.parse_args()
+    if args.shipped:
+        shipped()
+        return
     cols = ["e1_position", "e1_orientation", "e2_position", "e2_orientation"]
     print(f"{'pair':13s} {'task':8s} {'gains':5s} " + " ".join(f"{c + ' late/final':>27s}" for c in cols)
           + "  conditions held")

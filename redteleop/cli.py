@@ -109,7 +109,10 @@ def _run(args) -> int:
              f"backend={setup.controller.backend}")
     print(format_summary(s, title))
     print()
-    print(format_conditions(condition_report(log, setup.tele, setup.controller.gains)))
+    try:
+        print(format_conditions(condition_report(log, setup.tele, setup.controller.gains)))
+    except RedteleopError as err:  # e.g. a run shorter than the derivative window: the log is still saved
+        print(f"conditions: not evaluated: {err}")
     if args.out is not None:
         _save(log, args.out)
         print(f"log saved to {args.out}")

@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+from scipy.ndimage import uniform_filter1d
 
 from redteleop import Gains, RedundantTeleopController
 from redteleop.sim import scenario as scn
@@ -111,11 +112,16 @@ def test_theorem3_null_space_velocity(free_motion):
 
 
 def test_theorem3_needs_the_jphi_term(free_motion):
-    """Without -J_phi (g - theta_f) in (75) the cancellation in (76) is lost."""
+    """Without -J_phi (g - theta_f) in (75) the cancellation in (76) is lost: a smooth,
+    persistent error. With the term, what is left is the chatter of F_hat (its sgn term,
+    amplitude ~ (beta1 + beta2) dt, zero mean at the step rate), so the two are compared
+    on their 0.1 s averages, where the chatter averages out and the lost term does not
+    (the raw RMS of the floor grows with beta1: 1.4e-4 at beta1 = 2, 5.2e-4 at 9)."""
     setup0, log0 = free_motion
     setup, log = _run("free-motion", duration=8.0, gains={"jphi_term": False})
-    with_term = _rms(_late(np.linalg.norm(log0["e_N_dot"], axis=1)))
-    without = _rms(_late(np.linalg.norm(log["e_N_dot"], axis=1)))
+    window = int(round(0.1 / setup.dt))
+    with_term = _rms(_late(np.linalg.norm(uniform_filter1d(log0["e_N_dot"], window, axis=0), axis=1)))
+    without = _rms(_late(np.linalg.norm(uniform_filter1d(log["e_N_dot"], window, axis=0), axis=1)))
     assert without > 5.0 * with_term, f"without J_phi: {without:.2e}, with: {with_term:.2e}"
 
 

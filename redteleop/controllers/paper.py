@@ -37,7 +37,7 @@ from ..subtasks import JointLimits
 
 #: Default sgn gains (beta_3, beta_4) of the task-space observer (64) per kind of row of
 #: s_T (``Gains.beta3 = beta4 = None``). The tuning rule is in :class:`Gains`.
-TASK_OBSERVER_DEFAULTS = {"position": (5.0, 1.0), "orientation": (20.0, 5.0)}
+TASK_OBSERVER_DEFAULTS = {"position": (4.5, 0.5), "orientation": (15.0, 0.5)}
 
 
 def task_rows(m: int) -> tuple[str, ...]:
@@ -74,7 +74,7 @@ class Gains:
     law applies (beta_1 + beta_2, beta_3 + beta_4)."""
 
     Ks: float = 50.0        # (37) proportional-integral gain
-    beta1: float = 10.0     # (37) sgn gain, Theorem 1: beta1 > bound on |F_dot| + |F_ddot| (per joint)
+    beta1: float = 9.0      # (37) sgn gain, Theorem 1: beta1 > bound on |F_dot| + |F_ddot| (per joint)
     beta2: float = 0.5      # (37)
     K_T: float = 50.0       # (64)
     beta3: float | Sequence[float] | None = None   # (64), Theorem 2: beta3 > bound on the task-force rates

@@ -4,8 +4,9 @@ scenario, from bounds measured on runs of it (an offline diagnostic, like
 
 The rule: beta1 = margin x the largest measured sup|F_dot_j| + sup|F_ddot_j| over the
 joints of both arms; beta3 per block of rows of s_T (e_1 / e_2, position / orientation)
-= margin x the block's largest measured bound of F_bar_T; beta2 = beta1 / 4 and beta4 =
-beta3 / 4 (the extra sgn gain the law applies). Values are rounded up to two significant
+= margin x the block's largest measured bound of F_bar_T. beta2 and beta4 are kept: the
+theorems ask nothing of them, and the chatter of the sgn terms grows with the whole sgn
+gain (beta1 + beta2, beta3 + beta4) times dt. Values are rounded up to two significant
 digits, so the printed ``--set`` flags are exactly the gains verified. The bounds depend
 on the gains (the forces depend on the arm's motion), so the advisor reruns the scenario
 with its gains and re-advises from the larger of the bounds until the report holds on the
@@ -18,7 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -29,6 +30,8 @@ from .conditions import DEFAULT_SMOOTHING, DEFAULT_TAIL, Bounds, Condition, row_
 
 #: Default safety factor of the advisor over the measured bounds.
 DEFAULT_MARGIN = 1.5
+#: The gains the advisor sets (the theorems' conditions are on these).
+_TUNED = ("beta1", "beta3")
 
 
 class Advice(NamedTuple):
@@ -54,48 +57,39 @@ def _round_up(x: float) -> float:
 
 
 def advise(gains: Gains, bounds: Bounds, m: int, margin: float = DEFAULT_MARGIN) -> Gains:
-    """Gains with beta1..beta4 sized on ``bounds`` (the rule of the module docstring)."""
+    """``gains`` with beta1 and beta3 sized on ``bounds`` (the rule of the module docstring)."""
     beta1 = _round_up(margin * float(np.max(bounds.F)))
     beta3 = np.empty(2 * m)
     for _, idx in row_blocks(m):
         beta3[idx] = _round_up(margin * float(np.max(bounds.F_T_bar[idx])))
-    return replace(gains, beta1=beta1, beta2=_round_up(beta1 / 4), beta3=beta3.tolist(),
-                   beta4=[_round_up(b / 4) for b in beta3])
+    return replace(gains, beta1=beta1, beta3=beta3.tolist())
 
 
 def _flags(g: Gains) -> list[str]:
     def fmt(v):
         return "[" + ",".join(f"{x:g}" for x in v) + "]" if isinstance(v, list) else f"{v:g}"
-    return [f"gains.{k}={fmt(getattr(g, k))}" for k in ("beta1", "beta2", "beta3", "beta4")]
+    return [f"gains.{k}={fmt(getattr(g, k))}" for k in _TUNED]
 
 
-def tune(scenario: str | dict, *, margin: float = DEFAULT_MARGIN, rounds: int = 4,
-         smoothing: float = DEFAULT_SMOOTHING, tail: float = DEFAULT_TAIL, settings=(), **overrides) -> Advice:
-    """Run ``scenario`` (a name, a TOML path or a loaded dict; ``settings``: ``--set``
-    pairs; ``overrides``: :func:`redteleop.sim.scenario.build`'s, e.g. ``task="pose"``),
-    measure the bounds, and propose sgn gains that meet the conditions with ``margin``
-    (> 1) over them, verified on a run with those gains."""
+def tune_runs(simulate_with: Callable[[Gains], object], gains: Gains, tele, dt: float, *,
+              margin: float = DEFAULT_MARGIN, rounds: int = 4, smoothing: float = DEFAULT_SMOOTHING,
+              tail: float = DEFAULT_TAIL) -> Advice:
+    """The advisor on any simulation: ``simulate_with(gains)`` returns the log of a run with
+    those gains (same forces and initial state every time); ``gains`` are the first run's,
+    on ``tele`` at step ``dt``. Returns the advice verified on a run (``settings`` = the
+    gains' ``--set`` flags)."""
     if not (isinstance(margin, (int, float)) and margin > 1.0 and np.isfinite(margin)):
         raise RedteleopError(f"margin must be a number > 1 (a safety factor over the bounds), got {margin!r}")
     if not (isinstance(rounds, int) and rounds >= 1):
         raise RedteleopError(f"rounds must be a positive integer, got {rounds!r}")
-    base = scn.load_scenario(scenario) if not isinstance(scenario, dict) else scenario
-    base = scn.apply_settings(base, settings)
-    setup = scn.build(base, **overrides)
-    tele, dt, gains = setup.tele, setup.dt, setup.controller.gains
-    bounds = measure_bounds(scn.run(setup, progress=False), smoothing, tail)
+    bounds = measure_bounds(simulate_with(gains), smoothing, tail)
     for k in range(rounds):
         gains = advise(gains, bounds, tele.m, margin)
         check_gains(gains, dt, tele.m)
-        tuned = {**(overrides.get("gains") or {}), **_gain_dict(gains)}
-        setup = scn.build(base, **{**overrides, "gains": tuned})
-        measured = measure_bounds(scn.run(setup, progress=False), smoothing, tail)
+        measured = measure_bounds(simulate_with(gains), smoothing, tail)
         report = conditions(gains, measured, tuple(tele.n), tele.m, dt, tele.delta)
         if all(c.held for c in report):
-            # the scenario keys first: --set validates the gains' length with the task
-            keys = [f"{key}={overrides[key]:g}" if isinstance(overrides[key], float) else f"{key}={overrides[key]}"
-                    for key in ("master", "slave", "task", "dt", "duration") if overrides.get(key) is not None]
-            return Advice(gains, keys + _flags(gains), measured, report, float(margin), k + 2)
+            return Advice(gains, _flags(gains), measured, report, float(margin), k + 2)
         # the bounds grew with the gains: size the next round on the larger ones
         bounds = Bounds(np.maximum(bounds.F, measured.F), np.maximum(bounds.F_T_bar, measured.F_T_bar),
                         min(bounds.sigma_min, measured.sigma_min))
@@ -104,16 +98,41 @@ def tune(scenario: str | dict, *, margin: float = DEFAULT_MARGIN, rounds: int = 
                          "smoothing window")
 
 
+def tune(scenario: str | dict, *, margin: float = DEFAULT_MARGIN, rounds: int = 4,
+         smoothing: float = DEFAULT_SMOOTHING, tail: float = DEFAULT_TAIL, settings=(), **overrides) -> Advice:
+    """Run ``scenario`` (a name, a TOML path or a loaded dict; ``settings``: ``--set``
+    pairs; ``overrides``: :func:`redteleop.sim.scenario.build`'s, e.g. ``task="pose"``),
+    measure the bounds, and propose sgn gains that meet the conditions with ``margin``
+    (> 1) over them, verified on a run with those gains (:func:`tune_runs`)."""
+    base = scn.load_scenario(scenario) if not isinstance(scenario, dict) else scenario
+    base = scn.apply_settings(base, settings)
+    setup = scn.build(base, **overrides)
+
+    def simulate_with(gains: Gains):
+        if gains is setup.controller.gains:
+            return scn.run(setup, progress=False)
+        tuned = {**(overrides.get("gains") or {}), **_gain_dict(gains)}
+        return scn.run(scn.build(base, **{**overrides, "gains": tuned}), progress=False)
+
+    advice = tune_runs(simulate_with, setup.controller.gains, setup.tele, setup.dt, margin=margin,
+                       rounds=rounds, smoothing=smoothing, tail=tail)
+    # the scenario keys first: --set validates the gains' lengths with the task
+    keys = [f"{key}={value:g}" if isinstance(value, float) else f"{key}={value}"
+            for key, value in overrides.items() if key in ("master", "slave", "task", "dt", "duration")
+            and value is not None]
+    return advice._replace(settings=keys + advice.settings)
+
+
 def _gain_dict(g: Gains) -> dict:
-    return {k: getattr(g, k) for k in ("beta1", "beta2", "beta3", "beta4")}
+    return {k: getattr(g, k) for k in _TUNED}
 
 
 def format_advice(advice: Advice, command: str = "") -> str:
     """The advice as text: the gains, the bounds of the verifying run, the flags to use them."""
     g = advice.gains
     lines = [f"advised sgn gains (margin {advice.margin:g} x the measured bounds; run {advice.runs} verified them):",
-             f"  beta1 = {g.beta1:g}, beta2 = {g.beta2:g}   (largest joint bound {np.max(advice.bounds.F):.3g})",
-             f"  beta3 = {g.beta3}", f"  beta4 = {g.beta4}",
+             f"  beta1 = {g.beta1:g}   (largest joint bound {np.max(advice.bounds.F):.3g}; beta2 = {g.beta2} kept)",
+             f"  beta3 = {g.beta3}   (per row of s_T; beta4 = {g.beta4} kept)",
              "use them with:",
              "  " + (command + " " if command else "") + " ".join(f"--set '{s}'" for s in advice.settings)]
     return "\n".join(lines)
