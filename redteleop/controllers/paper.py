@@ -67,8 +67,11 @@ class Gains:
     beta3_i > sup|d/dt F_bar_T,i| + sup|d2/dt2 F_bar_T,i| for every row i of
     F_bar_T = S J M^-1 F (64), (70). F_bar_T's rows are the task accelerations the hidden
     forces cause: m/s^2 on the position rows, rad/s^2 on the orientation rows, where a few
-    N m on the light wrist give tens of rad/s^2, so the orientation rows need about ten
-    times the position rows' gain (beta3 = 2 there stalls the rotation at ~1e-2 rad).
+    N m on the light wrist give tens of rad/s^2. The defaults are 1.5x the largest bounds
+    measured on the shipped scenarios in both tasks (joints 5.7, position rows 2.9,
+    orientation rows 9.7: ``python benchmarks/gains_study.py --shipped``); beta3 = 2 on
+    the orientation rows stalled their coordination at ~1e-2 rad. Larger sgn gains are
+    not free: the chatter of the sgn terms grows with (beta_1 + beta_2) dt.
     ``redteleop.sim.conditions.condition_report`` checks a run against these bounds and
     ``redteleop.tune`` proposes gains from them; beta_2, beta_4 add to the sgn gain the
     law applies (beta_1 + beta_2, beta_3 + beta_4)."""
