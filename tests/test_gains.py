@@ -17,11 +17,13 @@ Thresholds, from the physics of the law:
 
 from __future__ import annotations
 
+import shlex
+
 import numpy as np
 import pytest
 
 from benchmarks.gains_study import OLD_GAINS, run
-from redteleop import Gains, RedundantTeleopController, Teleoperator
+from redteleop import Gains, Log, RedundantTeleopController, Teleoperator
 from redteleop.controllers.paper import check_gains, task_rows
 from redteleop.errors import GainError, RedteleopError
 from redteleop.sim.conditions import condition_report, format_conditions, rate_bound
@@ -51,11 +53,13 @@ def test_new_defaults_converge_in_rotation(pose_runs):
     assert error_parts(log, tele.m)["e2_orientation_late_rms"] > 2e-3
 
 
-def test_report_flags_the_old_defaults(pose_runs):
+def test_report_flags_the_old_defaults(pose_runs, tmp_path):
     """The old beta3 = 2 violates Theorem 2 (70) on the orientation rows of this run; the
-    new defaults meet every condition the report evaluates on theirs."""
+    new defaults meet every condition the report evaluates on theirs. A saved and loaded
+    log gives the same report (gains, teleoperator and delta from its metadata)."""
     tele, log = pose_runs["old"]
     old = condition_report(log, tele)
+    assert condition_report(Log.load(log.save(tmp_path / "old.npz"))) == old
     violated = {c.name for c in old if not c.held}
     assert any("beta3 >" in name and "orientation" in name for name in violated), format_conditions(old)
     for c in old:
@@ -108,3 +112,41 @@ def test_rate_bound_of_a_sinusoid():
     assert got == pytest.approx(a * w + a * w * w, rel=0.02)
     with pytest.raises(RedteleopError, match="fewer than"):
         rate_bound(x[:10, None], dt)
+
+
+def test_scalar_and_per_row_gains_give_the_same_torques():
+    """A scalar beta3, beta4 and 2m copies of it are the same law: equal torques, bit for
+    bit, over a closed-loop pose run (the kernel reads the per-row slice either way)."""
+    from redteleop import simulate
+    from redteleop.forces import SpringOperator
+
+    tele = Teleoperator("panda", "panda", task="pose")
+    taus = []
+    for gains in (Gains(beta3=3.0, beta4=0.5), Gains(beta3=[3.0] * 12, beta4=[0.5] * 12)):
+        log = simulate(tele, RedundantTeleopController(tele, 1e-3, gains), tele.q_home + 0.05, None, 0.3, 1e-3,
+                       SpringOperator(tele.master), progress=False)
+        taus.append(log["tau"])
+    assert np.array_equal(*taus)
+
+
+def test_cli_run_prints_the_conditions_and_tune_prints_the_flags(capsys):
+    """``redteleop run`` prints the report after its summary (and says why not on a run
+    shorter than the derivative window); ``redteleop tune`` prints the verified report and
+    the --set flags, which ``run`` accepts; a margin <= 1 is one line, exit 2."""
+    from redteleop import cli
+
+    assert cli.main(["run", "joint-limit", "--duration", "0.05"]) == 0
+    assert "conditions: not evaluated" in capsys.readouterr().out
+    assert cli.main(["tune", "joint-limit", "--duration", "2", "--task", "pose"]) == 0
+    out = capsys.readouterr().out
+    assert "VIOLATED" not in out and "17 of 17 held" in out
+    command = shlex.split(out.strip().splitlines()[-1])
+    assert command[:3] == ["redteleop", "run", "joint-limit"]
+    flags = command[4::2]
+    assert flags[:2] == ["task=pose", "duration=2"] and flags[2].startswith("gains.beta1=")
+    assert flags[3].startswith("gains.beta3=[")
+    assert cli.main(command[1:]) == 0
+    assert "17 of 17 held" in capsys.readouterr().out
+    assert cli.main(["tune", "joint-limit", "--margin", "0.5"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "margin must be a number > 1" in err[0]

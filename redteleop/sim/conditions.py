@@ -45,6 +45,7 @@ from scipy.signal import savgol_filter
 
 from ..controllers.paper import Gains, task_rows
 from ..errors import RedteleopError
+from ..model import DEFAULT_DELTA
 
 #: Savitzky-Golay window of the force derivatives, s (see the module docstring).
 DEFAULT_SMOOTHING = 0.2
@@ -169,16 +170,17 @@ def condition_report(log, tele=None, gains: Gains | None = None, smoothing: floa
     OFFLINE DIAGNOSTIC: it reads the true forces the plant logged, which the controller
     never sees. ``gains`` default to the ones the log records (``log.meta["gains"]``);
     ``tele`` to the log's teleoperator; ``delta`` to the scenario's ``limits.delta`` or the
-    teleoperator's."""
+    teleoperator's (the default delta for a loaded log without a scenario)."""
     if gains is None:
         recorded = log.meta.get("gains")
         if not isinstance(recorded, dict):
             raise RedteleopError("the log records no paper gains; pass gains=")
         gains = Gains.from_dict(recorded)
+    if delta is None:  # a teleoperator rebuilt from a log has delta 0: take the run's
+        delta = log.meta.get("scenario", {}).get("limits", {}).get(
+            "delta", DEFAULT_DELTA if tele is None else tele.delta)
     if tele is None:
         tele = log._teleoperator()
-    if delta is None:
-        delta = log.meta.get("scenario", {}).get("limits", {}).get("delta", tele.delta)
     bounds = measure_bounds(log, smoothing, tail)
     return conditions(gains, bounds, tuple(tele.n), tele.m, float(log["t"][1] - log["t"][0]), float(delta))
 
