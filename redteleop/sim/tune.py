@@ -130,9 +130,12 @@ def _gain_dict(g: Gains) -> dict:
 def format_advice(advice: Advice, command: str = "") -> str:
     """The advice as text: the gains, the bounds of the verifying run, the flags to use them."""
     g = advice.gains
+
+    def kept(key):
+        return "the task default" if getattr(g, key) is None else f"{getattr(g, key)}"
     lines = [f"advised sgn gains (margin {advice.margin:g} x the measured bounds; run {advice.runs} verified them):",
-             f"  beta1 = {g.beta1:g}   (largest joint bound {np.max(advice.bounds.F):.3g}; beta2 = {g.beta2} kept)",
-             f"  beta3 = {g.beta3}   (per row of s_T; beta4 = {g.beta4} kept)",
+             f"  beta1 = {g.beta1:g}   (largest joint bound {np.max(advice.bounds.F):.3g}; beta2 = {kept('beta2')} kept)",
+             f"  beta3 = {g.beta3}   (per row of s_T; beta4 = {kept('beta4')} kept)",
              "use them with:",
              "  " + (command + " " if command else "") + " ".join(f"--set '{s}'" for s in advice.settings)]
     return "\n".join(lines)
