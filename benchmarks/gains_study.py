@@ -7,9 +7,9 @@ panda/panda and panda/xarm7, and the condition report of each run.
     python benchmarks/gains_study.py [--duration 8] [--dt 1e-3] [--report]
     python benchmarks/gains_study.py --shipped    # the bounds behind the defaults
 
-``--shipped`` runs every shipped scenario in both tasks with the default gains and prints
-the largest measured bounds per kind (joint forces; position and orientation rows of
-F_bar_T) and whether every condition held: the defaults are 1.5x these maxima.
+``--shipped`` runs every shipped scenario in both tasks with the old and the default gains:
+errors, estimate errors, conditions held, and the largest measured bounds per kind (joint
+forces; position and orientation rows of F_bar_T): the defaults are 1.5x these maxima.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from redteleop.forces import SpringOperator
 from redteleop.controllers.paper import task_rows
 from redteleop.sim import scenario as scn
 from redteleop.sim.conditions import condition_report, format_conditions, measure_bounds
-from redteleop.sim.metrics import error_parts
+from redteleop.sim.metrics import error_parts, summary
 
 #: The defaults before issue 16.
 OLD_GAINS = dict(beta1=2.0, beta3=2.0, beta4=0.5)
@@ -64,19 +64,31 @@ def run(master, slave, task, gains=None, duration=8.0, dt=1e-3):
 
 
 def shipped() -> None:
+    """Every shipped scenario, both tasks: the bounds with the default gains (their largest
+    values set the defaults), the conditions held, and what the old and new defaults give
+    (e_1, e_2 late RMS; the estimate errors and the e_N_dot floor, which the sgn chatter
+    sets and which grow with the sgn gains)."""
     worst = {"F": 0.0, "position": 0.0, "orientation": 0.0}
+    print(f"{'scenario':14s} {'task':8s} {'gains':5s} {'e1 late':>9s} {'e2 late':>9s} {'F_hat rel':>9s} "
+          f"{'F_T rel':>9s} {'eN late':>9s}  held   bounds (new gains)")
     for name in scn.available_scenarios():
         for task in ("position", "pose"):
-            setup = scn.build(scn.load_scenario(name), task=task)
-            log = scn.run(setup, progress=False)
-            b = measure_bounds(log)
-            kinds = np.array(task_rows(setup.tele.m))
-            here = {"F": b.F.max(), **{k: b.F_T_bar[kinds == k].max() for k in set(kinds)}}
-            rep = condition_report(log, setup.tele)
-            print(f"{name:14s} {task:8s} " + "  ".join(f"{k} {v:6.3f}" for k, v in here.items())
-                  + f"   held {sum(c.held for c in rep)}/{len(rep)}")
-            for k, v in here.items():
-                worst[k] = max(worst[k], float(v))
+            for label, gains in (("old", OLD_GAINS), ("new", None)):
+                setup = scn.build(scn.load_scenario(name), task=task, gains=gains)
+                log = scn.run(setup, progress=False)
+                s = summary(log, setup.tele)
+                rep = condition_report(log, setup.tele)
+                line = (f"{name:14s} {task:8s} {label:5s} {s['e1_late_rms']:9.2e} {s['e2_late_rms']:9.2e} "
+                        f"{s['F_hat_rel_err_late']:9.3f} {s['F_T_hat_rel_err_late']:9.3f} {s['e_N_dot_late_rms']:9.2e}"
+                        f"  {sum(c.held for c in rep):2d}/{len(rep)}")
+                if label == "new":
+                    b = measure_bounds(log)
+                    kinds = np.array(task_rows(setup.tele.m))
+                    here = {"F": b.F.max(), **{k: b.F_T_bar[kinds == k].max() for k in sorted(set(kinds))}}
+                    line += "  " + "  ".join(f"{k} {v:.3f}" for k, v in here.items())
+                    for k, v in here.items():
+                        worst[k] = max(worst[k], float(v))
+                print(line)
     print("largest:", "  ".join(f"{k} {v:.3f} (x1.5 = {1.5 * v:.2f})" for k, v in worst.items()))
 
 
