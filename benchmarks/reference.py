@@ -94,6 +94,9 @@ class ReferenceController:
         self.S_inv = np.linalg.inv(self.S)
         self.B_T = np.diag(self.gains.diagonal("B_T", m))
         self.C_T = np.diag(self.gains.diagonal("C_T", m))
+        # (64)'s sgn gain, one per row of s_T (Gains.beta3, beta4: a scalar, 2m values or
+        # the task default)
+        self.beta_T = self.gains.diagonal("beta3", m) + self.gains.diagonal("beta4", m)
 
     # -- the model quantities, stacked ------------------------------------------------
     def _task(self, i, q, v):
@@ -254,7 +257,7 @@ class ReferenceController:
         e_T_dot = xi_d_dot - x_bar_dot
         s_T = e_T_dot + e_T                                                        # (44)
         F_T_hat = on * (-(g.K_T + 1) * (s_T - self.s_T0 + self.int_sT)
-                        - (g.beta3 + g.beta4) * self.int_sgn_sT)                   # (64)
+                        - self.beta_T * self.int_sgn_sT)                           # (64)
         # Tool-point forces from F_hat (dynamically consistent inverse), reflection (52').
         A = J @ M_inv @ J.T
         f_hat = np.linalg.inv(A) @ J @ M_inv @ F_hat

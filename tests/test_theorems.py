@@ -7,9 +7,9 @@ The thresholds come from the physics of the law, not from a recorded run:
   orders of magnitude is the bar, for the final value and for the RMS over the last
   20 % of the run (which starts at 6.4 s: e^-6.4 ~ 1/600 before the floor).
 - The pose task's orientation rows of F_T_bar = S J M^-1 F are angular accelerations
-  (tens of rad/s^2 for a few N m on the light wrist), so under a moving hand their
-  estimate error keeps e_1 at ~1e-3; Theorem 2 is about a bounded F with bounded
-  rates converging, which the pose check tests with a hand that comes to rest.
+  (tens of rad/s^2 for a few N m on the light wrist); the default beta3 of those rows is
+  sized for their rates (tests/test_gains.py checks the moving-hand case); the pose
+  check here tests Theorem 2 with a hand that comes to rest.
 - The RISE observers converge asymptotically in continuous time; in discrete time the
   sgn terms chatter with an amplitude ~ beta dt per step, which the (K + 1) loop filters
   into an error of a few per cent of |F| at dt = 1e-3 (it falls like sqrt(dt)). 15 % is
@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+from scipy.ndimage import uniform_filter1d
 
 from redteleop import Gains, RedundantTeleopController
 from redteleop.sim import scenario as scn
@@ -111,11 +112,16 @@ def test_theorem3_null_space_velocity(free_motion):
 
 
 def test_theorem3_needs_the_jphi_term(free_motion):
-    """Without -J_phi (g - theta_f) in (75) the cancellation in (76) is lost."""
+    """Without -J_phi (g - theta_f) in (75) the cancellation in (76) is lost: a smooth,
+    persistent error. With the term, what is left is the chatter of F_hat (its sgn term,
+    amplitude ~ (beta1 + beta2) dt, zero mean at the step rate), so the two are compared
+    on their 0.1 s averages, where the chatter averages out and the lost term does not
+    (the raw RMS of the floor grows with beta1: 1.4e-4 at beta1 = 2, 5.2e-4 at 9)."""
     setup0, log0 = free_motion
     setup, log = _run("free-motion", duration=8.0, gains={"jphi_term": False})
-    with_term = _rms(_late(np.linalg.norm(log0["e_N_dot"], axis=1)))
-    without = _rms(_late(np.linalg.norm(log["e_N_dot"], axis=1)))
+    window = int(round(0.1 / setup.dt))
+    with_term = _rms(_late(np.linalg.norm(uniform_filter1d(log0["e_N_dot"], window, axis=0), axis=1)))
+    without = _rms(_late(np.linalg.norm(uniform_filter1d(log["e_N_dot"], window, axis=0), axis=1)))
     assert without > 5.0 * with_term, f"without J_phi: {without:.2e}, with: {with_term:.2e}"
 
 
