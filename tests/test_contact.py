@@ -114,7 +114,7 @@ def test_zero_reflection_is_the_paper_law_bit_for_bit(tmp_path):
     """reflection = 0, motion_scale = 1, engaged, no limit reached: the torques of the
     package before these features (commit BEFORE) and of today's, on the numpy backend,
     over closed-loop runs in both tasks with the assist field and a wall, are equal bit
-    for bit."""
+    for bit (with the gains that were the defaults then)."""
     archive = subprocess.run(["git", "-C", str(ROOT), "archive", BEFORE, "redteleop", "robots"],
                              capture_output=True, check=True).stdout
     old = tmp_path / "old"
@@ -132,7 +132,9 @@ out = {}
 for task in ("position", "pose"):
     for assist in (False, True):
         tele = rt.Teleoperator("panda", "xarm7", task=task)
-        c = rt.RedundantTeleopController(tele, 1e-3, assist=CircleField(m=tele.m) if assist else None, backend="numpy")
+        gains = rt.Gains(beta1=2.0, beta2=0.5, beta3=2.0, beta4=0.5)  # the defaults before issue 16
+        c = rt.RedundantTeleopController(tele, 1e-3, gains, assist=CircleField(m=tele.m) if assist else None,
+                                         backend="numpy")
         home = tele.home_placements[1].translation
         log = rt.simulate(tele, c, tele.q_home + 0.03, duration=0.3, dt=1e-3, operator=SpringOperator(tele.master),
                           environment=SoftWall(tele.slave, home + [0.01, 0, 0], [-1, 0, 0], stiffness=2000.0))
