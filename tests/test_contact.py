@@ -205,8 +205,9 @@ def test_motion_scaling():
 
 
 def test_clutch_holds_then_resumes_without_a_torque_step():
-    """Declutched (2 s to 4 s) the slave holds (moves < 1 mm while the master moves more
-    than 3 cm); re-engaged it follows the master's displacement since re-engagement
+    """Declutched (2 s to 4 s) the slave comes to rest within the release ramp (0.2 s) and
+    holds (moves < 1 mm from 2.25 s to 4 s while the master moves more than 3 cm, and less
+    than a third of the master's motion during the ramp itself); re-engaged it follows the master's displacement since re-engagement
     (within 2 mm at the end); the largest per-step torque change in the 50 ms after
     re-engagement is no larger than the largest one in engaged steady operation, and
     without the ramp (clutch_ramp = 0) it is more than 10x larger: the ramp is what makes
@@ -221,9 +222,10 @@ def test_clutch_holds_then_resumes_without_a_torque_step():
         near = (tt >= 3.999) & (tt < 4.05)
         out[ramp] = (d[near].max(), d[steady].max())
         if ramp:
-            i2, i4, i_end = 2000, 4000, len(t) - 1
-            assert np.linalg.norm(x[i4, 3:] - x[i2, 3:]) < 1e-3
+            i2, i_rest, i4, i_end = 2000, 2250, 4000, len(t) - 1
+            assert np.max(np.linalg.norm(x[i_rest:i4, 3:] - x[i_rest, 3:], axis=1)) < 1e-3
             assert np.linalg.norm(x[i4, :3] - x[i2, :3]) > 0.03
+            assert np.linalg.norm(x[i_rest, 3:] - x[i2, 3:]) < np.linalg.norm(x[i_rest, :3] - x[i2, :3]) / 3
             assert np.linalg.norm((x[i_end, 3:] - x[i4, 3:]) - (x[i_end, :3] - x[i4, :3])) < 2e-3
     assert out[1.0][0] <= out[1.0][1]
     assert out[0.0][0] > 10 * out[1.0][1]

@@ -493,7 +493,8 @@ class RedundantTeleopController:
         its pose while the master follows the operator alone; engaged again, the coupling
         resumes from the current offset (absorbed, no torque step): the slave then follows
         the master's displacement since re-engagement times k_p. The coupling moves along
-        a C3 ramp of ``clutch_ramp`` s."""
+        a C3 ramp of ``clutch_ramp`` s when engaging, of a fifth of it when releasing (the
+        slave comes to rest and holds where it stops)."""
         if not isinstance(engaged, (bool, np.bool_)):
             raise RedteleopError(f"clutch(engaged): expected True or False, got {engaged!r}")
         self._teleop[3] = 1.0 if engaged else 0.0

@@ -128,6 +128,17 @@ def septic(t, t_start, duration):
     return value, rate, accel
 
 
+#: A release ramps the coupling down in this fraction of the engaging ramp: released, the
+#: slave should come to rest soon (it holds where it stops), engaged, it should blend in.
+RELEASE_FRACTION = 0.2
+
+
+@jitable
+def clutch_ramp(ramp, target):
+    """The length of the coupling's ramp toward ``target`` (1 engage, 0 release)."""
+    return ramp if target > 0.5 else RELEASE_FRACTION * ramp
+
+
 @jitable
 def clutch_coupling(t, kappa0, kappa1, t_switch, ramp):
     """The coupling kappa(t) in [0, 1] of the slave to the master (1 engaged, 0 declutched),

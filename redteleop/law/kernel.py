@@ -40,7 +40,7 @@ from .nullspace import null_control, null_error_rate
 from .observers import rise_estimate, signum
 from .projector import arm_projector
 from .subtask_control import activation, joint_limit_terms, smoothstep, subtask_control
-from .feedback import clutch_coupling, reflect, saturate, slave_reference, tool_force, windup_mask
+from .feedback import clutch_coupling, clutch_ramp, reflect, saturate, slave_reference, tool_force, windup_mask
 from .target import target_acceleration, target_velocity
 from .task_space import task_control, task_errors
 
@@ -153,14 +153,14 @@ def control_step(t, dt, pose, gains, state, out, v, g_grav,
     # The clutch (redteleop.law.feedback): a change of its target re-anchors the slave's
     # reference where it stands (no jump of e_2) and ramps the coupling kappa.
     if tp[3] != clutch[1]:
-        kap, _, _ = clutch_coupling(t, clutch[0], clutch[1], clutch[2], tp[4])
+        kap, _, _ = clutch_coupling(t, clutch[0], clutch[1], clutch[2], clutch_ramp(tp[4], clutch[1]))
         for i in range(m):
             hold[i] += kap * kp[i] * (x[i] - anchor[i])
             anchor[i] = x[i]
         clutch[0] = kap
         clutch[1] = tp[3]
         clutch[2] = t
-    kappa, kappa_dot, kappa_ddot = clutch_coupling(t, clutch[0], clutch[1], clutch[2], tp[4])
+    kappa, kappa_dot, kappa_ddot = clutch_coupling(t, clutch[0], clutch[1], clutch[2], clutch_ramp(tp[4], clutch[1]))
     r, r_dot, a_ff = slave_reference(x1, x_dot[:m], hold, anchor, kp, kappa, kappa_dot, kappa_ddot)
     xi_dot = target_velocity(eta_d, gamma, phi)
     e_T, e_T_dot, s_T = task_errors(x, x_dot, xi_d, xi_dot, r, r_dot)
