@@ -36,12 +36,15 @@ _VEC = "vector"
 # "pos" > 0, "nonneg" >= 0, "num": finite numbers; "vec3": 3 numbers; "dir3": 3 numbers,
 # not all zero; "vector": a list of numbers; "vec_or_num": a number or a list of numbers;
 # "pairs": [[joint_index, fraction], ...]; "bool": true/false; "pos_or_vec": a positive
-# number or a list of positive numbers; "pos_pair": two positive numbers.
+# number or a list of positive numbers; "pos_pair": two positive numbers; "solimp": MuJoCo's
+# 3 to 5 impedance numbers; "tables": an array of tables, each checked against
+# TABLE_ARRAYS[key].
+PLANTS = ("pinocchio", "mujoco")
 SCHEMA: dict[str, dict[str, Any]] = {
     "": {"name": str, "description": str, "master": str, "slave": str, "task": tuple(TASKS),
-         "duration": "pos", "dt": "pos", "seed": int,
+         "duration": "pos", "dt": "pos", "seed": int, "plant": PLANTS, "objects": "tables",
          "initial": dict, "operator": dict, "environment": dict, "subtask": dict,
-         "assist": dict, "gains": dict, "limits": dict},
+         "assist": dict, "gains": dict, "limits": dict, "mujoco": dict},
     "initial": {"master_offset": "vec_or_num", "slave_offset": "vec_or_num",
                 "master_near_limit": "pairs", "slave_near_limit": "pairs", "xi_d0": "vec_or_current"},
     "operator": {"type": ("spring", "none"), "stiffness": "pos", "damping": "nonneg",
@@ -55,6 +58,8 @@ SCHEMA: dict[str, dict[str, Any]] = {
     "assist": {"type": ("circle", "none"), "center": "vec3", "normal": "dir3", "radius": "pos",
                "speed": "num", "gain": "pos", "length": "pos"},
     "limits": {"velocity_factor": "pos", "torque_factor": "pos", "delta": "nonneg"},
+    # plant = "mujoco": the slave's collision sphere at its tool point
+    "mujoco": {"tool_radius": "pos"},
     # the ranges check_gains enforces, checked here so the message names the scenario key
     "gains": {"Ks": "pos", "beta1": "pos", "beta2": "pos", "K_T": "pos", "beta3": "pos",
               "beta4": "pos", "B_T": "pos_or_vec", "C_T": "pos_or_vec", "K_N": "pos",
@@ -62,13 +67,27 @@ SCHEMA: dict[str, dict[str, Any]] = {
               "observers": "bool", "jphi_term": "bool"},
 }
 
+#: The entries of the arrays of tables: ``[[objects]]`` (plant = "mujoco"), rigid objects
+#: placed by ``offset`` from the slave's home tool point: a box (``size`` = its 3 edge
+#: lengths, axis-aligned, ``offset`` its centre), a sphere (``size`` = its radius) or a
+#: plane (through the offset point, ``normal`` pointing out of the solid side).
+TABLE_ARRAYS: dict[str, dict[str, Any]] = {
+    "objects": {"type": ("box", "plane", "sphere"), "offset": "vec3", "size": "pos_or_vec",
+                "normal": "dir3", "friction": "nonneg", "solref": "pos_pair", "solimp": "solimp"},
+}
+#: How many ``size`` values each object type takes (a number counts as one).
+OBJECT_SIZES = {"box": 3, "sphere": 1, "plane": 0}
+
 _EXPECT = {"pos": "a positive number", "nonneg": "a number >= 0", "num": "a number",
            "vec3": "a list of 3 numbers", "dir3": "a list of 3 numbers, not all zero",
            _VEC: "a list of numbers", "vec_or_num": "a number or a list of numbers",
            "pairs": "a list of [joint_index, fraction] pairs with -1 < fraction < 1",
            "bool": "true or false", "pos_or_vec": "a positive number or a list of positive numbers",
            "pos_pair": "a list of 2 positive numbers",
-           "vec_or_current": "a list of 2m numbers or \"current\""}
+           "vec_or_current": "a list of 2m numbers or \"current\"",
+           "solimp": "3 to 5 numbers (d0, d_width, width, midpoint, power) with 0 < d0, d_width, midpoint < 1, "
+                     "width > 0, power >= 1",
+           "tables": "an array of tables ([[key]] or [{...}, ...])"}
 
 
 def available_scenarios() -> list[str]:
@@ -120,6 +139,13 @@ def _ok(value, kind) -> bool:
         return (_number(value) and value > 0) or (_numbers(value) and len(value) > 0 and min(value) > 0)
     if kind == "pos_pair":
         return _numbers(value, 2) and min(value) > 0
+    if kind == "solimp":
+        if not (_numbers(value) and 3 <= len(value) <= 5):
+            return False
+        bounds = ((0.0, 1.0), (0.0, 1.0), (0.0, math.inf), (0.0, 1.0))
+        return all(lo < x < hi for x, (lo, hi) in zip(value, bounds)) and (len(value) < 5 or value[4] >= 1)
+    if kind == "tables":
+        return isinstance(value, list) and all(isinstance(e, dict) for e in value)
     if kind == "pairs":
         return isinstance(value, list) and all(
             isinstance(p, list) and len(p) == 2 and isinstance(p[0], int) and not isinstance(p[0], bool)
@@ -141,6 +167,25 @@ def _check_value(table: str, key: str, value, kind) -> None:
         raise ScenarioError(f"scenario key {where}: expected {expect}, got {shown}")
 
 
+def _check_entry(key: str, i: int, entry: dict, schema: dict) -> None:
+    """One table of an array of tables, e.g. ``[[objects]]`` number i (from 0)."""
+    where = f"{key}[{i}]"
+    for name, value in entry.items():
+        if name not in schema:
+            raise ScenarioError(f"unknown scenario key {where}.{name!r}; known: {sorted(schema)}")
+        _check_value("", f"{where}.{name}", value, schema[name])
+    if "type" not in entry:
+        raise ScenarioError(f"scenario key {where}.type: required, one of {list(schema['type'])}")
+    if key == "objects":
+        need, size = OBJECT_SIZES[entry["type"]], entry.get("size")
+        count = None if size is None else 1 if _number(size) else len(size)
+        if need and count != need:
+            raise ScenarioError(f"scenario key {where}.size: a {entry['type']} needs "
+                                f"{'its 3 edge lengths' if need == 3 else 'its radius'} (m), got {size!r}")
+        if not need and size is not None:
+            raise ScenarioError(f"scenario key {where}.size: a plane has no size, got {size!r}")
+
+
 def validate(raw: dict) -> dict:
     """Check every key and value of a scenario; raise ScenarioError naming the key and
     what was expected. Returns ``raw`` unchanged."""
@@ -157,6 +202,14 @@ def validate(raw: dict) -> dict:
             if key not in SCHEMA[table]:
                 raise ScenarioError(f"unknown scenario key [{table}] {key!r}; known: {sorted(SCHEMA[table])}")
             _check_value(table, key, value, SCHEMA[table][key])
+    for key, schema in TABLE_ARRAYS.items():
+        for i, entry in enumerate(raw.get(key, [])):
+            _check_entry(key, i, entry, schema)
+    if raw.get("plant", "pinocchio") != "mujoco":
+        for key in ("objects", "mujoco"):
+            if key in raw:
+                raise ScenarioError(f"scenario key {key}: needs plant = \"mujoco\" (the plant is "
+                                    f"{raw.get('plant', 'pinocchio')!r})")
     # lengths fixed by the task dimension m
     m = TASKS[raw.get("task", "position")]
     for table, key in (("gains", "B_T"), ("gains", "C_T"), ("initial", "xi_d0")):
@@ -254,6 +307,7 @@ class Setup:
     velocity_factor: float = 3.0
     torque_factor: float = 5.0
     scene: dict = field(default_factory=dict)   # wall, obstacle, contour: for viewers and plots
+    plant: Any = None   # plant = "mujoco": the MujocoPlant that owns operator and environment
 
 
 def _offset(value, arm, key) -> np.ndarray:
@@ -377,10 +431,33 @@ def build(scenario: dict, *, master: str | None = None, slave: str | None = None
     controller = RedundantTeleopController(tele, step, gains_obj, subtask=tuple(subtasks), assist=assist,
                                            backend=backend)
     q0 = initial_configuration(tele, sc.get("initial", {}))
+    plant = _mujoco_plant(sc, tele, operator, environment, scene) if sc.get("plant") == "mujoco" else None
     return Setup(scenario=sc, tele=tele, controller=controller, operator=operator, environment=environment,
                  q0=q0, duration=float(sc.get("duration", DEFAULT_DURATION)), dt=step,
                  velocity_factor=float(limits.get("velocity_factor", 3.0)),
-                 torque_factor=float(limits.get("torque_factor", 5.0)), scene=scene)
+                 torque_factor=float(limits.get("torque_factor", 5.0)), scene=scene, plant=plant)
+
+
+def _mujoco_plant(sc: dict, tele: Teleoperator, operator, environment, scene: dict):
+    """The scenario's MujocoPlant, its ``[[objects]]`` placed from the slave's home tool
+    point (also recorded in ``scene["objects"]``, world frame)."""
+    try:
+        from ..plants.mujoco import ContactObject, MujocoPlant
+    except ImportError as err:
+        raise ScenarioError(f"scenario key plant = \"mujoco\": MuJoCo is not installed ({err}); "
+                            "pip install 'redteleop[mujoco]'") from None
+    home = tele.home_placements[1].translation
+    objects = []
+    for i, entry in enumerate(sc.get("objects", [])):
+        kw = {k: v for k, v in entry.items() if k not in ("type", "offset")}
+        try:
+            obj = ContactObject.make(entry["type"], home + np.asarray(entry.get("offset", [0.0, 0.0, 0.0])), **kw)
+        except ScenarioError as err:
+            raise ScenarioError(f"scenario key objects[{i}]: {err}") from None
+        objects.append(obj)
+    scene["objects"] = [{"type": o.kind, "position": o.position, "size": o.size, "normal": o.normal}
+                        for o in objects]
+    return MujocoPlant(tele, operator, environment, objects, **sc.get("mujoco", {}))
 
 
 def run(setup: Setup, progress: bool | None = None, monitor=None):
@@ -394,9 +471,10 @@ def run(setup: Setup, progress: bool | None = None, monitor=None):
         # simulate calls reset(q0, v0, t0); pass xi_d0 through for this run only
         ctrl.reset = functools.partial(type(ctrl).reset, ctrl, xi_d0=xi0)
     scene_meta = {k: v for k, v in setup.scene.items() if k != "hand"}
+    forces = (setup.operator, setup.environment) if setup.plant is None else (None, None)  # or the plant's
     try:
-        return simulate(setup.tele, ctrl, setup.q0, None, setup.duration, setup.dt, setup.operator,
-                        setup.environment, progress=progress, monitor=monitor,
+        return simulate(setup.tele, ctrl, setup.q0, None, setup.duration, setup.dt, *forces,
+                        plant=setup.plant, progress=progress, monitor=monitor,
                         velocity_factor=setup.velocity_factor, torque_factor=setup.torque_factor,
                         meta={"scenario": setup.scenario, "scene": scene_meta,
                               "seed": setup.scenario.get("seed", 0)})

@@ -1,0 +1,280 @@
+"""A MuJoCo plant: both arms' dynamics (1), (2) stepped by MuJoCo, with real contact
+between the slave's tool and rigid objects (boxes, planes, spheres). Optional extra
+``mujoco``.
+
+The MuJoCo model is written from the teleoperator's combined Pinocchio model
+(``tele.model``), which is the arms' URDFs after the robot files' reduction (locked
+joints), base placements and armature. Writing it from there rather than importing the
+URDF into MuJoCo gives the same kinematics and inertias by construction and avoids what
+MuJoCo's URDF import changes: it keeps ``damping="0.003"`` and the joint ranges, sets no
+armature, fuses fixed links its own way and needs the ``package://`` meshes. So:
+
+- no joint damping, friction loss or joint ranges (the built-in plant has none either:
+  a joint limit is the sub-task's business, not a wall);
+- Euler integrator at the run's dt (MuJoCo's Euler is semi-implicit like ours, and with
+  no damping it is explicit in the velocity), Pinocchio's gravity;
+- the arms carry no collision geometry except one sphere at the slave's tool point (no
+  meshes): contact is tool against the declared objects. The links themselves pass
+  through objects.
+
+Without contact this plant and :class:`redteleop.plants.Plant` integrate the same
+equations; ``tests/test_mujoco.py`` checks they agree to 1e-9 rad over 2 s.
+
+Contact is the environment the slave meets: its joint-space force (MuJoCo's
+``qfrc_constraint``, from the state at t_k) is added to the log's ``F`` row of step k, the
+force the observers estimate (F_E in (2)). The plant also records, per step, the
+Cartesian force the objects exert on the slave's tool (``contact_force``, N, world frame)
+and the deepest penetration (``contact_depth``, m): ``simulate`` logs them under those
+keys (the plant's ``log_keys``).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+
+from .._checks import as_array, positive
+from ..errors import RobotConfigError, ScenarioError
+from ..model import PREFIXES, Teleoperator
+from .euler import Plant
+
+#: MuJoCo's defaults for a contact's solref (time constant s, damping ratio) and solimp.
+DEFAULT_SOLREF = (0.02, 1.0)
+DEFAULT_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)
+DEFAULT_FRICTION = 1.0       # sliding friction coefficient (MuJoCo's default)
+DEFAULT_TOOL_RADIUS = 0.01   # m, the slave's collision sphere at its tool point
+
+_TOOL_GEOM = "slave/tool"
+
+
+def _vector(value, n: int, name: str) -> np.ndarray:
+    try:
+        return as_array(value, (n,), name)
+    except Exception as err:  # ShapeError / NonFiniteError: an object declaration's problem
+        raise ScenarioError(str(err)) from None
+
+
+def _solimp(value) -> tuple[float, ...]:
+    """MuJoCo's solimp: (d0, d_width, width[, midpoint, power]), 0 < d < 1, width > 0,
+    0 < midpoint < 1, power >= 1."""
+    arr = np.asarray(value, dtype=float) if isinstance(value, (list, tuple, np.ndarray)) else None
+    if arr is None or arr.ndim != 1 or not 3 <= len(arr) <= 5 or not np.isfinite(arr).all():
+        raise ScenarioError(f"object solimp: expected 3 to 5 numbers (d0, d_width, width, midpoint, power), got {value!r}")
+    full = np.array(DEFAULT_SOLIMP)
+    full[:len(arr)] = arr
+    d0, dw, width, mid, power = full
+    if not (0 < d0 < 1 and 0 < dw < 1 and width > 0 and 0 < mid < 1 and power >= 1):
+        raise ScenarioError(f"object solimp {list(arr)}: needs 0 < d0, d_width < 1, width > 0, "
+                            "0 < midpoint < 1, power >= 1")
+    return tuple(full)
+
+
+class ContactObject(NamedTuple):
+    """A rigid object the slave's tool can touch (world frame). ``kind``: ``"box"``
+    (``size`` = the full edge lengths, axis-aligned, centred at ``position``),
+    ``"sphere"`` (``size`` = [radius]) or ``"plane"`` (the half-space below the plane
+    through ``position`` with the given ``normal``; ``size`` unused). ``friction`` the
+    sliding friction coefficient, ``solref``/``solimp`` MuJoCo's contact softness."""
+
+    kind: str
+    position: np.ndarray
+    size: np.ndarray
+    normal: np.ndarray
+    friction: float
+    solref: tuple[float, float]
+    solimp: tuple[float, ...]
+
+    @classmethod
+    def make(cls, kind: str, position, size=None, normal=(0.0, 0.0, 1.0), friction: float = DEFAULT_FRICTION,
+             solref=DEFAULT_SOLREF, solimp=DEFAULT_SOLIMP) -> "ContactObject":
+        """A checked object; every problem is a ScenarioError naming the field."""
+        if kind not in ("box", "sphere", "plane"):
+            raise ScenarioError(f"object type: expected one of ['box', 'plane', 'sphere'], got {kind!r}")
+        position = _vector(position, 3, f"{kind} position")
+        need = {"box": 3, "sphere": 1, "plane": 0}[kind]
+        if need:
+            if size is None:
+                raise ScenarioError(f"{kind} size: required ({'3 edge lengths' if need == 3 else 'the radius'}, m)")
+            size = _vector(np.atleast_1d(np.asarray(size, dtype=object)).tolist(), need, f"{kind} size")
+            if np.any(size <= 0):
+                raise ScenarioError(f"{kind} size: expected positive lengths, got {size.tolist()}")
+        else:
+            size = np.zeros(0)
+        normal = _vector(normal, 3, f"{kind} normal")
+        if np.linalg.norm(normal) < 1e-9:
+            raise ScenarioError(f"{kind} normal: must be non-zero")
+        friction = float(friction)
+        if not np.isfinite(friction) or friction < 0:
+            raise ScenarioError(f"{kind} friction: expected a number >= 0, got {friction!r}")
+        solref = tuple(float(positive(x, f"{kind} solref", ScenarioError)) for x in _vector(solref, 2, f"{kind} solref"))
+        return cls(kind, position, size, normal / np.linalg.norm(normal), friction, solref, _solimp(solimp))
+
+
+def _quat(R: np.ndarray) -> np.ndarray:
+    """MuJoCo's (w, x, y, z) of a rotation matrix."""
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=float).ravel())
+    return q
+
+
+def _z_to(normal: np.ndarray) -> np.ndarray:
+    """A quaternion turning the z axis onto ``normal`` (a plane's normal)."""
+    q = np.empty(4)
+    mujoco.mju_quatZ2Vec(q, np.asarray(normal, dtype=float))
+    return q
+
+
+def build_spec(tele: Teleoperator, objects=(), tool_radius: float = DEFAULT_TOOL_RADIUS) -> mujoco.MjSpec:
+    """The MuJoCo model of both arms (from ``tele.model``) and the objects."""
+    model = tele.model
+    spec = mujoco.MjSpec()
+    spec.modelname = "redteleop"
+    spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    spec.option.gravity = np.array(model.gravity.linear)
+    bodies = {0: spec.worldbody}
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        if jm.nv != 1 or jm.nq != 1:
+            raise RobotConfigError(f"MujocoPlant: joint {model.names[j]} ({jm.shortname()}) is not revolute or "
+                                   "prismatic")
+        M = model.jointPlacements[j]
+        body = bodies[model.parents[j]].add_body(name=model.names[j], pos=np.array(M.translation),
+                                                 quat=_quat(M.rotation))
+        inertia = model.inertias[j]
+        if inertia.mass <= 0:
+            raise RobotConfigError(f"MujocoPlant: the body of joint {model.names[j]} has no mass")
+        I = np.array(inertia.inertia)
+        body.explicitinertial = True
+        body.mass = inertia.mass
+        body.ipos = np.array(inertia.lever)
+        body.fullinertia = np.array([I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]])
+        jd = jm.createData()
+        jm.calc(jd, np.zeros(1))
+        S = np.array(jd.S).ravel()   # motion subspace [linear; angular] in the joint frame
+        hinge = np.linalg.norm(S[3:]) > 0
+        body.add_joint(name=model.names[j], type=mujoco.mjtJoint.mjJNT_HINGE if hinge else mujoco.mjtJoint.mjJNT_SLIDE,
+                       axis=S[3:] if hinge else S[:3], armature=float(model.armature[jm.idx_v]), damping=0.0,
+                       frictionloss=0.0, limited=mujoco.mjtLimited.mjLIMITED_FALSE)
+        bodies[j] = body
+    tool = model.frames[model.getFrameId(PREFIXES[1] + tele.slave.frame)]
+    bodies[tool.parentJoint].add_geom(name=_TOOL_GEOM, type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                                      size=[positive(tool_radius, "tool_radius", ScenarioError), 0, 0],
+                                      pos=np.array(tool.placement.translation))
+    for i, obj in enumerate(objects):
+        common = dict(name=f"object{i}", friction=[obj.friction, 0.005, 0.0001], solref=list(obj.solref),
+                      solimp=list(obj.solimp), pos=obj.position)
+        if obj.kind == "box":
+            spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=obj.size / 2, **common)
+        elif obj.kind == "sphere":
+            spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[obj.size[0], 0, 0], **common)
+        else:
+            spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1], quat=_z_to(obj.normal),
+                                    **common)
+    return spec
+
+
+class MujocoPlant(Plant):
+    """Master and slave stepped by MuJoCo under T + F, F = [F_H; F_E] from the force
+    models plus the contact of the slave's tool with ``objects`` (:class:`ContactObject`,
+    world frame).
+
+    ``force_into`` is the built-in plant's (the force models, through Pinocchio); between
+    ``mj_step1`` and ``mj_step2`` (after ``mj_step`` the positions and Jacobians would be
+    stale) the plant applies tau + F as ``qfrc_applied``; the contact's joint-space force
+    from that step is then added to ``F`` (the log's row). After each :meth:`advance`,
+    ``contact_force`` (3,) is the force the objects exert on the slave's tool (world
+    frame, N) and ``contact_depth`` the deepest penetration (m, >= 0); ``log_keys`` tells
+    ``simulate`` to log both. ``reset()`` (``simulate`` calls it) clears MuJoCo's solver
+    warm start so a rerun is bit-identical.
+    """
+
+    log_keys = ("contact_force", "contact_depth")
+
+    def __init__(self, tele: Teleoperator, operator=None, environment=None, objects=(),
+                 tool_radius: float = DEFAULT_TOOL_RADIUS):
+        super().__init__(tele, operator, environment)
+        self.objects = tuple(objects)
+        for obj in self.objects:
+            if not isinstance(obj, ContactObject):
+                raise ScenarioError(f"MujocoPlant objects: expected ContactObject (ContactObject.make(...)), got {obj!r}")
+        self.tool_radius = positive(tool_radius, "tool_radius", ScenarioError)
+        self.spec = build_spec(tele, self.objects, self.tool_radius)
+        self.mj_model = self.spec.compile()
+        self.mj_data = mujoco.MjData(self.mj_model)
+        m = self.mj_model
+        # MuJoCo numbers the dofs depth first; serial arms keep Pinocchio's order
+        names = [m.joint(m.dof_jntid[i]).name for i in range(m.nv)]
+        if m.nv != tele.nv or names != list(tele.model.names)[1:]:
+            raise RobotConfigError("MujocoPlant: MuJoCo orders the joints differently from Pinocchio "
+                                   f"({names} vs {list(tele.model.names)[1:]}); branching arms are not supported")
+        self._tool = m.geom(_TOOL_GEOM).id
+        self._f6 = np.zeros(6)
+        self.contact_force = np.zeros(3)
+        self.contact_depth = np.zeros(())
+        self._badqacc = int(mujoco.mjtWarning.mjWARN_BADQACC)
+        self.reset()
+
+    def reset(self) -> None:
+        """A fresh MuJoCo state (no warm start, no warnings)."""
+        mujoco.mj_resetData(self.mj_model, self.mj_data)
+        self.contact_force[:] = 0.0
+        self.contact_depth[()] = 0.0
+
+    def _record_contacts(self) -> None:
+        """contact_force and contact_depth from the step's active contacts."""
+        d = self.mj_data
+        self.contact_force[:] = 0.0
+        depth = 0.0
+        for i in range(d.ncon):
+            c = d.contact[i]
+            g1, g2 = c.geom
+            if self._tool not in (g1, g2):
+                continue
+            mujoco.mj_contactForce(self.mj_model, d, i, self._f6)
+            # the contact-frame force is geom1's on geom2, frame rows = [normal; tangents]
+            f = c.frame.reshape(3, 3).T @ self._f6[:3]
+            self.contact_force += f if g2 == self._tool else -f
+            depth = max(depth, -c.dist)
+        self.contact_depth[()] = depth
+
+    def advance(self, q, v, tau, F, dt: float, v_max, tau_max, q_next, v_next) -> int:
+        """One MuJoCo step under tau + F, the contact's joint-space force added to F;
+        the status codes of :meth:`Plant.advance`."""
+        if not np.all(np.abs(tau) <= tau_max):
+            return 1
+        m, d = self.mj_model, self.mj_data
+        m.opt.timestep = dt
+        d.qpos[:] = q
+        d.qvel[:] = v
+        bad = d.warning[self._badqacc].number
+        mujoco.mj_step1(m, d)
+        np.add(tau, F, out=d.qfrc_applied)
+        mujoco.mj_step2(m, d)
+        if d.warning[self._badqacc].number != bad:
+            # MuJoCo resets the state on a non-finite acceleration: report it as one
+            v_next[:] = np.nan
+            q_next[:] = d.qpos
+            return 2
+        F += d.qfrc_constraint
+        if d.ncon:
+            self._record_contacts()
+        else:
+            self.contact_force[:] = 0.0
+            self.contact_depth[()] = 0.0
+        q_next[:] = d.qpos
+        v_next[:] = d.qvel
+        return 0 if np.isfinite(q_next).all() and np.all(np.abs(v_next) <= v_max) else 2
+
+
+def tool_point_force(tele: Teleoperator, q_slave: np.ndarray, F_slave: np.ndarray) -> np.ndarray:
+    """The Cartesian force at the slave's tool point whose joint-space image J^T f best
+    matches ``F_slave`` (least squares; exact when F_slave is a force at that point):
+    how a joint-space force reads in N."""
+    arm = tele.slave
+    data = arm.create_data()
+    J = pin.computeFrameJacobian(arm.model, data, q_slave, arm.frame_id, pin.LOCAL_WORLD_ALIGNED)[:3]
+    return np.linalg.lstsq(J.T, F_slave, rcond=None)[0]
