@@ -83,6 +83,8 @@ def _toml_value(value) -> str:
         return '"' + value + '"'  # the alphabet below needs no escapes
     if isinstance(value, list):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):  # an inline table: the entries of [[objects]]
+        return "{" + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + "}"
     raise TypeError(type(value))
 
 
@@ -96,6 +98,26 @@ def to_toml(scenario: dict) -> str:
 TEXT = st.text(alphabet="abcdefghijklmnopqrstuvwxyz-_ 0123456789", max_size=12)
 FINITE = st.floats(-1e3, 1e3, allow_nan=False)
 POS = st.one_of(st.floats(1e-6, 1e3), st.integers(1, 1000))
+
+
+SOLIMP = st.tuples(st.floats(0.01, 0.99), st.floats(0.01, 0.99), st.floats(1e-4, 0.1), st.floats(0.01, 0.99),
+                   st.floats(1.0, 6.0)).flatmap(lambda v: st.integers(3, 5).map(lambda n: list(v[:n])))
+
+
+@st.composite
+def objects(draw, m: int):
+    """One [[objects]] entry the schema accepts: the size its type needs, optional keys."""
+    kind = draw(st.sampled_from(scn.TABLE_ARRAYS["objects"]["type"]))
+    entry = {"type": kind}
+    need = scn.OBJECT_SIZES[kind]
+    if need == 3:
+        entry["size"] = draw(st.lists(st.floats(1e-3, 1.0), min_size=3, max_size=3))
+    elif need == 1:
+        entry["size"] = draw(st.one_of(POS, st.lists(st.floats(1e-3, 1.0), min_size=1, max_size=1)))
+    for key, kind_ in scn.TABLE_ARRAYS["objects"].items():
+        if key not in ("type", "size") and draw(st.booleans()):
+            entry[key] = draw(valid_value(kind_, m))
+    return entry
 
 
 def valid_value(kind, m: int):
@@ -119,6 +141,8 @@ def valid_value(kind, m: int):
         "bool": st.booleans(),
         "pos_or_vec": st.one_of(POS, st.lists(st.floats(1e-3, 1e3), min_size=2 * m, max_size=2 * m)),
         "pos_pair": st.lists(st.floats(1e-3, 1e3), min_size=2, max_size=2),
+        "solimp": SOLIMP,
+        "tables": st.lists(objects(m), max_size=3),
     }[kind]
 
 
@@ -139,6 +163,9 @@ INVALID = {
     "bool": BAD([1, 0, "true", 1.0]),
     "pos_or_vec": BAD([0, -1.0, math.nan, "x", [], [1.0, -1.0, 1.0, 1.0, 1.0, 1.0], [1.0, 2.0]]),
     "pos_pair": BAD([1.0, [1.0], [1.0, 0.0], [1.0, 2.0, 3.0], ["a", 1.0]]),
+    "solimp": BAD([[0.9, 0.95], [0.9, 0.95, 0.0], [1.0, 0.95, 0.001], [0.9, 0.95, 0.001, 0.5, 0.5],
+                   [0.9, 0.95, 0.001, 0.5, 2.0, 1.0], 0.9, "x"]),
+    "tables": BAD([1.0, "x", [1.0], [[1.0]], {"type": "box"}]),
 }
 
 
@@ -165,6 +192,8 @@ def valid_scenarios(draw) -> dict:
             continue
         keys = draw(st.lists(st.sampled_from(sorted(schema)), unique=True, max_size=len(schema)))
         sc[table] = {k: draw(valid_value(schema[k], m)) for k in keys}
+    if "objects" in sc or "mujoco" in sc:  # the one rule across tables: they need the MuJoCo plant
+        sc["plant"] = "mujoco"
     return sc
 
 
@@ -183,7 +212,14 @@ def invalid_scenarios(draw):
     """A valid scenario with one key made bad: (scenario, the key's text in the message)."""
     sc = draw(valid_scenarios())
     table = draw(st.sampled_from(list(scn.SCHEMA)))
-    how = draw(st.sampled_from(["unknown key", "bad value"]))
+    how = draw(st.sampled_from(["unknown key", "bad value", "bad object"]))
+    if how == "bad object":  # one key of one [[objects]] entry made bad
+        entries = list(sc.get("objects", [])) or [draw(objects(TASKS[sc["task"]]))]
+        i = draw(st.integers(0, len(entries) - 1))
+        key = draw(st.sampled_from(sorted(scn.TABLE_ARRAYS["objects"])))
+        entries[i] = {**entries[i], key: draw(invalid_value(scn.TABLE_ARRAYS["objects"][key]))}
+        sc["objects"], sc["plant"] = entries, "mujoco"
+        return sc, f"scenario key objects[{i}].{key}"
     if how == "unknown key":
         key = draw(st.sampled_from(["colour", "Dt", "gain", "stifness", "x"]))
         value = draw(FINITE)

@@ -28,4 +28,13 @@ class PlantLike(Protocol):
         is non-finite or a joint speed is above ``v_max``."""
 
 
-__all__ = ["Plant", "PlantLike", "semi_implicit_euler"]
+def __getattr__(name):
+    # MuJoCo is optional: import it only when its plant is asked for
+    if name in ("MujocoPlant", "ContactObject"):
+        from . import mujoco
+
+        return getattr(mujoco, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = ["Plant", "PlantLike", "semi_implicit_euler"]  # and, lazily, MujocoPlant, ContactObject

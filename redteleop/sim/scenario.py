@@ -249,6 +249,9 @@ def apply_settings(scenario: dict, settings) -> dict:
         if len(parts) > 2 or not all(parts):
             raise ScenarioError(f"setting {key!r}: expected KEY or TABLE.KEY (e.g. dt, gains.Ks)")
         table, name = ("", parts[0]) if len(parts) == 1 else tuple(parts)
+        if table in TABLE_ARRAYS:
+            raise ScenarioError(f"setting {key!r}: {table} is an array of tables; set it whole, e.g. "
+                                f"{table}=[{{type = \"box\", offset = [0, 0, -0.1], size = [0.3, 0.3, 0.1]}}]")
         if table not in SCHEMA or table == "" and name in SCHEMA and SCHEMA[""].get(name) is dict:
             raise ScenarioError(f"setting {key!r}: unknown scenario table {parts[0]!r}; "
                                 f"known: {sorted(t for t in SCHEMA if t)}")

@@ -1,0 +1,136 @@
+"""The MuJoCo plant (optional extra ``mujoco``): the same dynamics as the built-in plant
+without contact, contact forces that obey statics, and scenario declarations of objects
+that are refused with one clear error."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import redteleop as rt
+from redteleop import ScenarioError
+from redteleop.sim import scenario as scn
+
+pytest.importorskip("mujoco")
+from redteleop.plants.mujoco import ContactObject, MujocoPlant, tool_point_force  # noqa: E402
+
+TELE = rt.Teleoperator("panda", "panda")
+
+
+def test_equals_builtin_plant_without_contact():
+    """Without contact MuJoCo integrates the same equations as the built-in plant (same
+    inertias and armature, no damping, semi-implicit Euler at dt): the paper's controller
+    under the same operator gives the same q and v to 1e-9 over 2 s, while the arms move
+    by more than 0.1 rad (so the comparison is not trivially met)."""
+    sc = scn.load_scenario("free-motion")
+    runs = []
+    for plant in ("pinocchio", "mujoco"):
+        setup = scn.build({**sc, "plant": plant}, duration=2.0)
+        assert (setup.plant is None) == (plant == "pinocchio")
+        runs.append(scn.run(setup, progress=False))
+    ref, mj = runs
+    assert np.abs(ref["q"] - ref["q"][0]).max() > 0.1
+    assert np.abs(mj["q"] - ref["q"]).max() < 1e-9
+    assert np.abs(mj["v"] - ref["v"]).max() < 1e-9
+    assert not mj["contact_force"].any()   # no objects: nothing touched
+
+
+class PressDown:
+    """Gravity compensation and joint damping on both arms, plus a constant Cartesian push
+    J^T f on the slave's tool point (faded in over 0.3 s)."""
+
+    def __init__(self, tele, f):
+        self.tele, self.f = tele, np.asarray(f, dtype=float)
+        self.data = [a.create_data() for a in tele.arms]
+
+    def reset(self, q, v, t0):
+        pass
+
+    def step(self, t, q, v):
+        tau = np.empty(self.tele.nv)
+        for i, (arm, s) in enumerate(zip(self.tele.arms, self.tele.slices)):
+            tau[s] = pin.computeGeneralizedGravity(arm.model, self.data[i], q[s]) - 5.0 * v[s]
+        arm, s = self.tele.slave, self.tele.slices[1]
+        J = pin.computeFrameJacobian(arm.model, self.data[1], q[s], arm.frame_id, pin.LOCAL_WORLD_ALIGNED)[:3]
+        tau[s] += J.T @ (self.f * min(t / 0.3, 1.0))
+        return tau
+
+
+def test_contact_force_obeys_statics():
+    """A box 3 cm below the slave's tool (its top at tool point - 3 cm - the tool sphere's
+    radius); the slave pushes down with f = 10 N on gravity compensation, so it sinks onto
+    the box. Settled (v ~ 0, gravity compensated exactly, the same model in both), statics
+    says the box pushes back with exactly -f: the logged contact force is 10 N up within 1 %;
+    the logged joint-space F of the slave is that force at the tool (J^T f_contact, read
+    back through the tool Jacobian to 1e-3 N); nothing touches before the tool has moved
+    3 cm, nothing penetrates more than 2 mm, and the master (no objects near it) feels no
+    force."""
+    r = 0.01
+    home = TELE.home_placements[1].translation
+    table = ContactObject.make("box", home + [0.0, 0.0, -0.03 - r - 0.05], size=[0.3, 0.3, 0.1])
+    plant = MujocoPlant(TELE, objects=[table], tool_radius=r)
+    f_push = np.array([0.0, 0.0, -10.0])
+    log = rt.simulate(TELE, PressDown(TELE, f_push), TELE.q_home, duration=2.0, dt=1e-3, plant=plant)
+    fc, depth = log["contact_force"], log["contact_depth"]
+    s = TELE.slices[1]
+    assert np.abs(log["v"][-1]).max() < 1e-3                  # settled
+    np.testing.assert_allclose(fc[-1], -f_push, atol=0.1)    # 1 % of 10 N
+    np.testing.assert_allclose(tool_point_force(TELE, log["q"][-1, s], log["F"][-1, s]), fc[-1], atol=1e-3)
+    touching = np.flatnonzero(np.linalg.norm(fc, axis=1) > 0)
+    assert touching.size
+    k0 = touching[0]
+    drop = home[2] - TELE.slave.frame_placement(log["q"][k0, s]).translation[2]
+    assert 0.028 < drop < 0.032, drop
+    assert depth.max() < 2e-3
+    assert not log["F"][:, TELE.slices[0]].any()
+
+
+def test_scenario_rerun_is_identical():
+    """rigid-contact through build/run: the tool reaches the table within the run and a
+    second run of the same setup gives the same log bit for bit (the plant's reset clears
+    MuJoCo's solver warm start, which would otherwise change the contact's iterations)."""
+    sc = scn.apply_settings(scn.load_scenario("rigid-contact"), {"operator.ramp": 0.5, "duration": 1.5})
+    setup = scn.build(sc)
+    a, b = scn.run(setup, progress=False), scn.run(setup, progress=False)
+    assert np.linalg.norm(a["contact_force"][-1]) > 1.0
+    for key in ("q", "v", "F", "contact_force"):
+        assert np.array_equal(a[key], b[key]), key
+
+
+@pytest.mark.parametrize("objects, plant, message", [
+    ([{"type": "cube", "size": [0.1, 0.1, 0.1]}], "mujoco", "objects[0].type: expected one of"),
+    ([{"size": [0.1, 0.1, 0.1]}], "mujoco", "objects[0].type: required"),
+    ([{"type": "box", "size": [0.1, 0.1]}], "mujoco", "objects[0].size: a box needs its 3 edge lengths"),
+    ([{"type": "box"}], "mujoco", "objects[0].size: a box needs"),
+    ([{"type": "sphere", "size": [0.1, 0.2]}], "mujoco", "objects[0].size: a sphere needs its radius"),
+    ([{"type": "plane", "size": 1.0}], "mujoco", "objects[0].size: a plane has no size"),
+    ([{"type": "box", "size": [0.1, -0.1, 0.1]}], "mujoco", "objects[0].size: expected"),
+    ([{"type": "plane"}, {"type": "plane", "colour": "red"}], "mujoco", "objects[1].'colour'"),
+    ([{"type": "plane", "friction": -1.0}], "mujoco", "objects[0].friction"),
+    ([{"type": "plane", "solimp": [0.9, 1.5, 0.001]}], "mujoco", "objects[0].solimp"),
+    ([{"type": "plane", "normal": [0, 0, 0]}], "mujoco", "objects[0].normal"),
+    ([{"type": "plane"}], "pinocchio", "scenario key objects: needs plant = \"mujoco\""),
+    ({"type": "plane"}, "mujoco", "scenario key objects: expected an array of tables"),
+])
+def test_bad_object_declarations(objects, plant, message):
+    """Each bad declaration is one ScenarioError, one line, naming the entry and key."""
+    with pytest.raises(ScenarioError) as err:
+        scn.validate({**scn.load_scenario("rigid-contact"), "objects": objects, "plant": plant})
+    assert message in str(err.value) and "\n" not in str(err.value), str(err.value)
+
+
+def test_without_mujoco(monkeypatch):
+    """Without MuJoCo a scenario asking for it is one ScenarioError naming the extra, and
+    importing redteleop (and its plants) does not need MuJoCo."""
+    monkeypatch.setitem(sys.modules, "mujoco", None)   # import mujoco -> ImportError
+    monkeypatch.delitem(sys.modules, "redteleop.plants.mujoco")
+    with pytest.raises(ScenarioError, match=r"plant = \"mujoco\": MuJoCo is not installed.*redteleop\[mujoco\]"):
+        scn.build(scn.load_scenario("rigid-contact"))
+    code = ("import sys; sys.modules['mujoco'] = None; import redteleop, redteleop.plants, redteleop.sim.scenario; "
+            "print('ok')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "ok"
