@@ -37,6 +37,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._checks import as_array, positive
+from .._jit import compile_law, jitable
 from ..errors import RobotConfigError, ScenarioError
 from ..model import PREFIXES, Teleoperator
 from .euler import Plant
@@ -177,15 +178,47 @@ def build_spec(tele: Teleoperator, objects=(), tool_radius: float = DEFAULT_TOOL
     return spec
 
 
+@jitable
+def load_state(q, v, tau, F, tau_max, qpos, qvel, qfrc_applied):
+    """MuJoCo's state and applied force from (q, v) and tau + F, after the torque check
+    of the simulation: 1 (nothing loaded) if some |tau_j| > tau_max_j or is NaN, else 0.
+    (qfrc_applied is read by mj_step2 only, so it may be written before mj_step1.)"""
+    if not np.all(np.abs(tau) <= tau_max):
+        return 1
+    qpos[:] = q
+    qvel[:] = v
+    qfrc_applied[:] = tau + F
+    return 0
+
+
+@jitable
+def unload_state(qpos, qvel, qfrc_constraint, v_max, F, q_next, v_next):
+    """After the step: the contact's joint-space force added to F, the new state into
+    (q_next, v_next); 2 if it is not finite or some |v_j| > v_max_j, else 0."""
+    F += qfrc_constraint
+    q_next[:] = qpos
+    v_next[:] = qvel
+    if not (np.all(np.abs(v_next) <= v_max) and np.all(np.isfinite(q_next))):
+        return 2
+    return 0
+
+
+# compiled once, cached with the built-in plant's update (same sources)
+_load_state = compile_law(load_state, ("_jit.py", "plants"))
+_unload_state = compile_law(unload_state, ("_jit.py", "plants"))
+
+
 class MujocoPlant(Plant):
     """Master and slave stepped by MuJoCo under T + F, F = [F_H; F_E] from the force
     models plus the contact of the slave's tool with ``objects`` (:class:`ContactObject`,
     world frame).
 
-    ``force_into`` is the built-in plant's (the force models, through Pinocchio); between
-    ``mj_step1`` and ``mj_step2`` (after ``mj_step`` the positions and Jacobians would be
-    stale) the plant applies tau + F as ``qfrc_applied``; the contact's joint-space force
-    from that step is then added to ``F`` (the log's row). After each :meth:`advance`,
+    ``force_into`` is the built-in plant's (the force models, through Pinocchio).
+    :meth:`advance` loads (q, v) and tau + F (``qfrc_applied``, which only ``mj_step2``
+    reads) into MuJoCo, then runs ``mj_step1`` (positions, contacts and Jacobians at the
+    loaded state; after a plain ``mj_step`` they would be those of the state before the
+    integration) and ``mj_step2`` (contact solve, Euler step); the contact's joint-space
+    force of that step is added to ``F`` (the log's row). After each :meth:`advance`,
     ``contact_force`` (3,) is the force the objects exert on the slave's tool (world
     frame, N) and ``contact_depth`` the deepest penetration (m, >= 0); ``log_keys`` tells
     ``simulate`` to log both. ``reset()`` (``simulate`` calls it) clears MuJoCo's solver
@@ -215,59 +248,64 @@ class MujocoPlant(Plant):
         self._f6 = np.zeros(6)
         self.contact_force = np.zeros(3)
         self.contact_depth = np.zeros(())
-        self._badqacc = int(mujoco.mjtWarning.mjWARN_BADQACC)
+        # views of MuJoCo's arrays and its warning counter, taken once (each attribute
+        # access through the bindings costs a microsecond)
+        d = self.mj_data
+        self._io = (d.qpos, d.qvel, d.qfrc_applied, d.qfrc_constraint)
+        self._badqacc = d.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)]
+        self._dt = None
+        self._touching = False
         self.reset()
 
     def reset(self) -> None:
         """A fresh MuJoCo state (no warm start, no warnings)."""
         mujoco.mj_resetData(self.mj_model, self.mj_data)
+        self._dt = None
         self.contact_force[:] = 0.0
         self.contact_depth[()] = 0.0
+        self._touching = False
 
     def _record_contacts(self) -> None:
         """contact_force and contact_depth from the step's active contacts."""
-        d = self.mj_data
+        m, d = self.mj_model, self.mj_data
+        con = d.contact   # the active contacts, field by field (ncon rows)
+        geom, frame, dist = con.geom, con.frame, con.dist
         self.contact_force[:] = 0.0
         depth = 0.0
-        for i in range(d.ncon):
-            c = d.contact[i]
-            g1, g2 = c.geom
-            if self._tool not in (g1, g2):
-                continue
-            mujoco.mj_contactForce(self.mj_model, d, i, self._f6)
+        for i in np.flatnonzero((geom == self._tool).any(axis=1)):
+            mujoco.mj_contactForce(m, d, i, self._f6)
             # the contact-frame force is geom1's on geom2, frame rows = [normal; tangents]
-            f = c.frame.reshape(3, 3).T @ self._f6[:3]
-            self.contact_force += f if g2 == self._tool else -f
-            depth = max(depth, -c.dist)
+            f = self._f6[:3] @ frame[i].reshape(3, 3)
+            self.contact_force += f if geom[i, 1] == self._tool else -f
+            depth = max(depth, -dist[i])
         self.contact_depth[()] = depth
 
     def advance(self, q, v, tau, F, dt: float, v_max, tau_max, q_next, v_next) -> int:
         """One MuJoCo step under tau + F, the contact's joint-space force added to F;
         the status codes of :meth:`Plant.advance`."""
-        if not np.all(np.abs(tau) <= tau_max):
-            return 1
         m, d = self.mj_model, self.mj_data
-        m.opt.timestep = dt
-        d.qpos[:] = q
-        d.qvel[:] = v
-        bad = d.warning[self._badqacc].number
+        qpos, qvel, qfrc_applied, qfrc_constraint = self._io
+        if _load_state(q, v, tau, F, tau_max, qpos, qvel, qfrc_applied):
+            return 1
+        if dt != self._dt:
+            m.opt.timestep = self._dt = dt
+        bad = self._badqacc.number
         mujoco.mj_step1(m, d)
-        np.add(tau, F, out=d.qfrc_applied)
         mujoco.mj_step2(m, d)
-        if d.warning[self._badqacc].number != bad:
+        if self._badqacc.number != bad:
             # MuJoCo resets the state on a non-finite acceleration: report it as one
             v_next[:] = np.nan
-            q_next[:] = d.qpos
+            q_next[:] = qpos
             return 2
-        F += d.qfrc_constraint
+        status = _unload_state(qpos, qvel, qfrc_constraint, v_max, F, q_next, v_next)
         if d.ncon:
             self._record_contacts()
-        else:
+            self._touching = True
+        elif self._touching:
             self.contact_force[:] = 0.0
             self.contact_depth[()] = 0.0
-        q_next[:] = d.qpos
-        v_next[:] = d.qvel
-        return 0 if np.isfinite(q_next).all() and np.all(np.abs(v_next) <= v_max) else 2
+            self._touching = False
+        return status
 
 
 def tool_point_force(tele: Teleoperator, q_slave: np.ndarray, F_slave: np.ndarray) -> np.ndarray:
