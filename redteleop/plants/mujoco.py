@@ -308,11 +308,10 @@ class MujocoPlant(Plant):
         return status
 
 
-def tool_point_force(tele: Teleoperator, q_slave: np.ndarray, F_slave: np.ndarray) -> np.ndarray:
-    """The Cartesian force at the slave's tool point whose joint-space image J^T f best
-    matches ``F_slave`` (least squares; exact when F_slave is a force at that point):
-    how a joint-space force reads in N."""
-    arm = tele.slave
-    data = arm.create_data()
-    J = pin.computeFrameJacobian(arm.model, data, q_slave, arm.frame_id, pin.LOCAL_WORLD_ALIGNED)[:3]
-    return np.linalg.lstsq(J.T, F_slave, rcond=None)[0]
+def tool_point_force(tele: Teleoperator, q_arm: np.ndarray, F_arm: np.ndarray, arm: int = 1) -> np.ndarray:
+    """The Cartesian force at an arm's tool point (``arm`` 0 master, 1 slave) whose
+    joint-space image J^T f best matches ``F_arm`` (least squares; exact when F_arm is a
+    force at that point): how a joint-space force of the log reads in N."""
+    a = tele.arms[arm]
+    J = pin.computeFrameJacobian(a.model, a.create_data(), q_arm, a.frame_id, pin.LOCAL_WORLD_ALIGNED)[:3]
+    return np.linalg.lstsq(J.T, F_arm, rcond=None)[0]

@@ -148,6 +148,10 @@ def normalize_scene(scene: Mapping | None) -> dict:
         out["contour"] = np.asarray(scene["contour"], dtype=float).reshape(-1, 3)
     if scene.get("hand") is not None and hasattr(scene["hand"], "hand"):
         out["hand"] = scene["hand"]
+    if scene.get("objects"):  # MujocoPlant's rigid objects (world frame)
+        out["objects"] = [{"type": o["type"], "position": np.asarray(o["position"], dtype=float),
+                           "size": np.asarray(o["size"], dtype=float), "normal": np.asarray(o["normal"], dtype=float)}
+                          for o in scene["objects"]]
     return out
 
 
@@ -238,6 +242,17 @@ class Viewer:
             v["wall"].set_object(mg.Box([0.5, 0.5, 0.004]),
                                  mg.MeshLambertMaterial(color=COLORS["wall"], opacity=0.35, transparent=True))
             v["wall"].set_transform(_wall_transform(w["point"], w["normal"]))
+        for i, o in enumerate(self.scene.get("objects", [])):
+            node = v["objects"][str(i)]
+            if o["type"] == "box":
+                shape = mg.Box(o["size"].tolist())
+            elif o["type"] == "sphere":
+                shape = mg.Sphere(float(o["size"][0]))
+            else:  # a plane: a thin square through its point
+                shape = mg.Box([0.6, 0.6, 0.002])
+            node.set_object(shape, mg.MeshLambertMaterial(color=COLORS["wall"], opacity=0.5, transparent=True))
+            node.set_transform(_wall_transform(o["position"], o["normal"]) if o["type"] == "plane"
+                               else _translation(o["position"]))
         for i, o in enumerate(self.scene.get("obstacles", [])):
             node = v["obstacles"][str(i)]
             node.set_object(mg.Sphere(o["radius"]),
