@@ -339,6 +339,8 @@ def run_metrics(log, tele: Teleoperator, operator=None, environment=None) -> dic
         out["operator_force_rms"] = _rms(_endpoint_forces(tele, 0, q, log["F"], stride))
     if environment is not None and not isinstance(environment, FreeSpace):
         out["contact_force_max"] = float(np.max(_endpoint_forces(tele, 1, q, log["F"], stride)))
+    if "contact_force" in log:  # a MuJoCo plant's contact at the slave's tool (F also holds it)
+        out["contact_force_max"] = float(np.max(np.linalg.norm(log["contact_force"], axis=1)))
     return out
 
 
@@ -367,9 +369,8 @@ def measure(setup, name: str, controller) -> dict:
         row["gains"] = gains.to_dict()
     start = time.perf_counter()
     try:
-        log = simulate(setup.tele, controller, setup.q0, None, setup.duration, setup.dt, setup.operator,
-                       setup.environment, progress=False, velocity_factor=setup.velocity_factor,
-                       torque_factor=setup.torque_factor)
+        log = simulate(setup.tele, controller, setup.q0, None, setup.duration, setup.dt, **setup.plant_args(),
+                       progress=False, velocity_factor=setup.velocity_factor, torque_factor=setup.torque_factor)
     except RedteleopError as err:
         log = getattr(err, "log", None)
         row.update(status="failed", error=str(err),

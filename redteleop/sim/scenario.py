@@ -312,6 +312,13 @@ class Setup:
     scene: dict = field(default_factory=dict)   # wall, obstacle, contour: for viewers and plots
     plant: Any = None   # plant = "mujoco": the MujocoPlant that owns operator and environment
 
+    def plant_args(self) -> dict:
+        """``simulate``'s keywords for this setup's plant: the force models for the
+        built-in plant, or the plant (MujocoPlant) that owns them."""
+        if self.plant is None:
+            return {"operator": self.operator, "environment": self.environment}
+        return {"plant": self.plant}
+
 
 def _offset(value, arm, key) -> np.ndarray:
     if isinstance(value, _NUM):
@@ -474,10 +481,9 @@ def run(setup: Setup, progress: bool | None = None, monitor=None):
         # simulate calls reset(q0, v0, t0); pass xi_d0 through for this run only
         ctrl.reset = functools.partial(type(ctrl).reset, ctrl, xi_d0=xi0)
     scene_meta = {k: v for k, v in setup.scene.items() if k != "hand"}
-    forces = (setup.operator, setup.environment) if setup.plant is None else (None, None)  # or the plant's
     try:
-        return simulate(setup.tele, ctrl, setup.q0, None, setup.duration, setup.dt, *forces,
-                        plant=setup.plant, progress=progress, monitor=monitor,
+        return simulate(setup.tele, ctrl, setup.q0, None, setup.duration, setup.dt, **setup.plant_args(),
+                        progress=progress, monitor=monitor,
                         velocity_factor=setup.velocity_factor, torque_factor=setup.torque_factor,
                         meta={"scenario": setup.scenario, "scene": scene_meta,
                               "seed": setup.scenario.get("seed", 0)})
