@@ -134,3 +134,23 @@ def test_without_mujoco(monkeypatch):
             "print('ok')")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "ok"
+
+
+def test_settings_and_comparison_use_the_plant():
+    """``--set`` replaces [[objects]] whole (a dotted key into it is one clear error), and
+    the comparison's runs (baselines.measure) go through the scenario's MuJoCo plant: with
+    the table moved 1.5 cm further down the bilateral impedance baseline still meets it
+    within 2.5 s (its contact force is read from the log, so a run on the built-in plant,
+    which has no table, would report none)."""
+    from redteleop.controllers import baselines
+
+    sc = scn.load_scenario("rigid-contact")
+    with pytest.raises(ScenarioError, match="objects is an array of tables; set it whole"):
+        scn.apply_settings(sc, [scn.parse_setting("objects.size=1")])
+    lower = scn.apply_settings(sc, [scn.parse_setting('objects=[{type = "box", offset = [0, 0, -0.1], '
+                                                      'size = [0.4, 0.4, 0.1]}]'),
+                                    ("operator.ramp", 0.5), ("duration", 2.5)])
+    assert lower["objects"][0]["offset"] == [0, 0, -0.1]
+    setup = scn.build(lower)
+    row = baselines.measure(setup, "impedance-bilateral", baselines.CONTROLLERS["impedance-bilateral"](setup))
+    assert row["status"] == "ok" and row["contact_force_max"] > 1.0, row
