@@ -12,6 +12,8 @@ step) and the median per-step time is kept:
 (p)   the built-in plant (``redteleop.plants.Plant``: force models + one aba), free-motion;
 (m)   ``MujocoPlant`` on the same free-motion states (no objects);
 (mc)  ``MujocoPlant`` of rigid-contact on its in-contact states (one active contact);
+(r)   of which: reading the contact force and depth after a step in contact
+      (``MujocoPlant._record_contacts``);
 
 and the closed-loop ``simulate`` of free-motion (K steps, logging on) on each plant.
 Writes a table and ``DIR/plant_step.json``; ratios are the numbers to compare.
@@ -70,12 +72,16 @@ def main(argv=None) -> int:
     builtin = Plant(free.tele, free.operator, free.environment)
     mujoco_free = MujocoPlant(free.tele, free.operator, free.environment)
     columns = {"p": (builtin, free_traj), "m": (mujoco_free, free_traj), "mc": (contact.plant, contact_traj)}
-    samples: dict[str, list[float]] = {k: [] for k in (*columns, "sim_p", "sim_m")}
+    samples: dict[str, list[float]] = {k: [] for k in (*columns, "r", "sim_p", "sim_m")}
     for _ in range(args.repeat):
         for key, (plant, traj) in columns.items():
             if hasattr(plant, "reset"):
                 plant.reset()
             samples[key].append(_time_plant(plant, *traj, free.dt))
+        t0 = time.perf_counter()
+        for _ in range(args.steps):
+            contact.plant._record_contacts()   # the state the (mc) column ended in: in contact
+        samples["r"].append((time.perf_counter() - t0) / args.steps)
         for key, plant in (("sim_p", None), ("sim_m", mujoco_free)):
             kw = {"plant": plant} if plant is not None else {"operator": free.operator}
             t0 = time.perf_counter()
@@ -86,6 +92,7 @@ def main(argv=None) -> int:
     med = {k: float(np.median(v)) * 1e6 for k, v in samples.items()}
     rows = [("(p)  built-in plant, free-motion", med["p"]), ("(m)  MujocoPlant, free-motion", med["m"]),
             ("(mc) MujocoPlant, rigid-contact in contact", med["mc"]),
+            ("(r)  of which reading the contact", med["r"]),
             ("simulate free-motion, built-in plant", med["sim_p"]), ("simulate free-motion, MujocoPlant", med["sim_m"])]
     for label, us in rows:
         print(f"{label:46s} {us:8.2f} us/step")

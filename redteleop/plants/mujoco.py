@@ -203,9 +203,18 @@ def unload_state(qpos, qvel, qfrc_constraint, v_max, F, q_next, v_next):
     return 0
 
 
+@jitable
+def add_contact_force(f6, frame, sign, out):
+    """out += sign R^T f, f = f6[:3] the force of mj_contactForce in the contact frame
+    (geom1's on geom2), R = frame (9,) its rows [normal; tangent; tangent]."""
+    for a in range(3):
+        out[a] += sign * (frame[a] * f6[0] + frame[3 + a] * f6[1] + frame[6 + a] * f6[2])
+
+
 # compiled once, cached with the built-in plant's update (same sources)
 _load_state = compile_law(load_state, ("_jit.py", "plants"))
 _unload_state = compile_law(unload_state, ("_jit.py", "plants"))
+_add_contact_force = compile_law(add_contact_force, ("_jit.py", "plants"))
 
 
 class MujocoPlant(Plant):
@@ -269,15 +278,15 @@ class MujocoPlant(Plant):
         """contact_force and contact_depth from the step's active contacts."""
         m, d = self.mj_model, self.mj_data
         con = d.contact   # the active contacts, field by field (ncon rows)
-        geom, frame, dist = con.geom, con.frame, con.dist
-        self.contact_force[:] = 0.0
+        frame, f6, out, tool = con.frame, self._f6, self.contact_force, self._tool
+        out[:] = 0.0
         depth = 0.0
-        for i in np.flatnonzero((geom == self._tool).any(axis=1)):
-            mujoco.mj_contactForce(m, d, i, self._f6)
-            # the contact-frame force is geom1's on geom2, frame rows = [normal; tangents]
-            f = self._f6[:3] @ frame[i].reshape(3, 3)
-            self.contact_force += f if geom[i, 1] == self._tool else -f
-            depth = max(depth, -dist[i])
+        # plain Python over the (few) contacts: numpy's per-call cost would dominate
+        for i, ((g1, g2), dist) in enumerate(zip(con.geom.tolist(), con.dist.tolist())):
+            if tool == g1 or tool == g2:
+                mujoco.mj_contactForce(m, d, i, f6)
+                _add_contact_force(f6, frame[i], 1.0 if g2 == tool else -1.0, out)
+                depth = max(depth, -dist)
         self.contact_depth[()] = depth
 
     def advance(self, q, v, tau, F, dt: float, v_max, tau_max, q_next, v_next) -> int:
