@@ -60,30 +60,56 @@ class PressDown:
         return tau
 
 
-def test_contact_force_obeys_statics():
-    """A box 3 cm below the slave's tool (its top at tool point - 3 cm - the tool sphere's
-    radius); the slave pushes down with f = 10 N on gravity compensation, so it sinks onto
-    the box. Settled (v ~ 0, gravity compensated exactly, the same model in both), statics
-    says the box pushes back with exactly -f: the logged contact force is 10 N up within 1 %;
-    the logged joint-space F of the slave is that force at the tool (J^T f_contact, read
-    back through the tool Jacobian to 1e-3 N); nothing touches before the tool has moved
-    3 cm, nothing penetrates more than 2 mm, and the master (no objects near it) feels no
-    force."""
-    r = 0.01
+R_TOOL = 0.01          # m, the tool sphere in the statics test
+TILTED = np.array([0.0, 0.3, 1.0]) / np.linalg.norm([0.0, 0.3, 1.0])
+# Each object's surface is 3 cm + R_TOOL below the slave's home tool point (the plane is
+# tilted by 17 deg, under the friction cone of mu = 1): (type, offset, size, normal).
+SURFACES = {
+    "box": ("box", [0.0, 0.0, -0.03 - R_TOOL - 0.05], [0.3, 0.3, 0.1], (0.0, 0.0, 1.0)),
+    "sphere": ("sphere", [0.0, 0.0, -0.03 - R_TOOL - 0.2], [0.2], (0.0, 0.0, 1.0)),
+    "tilted-plane": ("plane", [0.0, 0.0, -0.03 - R_TOOL / TILTED[2]], None, tuple(TILTED)),
+}
+
+
+@pytest.mark.parametrize("name", list(SURFACES))
+def test_contact_force_obeys_statics(name):
+    """An object 3 cm below the slave's tool; the slave pushes down with f = 10 N on
+    gravity compensation, so it sinks onto it. Settled (gravity compensated exactly, the
+    same model in both; on the sphere and the slope MuJoCo's soft friction lets the tool
+    creep, at joint speeds below 1e-2 rad/s, so the damping torque 5 N m s * v stays under
+    1 % of the push's 10 N x ~0.5 m), statics says the object pushes back with exactly -f:
+    the logged contact force is 10 N up within 1 %. MuJoCo's contact normal is the
+    surface's (box top, sphere radius through the tool, the plane's declared normal) and
+    the force pushes out of the solid along it. The logged joint-space F of the slave is
+    that force at the contact point (J_c^T f_contact, to 1e-9 relative), which read back
+    at the tool point (``tool_point_force``) is f_contact within 0.02 N (the friction's
+    small moment). Nothing touches before the tool has moved 3 cm, nothing penetrates more
+    than 2 mm, and the master (no objects near it) feels no force."""
+    kind, offset, size, normal = SURFACES[name]
     home = TELE.home_placements[1].translation
-    table = ContactObject.make("box", home + [0.0, 0.0, -0.03 - r - 0.05], size=[0.3, 0.3, 0.1])
-    plant = MujocoPlant(TELE, objects=[table], tool_radius=r)
+    obj = ContactObject.make(kind, home + offset, size=size, normal=normal)
+    plant = MujocoPlant(TELE, objects=[obj], tool_radius=R_TOOL)
     f_push = np.array([0.0, 0.0, -10.0])
     log = rt.simulate(TELE, PressDown(TELE, f_push), TELE.q_home, duration=2.0, dt=1e-3, plant=plant)
     fc, depth = log["contact_force"], log["contact_depth"]
     s = TELE.slices[1]
-    assert np.abs(log["v"][-1]).max() < 1e-3                  # settled
+    assert np.abs(log["v"][-1]).max() < 1e-2                  # settled, or creeping
     np.testing.assert_allclose(fc[-1], -f_push, atol=0.1)    # 1 % of 10 N
-    np.testing.assert_allclose(tool_point_force(TELE, log["q"][-1, s], log["F"][-1, s]), fc[-1], atol=1e-3)
+    tool = TELE.slave.frame_placement(log["q"][-1, s]).translation
+    n = (tool - obj.position) / np.linalg.norm(tool - obj.position) if kind == "sphere" else np.asarray(normal)
+    assert abs(abs(plant.mj_data.contact.frame[0, :3] @ n) - 1.0) < 1e-6
+    assert fc[-1] @ n > 0.9 * np.linalg.norm(fc[-1])
+    # F of the last row is J_c^T f_contact, J_c the Jacobian of the contact point (the tool
+    # point shifted by c - p: friction there has a moment about the tool point)
+    arm = TELE.slave
+    J6 = pin.computeFrameJacobian(arm.model, arm.create_data(), log["q"][-1, s], arm.frame_id,
+                                  pin.LOCAL_WORLD_ALIGNED)
+    J_c = J6[:3] - pin.skew(plant.mj_data.contact.pos[0] - tool) @ J6[3:]
+    np.testing.assert_allclose(log["F"][-1, s], J_c.T @ fc[-1], atol=1e-9 * np.abs(log["F"][-1, s]).max() + 1e-12)
+    np.testing.assert_allclose(tool_point_force(TELE, log["q"][-1, s], log["F"][-1, s]), fc[-1], atol=0.02)
     touching = np.flatnonzero(np.linalg.norm(fc, axis=1) > 0)
     assert touching.size
-    k0 = touching[0]
-    drop = home[2] - TELE.slave.frame_placement(log["q"][k0, s]).translation[2]
+    drop = home[2] - TELE.slave.frame_placement(log["q"][touching[0], s]).translation[2]
     assert 0.028 < drop < 0.032, drop
     assert depth.max() < 2e-3
     assert not log["F"][:, TELE.slices[0]].any()
