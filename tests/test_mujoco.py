@@ -116,9 +116,9 @@ def test_contact_force_obeys_statics(name):
 
 
 def test_scenario_rerun_is_identical():
-    """rigid-contact through build/run: the tool reaches the table within the run and a
-    second run of the same setup gives the same log bit for bit (the plant's reset clears
-    MuJoCo's solver warm start, which would otherwise change the contact's iterations)."""
+    """rigid-contact through build/run: the tool reaches the table within the run, and a
+    second run of the same setup (the same MujocoPlant, whose MjData outlives the first
+    run; simulate resets it) gives the same log bit for bit."""
     sc = scn.apply_settings(scn.load_scenario("rigid-contact"), {"operator.ramp": 0.5, "duration": 1.5})
     setup = scn.build(sc)
     a, b = scn.run(setup, progress=False), scn.run(setup, progress=False)

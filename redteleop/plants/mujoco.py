@@ -230,8 +230,8 @@ class MujocoPlant(Plant):
     force of that step is added to ``F`` (the log's row). After each :meth:`advance`,
     ``contact_force`` (3,) is the force the objects exert on the slave's tool (world
     frame, N) and ``contact_depth`` the deepest penetration (m, >= 0); ``log_keys`` tells
-    ``simulate`` to log both. ``reset()`` (``simulate`` calls it) clears MuJoCo's solver
-    warm start so a rerun is bit-identical.
+    ``simulate`` to log both. ``reset()`` (``simulate`` calls it) gives each run a fresh
+    MjData (no warm start, warnings or contacts of the previous run).
     """
 
     log_keys = ("contact_force", "contact_depth")

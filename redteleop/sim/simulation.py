@@ -238,7 +238,7 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
     plant_rows = tuple((getattr(plant, key), rows.setdefault(key, np.zeros((steps,) + np.shape(getattr(plant, key)))))
                        for key in plant_keys)
     if callable(getattr(plant, "reset", None)):
-        plant.reset()  # a plant with state of its own (MuJoCo's warm start): reruns are identical
+        plant.reset()  # a plant with state of its own (MuJoCo's MjData) starts each run afresh
     sig_keys: tuple = ()
     need_x = not flat
     arm_data = tuple(a.create_data() for a in tele.arms) if need_x else ()
