@@ -234,11 +234,10 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
         rows["F"] = FF
     # a plant's own per-step signals (MujocoPlant: the contact force at the slave's tool):
     # ``plant.log_keys`` names attributes that hold the values of the last advance
-    plant_keys = tuple(getattr(plant, "log_keys", ()))
-    plant_rows = tuple((getattr(plant, key), rows.setdefault(key, np.zeros((steps,) + np.shape(getattr(plant, key)))))
-                       for key in plant_keys)
     if callable(getattr(plant, "reset", None)):
         plant.reset()  # a plant with state of its own (MuJoCo's MjData) starts each run afresh
+    plant_rows = tuple((key, rows.setdefault(key, np.zeros((steps,) + np.shape(getattr(plant, key)))))
+                       for key in getattr(plant, "log_keys", ()))
     sig_keys: tuple = ()
     need_x = not flat
     arm_data = tuple(a.create_data() for a in tele.arms) if need_x else ()
@@ -298,8 +297,8 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
                                                for i, s in enumerate(tele.slices)])
             q_next, v_next = Qs[k + 1], Vs[k + 1]
             status = advance(q, v, tau, F, dt, vmax, tmax, q_next, v_next)
-            for value, row in plant_rows:
-                row[k] = value
+            for key, row in plant_rows:
+                row[k] = getattr(plant, key)
             if status == 1:
                 if not np.isfinite(tau).all():
                     raise DivergenceError(f"t = {t:.4f} s (step {k}): non-finite torque", step=k, time=t,
