@@ -180,3 +180,14 @@ def test_settings_and_comparison_use_the_plant():
     setup = scn.build(lower)
     row = baselines.measure(setup, "impedance-bilateral", baselines.CONTROLLERS["impedance-bilateral"](setup))
     assert row["status"] == "ok" and row["contact_force_max"] > 1.0, row
+
+
+def test_plant_log_keys_cannot_shadow_the_log():
+    """A plant's ``log_keys`` extend the log; one that names an existing key (here F) is
+    refused before the run, not written over the force row."""
+    class Shadowing(MujocoPlant):
+        log_keys = ("contact_force", "F")
+
+    ctrl = rt.RedundantTeleopController(TELE, 1e-3)
+    with pytest.raises(rt.RedteleopError, match=r"log_keys \['F'\] are already log keys"):
+        rt.simulate(TELE, ctrl, TELE.q_home, duration=0.01, dt=1e-3, plant=Shadowing(TELE))

@@ -236,8 +236,12 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
     # ``plant.log_keys`` names attributes that hold the values of the last advance
     if callable(getattr(plant, "reset", None)):
         plant.reset()  # a plant with state of its own (MuJoCo's MjData) starts each run afresh
+    plant_keys = tuple(getattr(plant, "log_keys", ()))
+    clash = sorted(set(plant_keys) & (set(rows) | set(BASE_KEYS) | set(DERIVED_KEYS)))
+    if clash:
+        raise RedteleopError(f"simulate: the plant's log_keys {clash} are already log keys")
     plant_rows = tuple((key, rows.setdefault(key, np.zeros((steps,) + np.shape(getattr(plant, key)))))
-                       for key in getattr(plant, "log_keys", ()))
+                       for key in plant_keys)
     sig_keys: tuple = ()
     need_x = not flat
     arm_data = tuple(a.create_data() for a in tele.arms) if need_x else ()
