@@ -191,3 +191,19 @@ def test_plant_log_keys_cannot_shadow_the_log():
     ctrl = rt.RedundantTeleopController(TELE, 1e-3)
     with pytest.raises(rt.RedteleopError, match=r"log_keys \['F'\] are already log keys"):
         rt.simulate(TELE, ctrl, TELE.q_home, duration=0.01, dt=1e-3, plant=Shadowing(TELE))
+
+
+def test_non_finite_acceleration_is_a_divergence(tmp_path, monkeypatch):
+    """MuJoCo answers a non-finite acceleration by resetting its state to q = 0 (finite):
+    the plant reports it as the non-finite state it is, and simulate stops with a
+    DivergenceError keeping the rows before it, never a silent jump to the zero pose."""
+    monkeypatch.chdir(tmp_path)          # MuJoCo writes its warnings to ./MUJOCO_LOG.TXT
+
+    def blast(t, q, v):
+        return np.full(TELE.slave.n, 1e300 if t > 0.0045 else 0.0)
+
+    ctrl = rt.RedundantTeleopController(TELE, 1e-3)
+    with pytest.raises(rt.DivergenceError, match="non-finite state") as err:
+        rt.simulate(TELE, ctrl, TELE.q_home, duration=0.05, dt=1e-3, plant=MujocoPlant(TELE, environment=blast))
+    assert err.value.step == 6 and err.value.log.steps == 6
+    assert np.isfinite(err.value.log["q"]).all()
