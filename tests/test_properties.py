@@ -221,7 +221,8 @@ def invalid_scenarios(draw):
         sc["objects"], sc["plant"] = entries, "mujoco"
         return sc, f"scenario key objects[{i}].{key}"
     if how == "unknown key":
-        key = draw(st.sampled_from(["colour", "Dt", "gain", "stifness", "x"]))
+        # misspellings; "gain" is one only outside [assist], where it is a key
+        key = draw(st.sampled_from(["colour", "Dt", "gain", "stifness", "x"]).filter(lambda k: k not in scn.SCHEMA[table]))
         value = draw(FINITE)
         where = f"'{key}'"
     else:

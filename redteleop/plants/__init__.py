@@ -11,6 +11,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from .euler import Plant, semi_implicit_euler
+from .objects import ContactObject
 
 
 @runtime_checkable
@@ -30,11 +31,11 @@ class PlantLike(Protocol):
 
 def __getattr__(name):
     # MuJoCo is optional: import it only when its plant is asked for
-    if name in ("MujocoPlant", "ContactObject"):
+    if name == "MujocoPlant":
         from . import mujoco
 
         return getattr(mujoco, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["Plant", "PlantLike", "semi_implicit_euler"]  # and, lazily, MujocoPlant, ContactObject
+__all__ = ["ContactObject", "Plant", "PlantLike", "semi_implicit_euler"]  # and, lazily, MujocoPlant

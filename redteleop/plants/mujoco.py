@@ -30,88 +30,22 @@ keys (the plant's ``log_keys``).
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import mujoco
 import numpy as np
 import pinocchio as pin
 
-from .._checks import as_array, positive
+from .._checks import positive
 from .._jit import compile_law, jitable
 from ..errors import RobotConfigError, ScenarioError
 from ..model import PREFIXES, Teleoperator
 from .euler import Plant
+from .objects import ContactObject
 
-#: MuJoCo's defaults for a contact's solref (time constant s, damping ratio) and solimp.
-DEFAULT_SOLREF = (0.02, 1.0)
-DEFAULT_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)
-DEFAULT_FRICTION = 1.0       # sliding friction coefficient (MuJoCo's default)
+__all__ = ["ContactObject", "MujocoPlant", "build_spec", "tool_point_force"]
+
 DEFAULT_TOOL_RADIUS = 0.01   # m, the slave's collision sphere at its tool point
 
 _TOOL_GEOM = "slave/tool"
-
-
-def _vector(value, n: int, name: str) -> np.ndarray:
-    try:
-        return as_array(value, (n,), name)
-    except Exception as err:  # ShapeError / NonFiniteError: an object declaration's problem
-        raise ScenarioError(str(err)) from None
-
-
-def _solimp(value) -> tuple[float, ...]:
-    """MuJoCo's solimp: (d0, d_width, width[, midpoint, power]), 0 < d < 1, width > 0,
-    0 < midpoint < 1, power >= 1."""
-    arr = np.asarray(value, dtype=float) if isinstance(value, (list, tuple, np.ndarray)) else None
-    if arr is None or arr.ndim != 1 or not 3 <= len(arr) <= 5 or not np.isfinite(arr).all():
-        raise ScenarioError(f"object solimp: expected 3 to 5 numbers (d0, d_width, width, midpoint, power), got {value!r}")
-    full = np.array(DEFAULT_SOLIMP)
-    full[:len(arr)] = arr
-    d0, dw, width, mid, power = full
-    if not (0 < d0 < 1 and 0 < dw < 1 and width > 0 and 0 < mid < 1 and power >= 1):
-        raise ScenarioError(f"object solimp {list(arr)}: needs 0 < d0, d_width < 1, width > 0, "
-                            "0 < midpoint < 1, power >= 1")
-    return tuple(full)
-
-
-class ContactObject(NamedTuple):
-    """A rigid object the slave's tool can touch (world frame). ``kind``: ``"box"``
-    (``size`` = the full edge lengths, axis-aligned, centred at ``position``),
-    ``"sphere"`` (``size`` = [radius]) or ``"plane"`` (the half-space below the plane
-    through ``position`` with the given ``normal``; ``size`` unused). ``friction`` the
-    sliding friction coefficient, ``solref``/``solimp`` MuJoCo's contact softness."""
-
-    kind: str
-    position: np.ndarray
-    size: np.ndarray
-    normal: np.ndarray
-    friction: float
-    solref: tuple[float, float]
-    solimp: tuple[float, ...]
-
-    @classmethod
-    def make(cls, kind: str, position, size=None, normal=(0.0, 0.0, 1.0), friction: float = DEFAULT_FRICTION,
-             solref=DEFAULT_SOLREF, solimp=DEFAULT_SOLIMP) -> "ContactObject":
-        """A checked object; every problem is a ScenarioError naming the field."""
-        if kind not in ("box", "sphere", "plane"):
-            raise ScenarioError(f"object type: expected one of ['box', 'plane', 'sphere'], got {kind!r}")
-        position = _vector(position, 3, f"{kind} position")
-        need = {"box": 3, "sphere": 1, "plane": 0}[kind]
-        if need:
-            if size is None:
-                raise ScenarioError(f"{kind} size: required ({'3 edge lengths' if need == 3 else 'the radius'}, m)")
-            size = _vector(np.atleast_1d(np.asarray(size, dtype=object)).tolist(), need, f"{kind} size")
-            if np.any(size <= 0):
-                raise ScenarioError(f"{kind} size: expected positive lengths, got {size.tolist()}")
-        else:
-            size = np.zeros(0)
-        normal = _vector(normal, 3, f"{kind} normal")
-        if np.linalg.norm(normal) < 1e-9:
-            raise ScenarioError(f"{kind} normal: must be non-zero")
-        friction = float(friction)
-        if not np.isfinite(friction) or friction < 0:
-            raise ScenarioError(f"{kind} friction: expected a number >= 0, got {friction!r}")
-        solref = tuple(float(positive(x, f"{kind} solref", ScenarioError)) for x in _vector(solref, 2, f"{kind} solref"))
-        return cls(kind, position, size, normal / np.linalg.norm(normal), friction, solref, _solimp(solimp))
 
 
 def _quat(R: np.ndarray) -> np.ndarray:

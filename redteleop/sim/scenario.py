@@ -23,6 +23,7 @@ from ..controllers.paper import Gains, RedundantTeleopController
 from ..errors import FrameError, ReproducibilityWarning, RobotConfigError, ScenarioError
 from ..forces import FreeSpace, SoftWall, SpringOperator
 from ..model import TASKS, Teleoperator
+from ..plants.objects import OBJECT_SIZES, solimp_ok
 from ..robot import find_robot_file
 from ..subtasks import JointLimits, Manipulability, NoSubTask, ObstacleDistance
 
@@ -72,11 +73,9 @@ SCHEMA: dict[str, dict[str, Any]] = {
 #: lengths, axis-aligned, ``offset`` its centre), a sphere (``size`` = its radius) or a
 #: plane (through the offset point, ``normal`` pointing out of the solid side).
 TABLE_ARRAYS: dict[str, dict[str, Any]] = {
-    "objects": {"type": ("box", "plane", "sphere"), "offset": "vec3", "size": "pos_or_vec",
+    "objects": {"type": tuple(OBJECT_SIZES), "offset": "vec3", "size": "pos_or_vec",
                 "normal": "dir3", "friction": "nonneg", "solref": "pos_pair", "solimp": "solimp"},
 }
-#: How many ``size`` values each object type takes (a number counts as one).
-OBJECT_SIZES = {"box": 3, "sphere": 1, "plane": 0}
 
 _EXPECT = {"pos": "a positive number", "nonneg": "a number >= 0", "num": "a number",
            "vec3": "a list of 3 numbers", "dir3": "a list of 3 numbers, not all zero",
@@ -140,10 +139,7 @@ def _ok(value, kind) -> bool:
     if kind == "pos_pair":
         return _numbers(value, 2) and min(value) > 0
     if kind == "solimp":
-        if not (_numbers(value) and 3 <= len(value) <= 5):
-            return False
-        bounds = ((0.0, 1.0), (0.0, 1.0), (0.0, math.inf), (0.0, 1.0))
-        return all(lo < x < hi for x, (lo, hi) in zip(value, bounds)) and (len(value) < 5 or value[4] >= 1)
+        return _numbers(value) and solimp_ok(value)
     if kind == "tables":
         return isinstance(value, list) and all(isinstance(e, dict) for e in value)
     if kind == "pairs":
