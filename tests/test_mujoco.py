@@ -16,6 +16,7 @@ from redteleop import ScenarioError
 from redteleop.sim import scenario as scn
 
 pytest.importorskip("mujoco")
+from redteleop.plants import Plant  # noqa: E402
 from redteleop.plants.mujoco import ContactObject, MujocoPlant, tool_point_force  # noqa: E402
 
 TELE = rt.Teleoperator("panda", "panda")
@@ -37,6 +38,26 @@ def test_equals_builtin_plant_without_contact():
     assert np.abs(mj["q"] - ref["q"]).max() < 1e-9
     assert np.abs(mj["v"] - ref["v"]).max() < 1e-9
     assert not mj["contact_force"].any()   # no objects: nothing touched
+
+
+@pytest.mark.parametrize("slave", ["panda", "xarm7", "ur5"])
+def test_one_step_equals_builtin_plant_on_every_robot(slave):
+    """The model written from each robot file's reduced Pinocchio model steps like the
+    built-in plant: from 20 random states and torques, one step's q and v agree to 1e-12
+    (the same equations in double precision; they differ by round-off only). In closed
+    loop the paper's exact sgn turns that round-off into ~1e-6 rad over 2 s on xarm7 and
+    ur5 (a sign flips where its argument is ~0); with sign_epsilon > 0 both stay at 1e-15."""
+    tele = rt.Teleoperator("panda", slave)
+    ref, mj = Plant(tele), MujocoPlant(tele)
+    rng = np.random.default_rng(7)
+    inf = np.full(tele.nv, np.inf)
+    for _ in range(20):
+        q = tele.q_home + 0.3 * rng.standard_normal(tele.nv)
+        v, tau = rng.standard_normal(tele.nv), 5.0 * rng.standard_normal(tele.nv)
+        out = [np.empty(tele.nv) for _ in range(4)]
+        assert ref.advance(q, v, tau, np.zeros(tele.nv), 1e-3, inf, inf, *out[:2]) == 0
+        assert mj.advance(q, v, tau, np.zeros(tele.nv), 1e-3, inf, inf, *out[2:]) == 0
+        assert np.abs(out[0] - out[2]).max() < 1e-12 and np.abs(out[1] - out[3]).max() < 1e-12
 
 
 class PressDown:
