@@ -29,10 +29,11 @@ ROOT = Path(__file__).resolve().parent.parent
 BEFORE = "88fa790"
 
 
-def _stiff(**settings):
+def _stiff(name="stiff-contact", **settings):
     """The stiff-contact scenario (a 2e4 N/m floor 3 cm under the slave's tool, the
-    operator's 300 N/m hand spring pushing 6 cm down), with settings applied."""
-    return scn.run(scn.build(scn.apply_settings(scn.load_scenario("stiff-contact"), settings)))
+    operator's 300 N/m hand spring pushing 6 cm down) or rigid-contact (the same on a
+    MuJoCo table), with settings applied."""
+    return scn.run(scn.build(scn.apply_settings(scn.load_scenario(name), settings)))
 
 
 def _window(log, tele, t0, t1):
@@ -44,14 +45,17 @@ def _window(log, tele, t0, t1):
     return tf.operator.mean(axis=0), tf.environment.mean(axis=0)
 
 
-@pytest.fixture(scope="module")
-def reflected():
-    return {kf: _stiff(**{"teleop.reflection": kf}) for kf in (1.0, 0.5)}
+@pytest.fixture(scope="module", params=["stiff-contact", "rigid-contact"])
+def reflected(request):
+    if request.param == "rigid-contact":
+        pytest.importorskip("mujoco")
+    return {kf: _stiff(request.param, **{"teleop.reflection": kf}) for kf in (1.0, 0.5)}
 
 
 @pytest.mark.parametrize("kf", [1.0, 0.5])
 def test_steady_contact_force_is_push_over_kf(reflected, kf):
-    """Steady contact: the master's target system balances A_1 (f_h + k_f f_e) against its
+    """Steady contact on the stiff floor and on MuJoCo's rigid table: the master's target
+    system balances A_1 (f_h + k_f f_e) against its
     spring C_T xi_1 (law/feedback.py), so with the scenario's soft spring (C_T = 2, about
     0.3 N at 3 cm) |f_e| = |f_h| / k_f within 10 %; the contact force stays there (no
     wind-up: it changes by less than 2 % between 10 s and 20 s) and no torque reaches
@@ -207,8 +211,8 @@ def test_motion_scaling():
 def test_clutch_holds_then_resumes_without_a_torque_step():
     """Declutched (2 s to 4 s) the slave comes to rest within the release ramp (0.2 s) and
     holds (moves < 1 mm from 2.25 s to 4 s while the master moves more than 3 cm, and less
-    than a third of the master's motion during the ramp itself); re-engaged it follows the master's displacement since re-engagement
-    (within 2 mm at the end); the largest per-step torque change in the 50 ms after
+    than a third of the master's motion during the ramp itself); re-engaged it follows the
+    master's displacement since re-engagement (within 2 mm at the end); the largest per-step torque change in the 50 ms after
     re-engagement is no larger than the largest one in engaged steady operation, and
     without the ramp (clutch_ramp = 0) it is more than 10x larger: the ramp is what makes
     the transfer bumpless."""

@@ -356,6 +356,8 @@ def run_metrics(log, tele: Teleoperator, operator=None, environment=None) -> dic
         times = [t for t in (8.0, 20.0) if t <= t_end + 1e-9]
         for t, f in zip(times, force_at(log, tele, times)):
             out[f"contact_force_{t:g}s"] = float(f)
+    if "contact_force" in log:  # a MuJoCo plant's contact at the slave's tool (F also holds it)
+        out["contact_force_max"] = float(np.max(np.linalg.norm(log["contact_force"], axis=1)))
     return out
 
 
@@ -384,9 +386,8 @@ def measure(setup, name: str, controller) -> dict:
         row["gains"] = gains.to_dict()
     start = time.perf_counter()
     try:
-        log = simulate(setup.tele, controller, setup.q0, None, setup.duration, setup.dt, setup.operator,
-                       setup.environment, progress=False, velocity_factor=setup.velocity_factor,
-                       torque_factor=setup.torque_factor)
+        log = simulate(setup.tele, controller, setup.q0, None, setup.duration, setup.dt, **setup.plant_args(),
+                       progress=False, velocity_factor=setup.velocity_factor, torque_factor=setup.torque_factor)
     except RedteleopError as err:
         log = getattr(err, "log", None)
         row.update(status="failed", error=str(err),
