@@ -2,7 +2,7 @@
 redundant arms (RISE force observers, task-space control with a target system and user
 assist, null-space and sub-task control), on Pinocchio models."""
 
-from .errors import (DivergenceError, FrameError, GainError, NonFiniteError, RedteleopError,
+from .errors import (ChannelError, DivergenceError, FrameError, GainError, NonFiniteError, RedteleopError,
                      ReproducibilityWarning, RobotConfigError, ScenarioError, ShapeError,
                      SingularityError)
 from .model import Snapshot, Teleoperator
@@ -10,6 +10,7 @@ from .robot import Arm, available_robots, load_robot_spec
 from .controllers.paper import Gains, RedundantTeleopController
 from .controllers.protocol import Controller
 from .sim.simulation import Log, simulate
+from .network import Channel, TwoSites
 from . import forces
 # the modules users reached as redteleop.scenario and redteleop.baselines before the
 # subpackages
@@ -18,7 +19,7 @@ from .controllers import baselines
 
 __version__ = "0.1.0"
 
-__all__ = ["Arm", "Controller", "DivergenceError", "FrameError", "GainError", "Gains", "Log", "NonFiniteError",
+__all__ = ["Arm", "Channel", "ChannelError", "Controller", "DivergenceError", "FrameError", "GainError", "Gains", "Log", "NonFiniteError",
            "RedteleopError", "RedundantTeleopController", "ReproducibilityWarning", "RobotConfigError",
-           "ScenarioError", "ShapeError", "SingularityError", "Snapshot", "Teleoperator", "available_robots",
+           "ScenarioError", "ShapeError", "SingularityError", "Snapshot", "Teleoperator", "TwoSites", "available_robots",
            "baselines", "forces", "load_robot_spec", "scenario", "simulate", "__version__"]

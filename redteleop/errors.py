@@ -81,3 +81,7 @@ class DivergenceError(RedteleopError):
 class ReproducibilityWarning(UserWarning):
     """A rerun (``redteleop run --from``) whose robot files or package versions differ
     from the ones the log records: the new log may not be bit-identical."""
+
+
+class ChannelError(RedteleopError, ValueError):
+    """A network channel with a bad delay, jitter, loss or packet rate."""

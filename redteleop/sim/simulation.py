@@ -156,7 +156,7 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
              dt: float | None = None, operator=None, environment=None, *, t0: float = 0.0,
              progress: bool | None = None, velocity_factor: float = 3.0, torque_factor: float = 5.0,
              monitor: Callable[[int, float, np.ndarray], None] | None = None,
-             meta: dict | None = None, plant=None) -> Log:
+             meta: dict | None = None, plant=None, channel=None) -> Log:
     """Run ``controller`` (any object with ``reset(q0, v0, t0)`` and ``step(t, q, v)``)
     against the plant for ``duration`` seconds with the semi-implicit Euler step ``dt``.
 
@@ -169,7 +169,16 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
     ``plant``: a plant of one's own (``redteleop.plants.PlantLike``, e.g. a MuJoCo plant
     with contact) that owns the forces; then ``operator`` and ``environment`` are its
     business and must not be given here.
+    ``channel``: a :class:`redteleop.Channel`; the controller then runs split into a
+    master site and a slave site joined by it (:class:`redteleop.network.TwoSites`
+    around ``controller``; pass a ``TwoSites`` yourself for the passivity controller).
     """
+    if channel is not None:
+        from ..network.sites import TwoSites
+
+        if isinstance(controller, TwoSites):
+            raise RedteleopError("simulate: the TwoSites controller has its own channel; do not pass channel=")
+        controller = TwoSites.around(tele, controller, channel)
     if dt is None:
         dt = getattr(controller, "dt", None)
         if dt is None:
@@ -253,6 +262,9 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
         if hasattr(controller, "gains"):
             g = controller.gains
             out["gains"] = g.to_dict() if hasattr(g, "to_dict") else str(g)
+        run_meta = getattr(controller, "run_meta", None)   # e.g. the channel's packet counts
+        if callable(run_meta):
+            out.update(run_meta())
         out.update(meta or {})
         return out
 

@@ -1,0 +1,309 @@
+"""The law split into a master site and a slave site joined by a :class:`Channel`:
+:class:`TwoSites`, and the passivity observer and controller of the network between them.
+
+What crosses the channel, and why
+---------------------------------
+Each site runs its own copy of the controller on its own arm's fresh state and the other
+arm's state as last received, and applies its own arm's rows of that copy's torque:
+
+- master -> slave: θ_1 = q_m and θ̇_1 = v_m (the master's joint state), and E_in,m, the
+  energy the master has put into the network so far (for the passivity controller);
+- slave -> master: θ_2 = q_s, θ̇_2 = v_s and E_in,s.
+
+Nothing else crosses: every other signal of the paper (x, J_f, θ_f = M θ̇, e_T, s_T, F̂,
+F̂_T, ξ_d, η_d, y_a, g) is a function of (θ, θ̇) and of integrals of them, which each site
+computes itself from what it has. Joint states are the smallest complete description of
+an arm (the other arm's task coordinates, its inertia and its sub-task value all follow
+from them through the shared robot model), and a received joint state is a consistent
+snapshot of one instant, so each copy sees a physically possible (if old) other arm. With
+a zero-delay lossless channel both copies see exactly the centralised law's inputs and
+give its torques (``tests/test_network.py``).
+
+The two copies of the integrals. Each copy owns every integral of the paper: both
+observers (37), the target system (51)-(53) and the task observer (64). The integrals of
+the site's own arm are integrated on fresh data; those of the other arm on delayed data
+and on the torque this copy *would* apply to the other arm, not the one the other site
+applied. Under delay they are therefore two different estimates:
+
+- the slave site's copy of the target system ξ_d and of F̂_T's upper half (the
+  master's task force) is driven by the master's received, delayed state: at the slave
+  site the master is the delayed master, and e_2 = x_s - x_m(t - T) (48) is coordination
+  with where the master was, as any delayed position-position scheme does;
+- the master site's copy of the slave's observer sees the slave's delayed state but
+  integrates the slave torque the master copy computes from the *fresh* master, which
+  differs from the one the slave site applied (from the master of t - 2T) by the delay:
+  its F̂ of the slave is wrong by that difference. With k_f = 0 the master's torque does
+  not use it (the master's rows of (30) depend on the slave only through y_a (78)); a
+  force reflection k_f > 0 must therefore reflect the *slave site's* own F̂_E, sent over
+  the channel, not the master copy's (a follow-up once ``reflection=`` exists).
+
+Passivity: observer and controller
+----------------------------------
+In a position-position architecture the channel carries positions, which are not power
+variables; the two-port whose passivity matters is the channel together with the coupling
+it closes (Artigas et al., "Time domain passivity control for position-position
+teleoperation architectures", Presence 2010). Its ports are the two arms: the power the
+network delivers to arm i is P_i = τ_c,i · θ̇_i, τ_c,i the coupling torque site i applies
+(:class:`CouplingPorts`: the impedance baseline's J^T f_c; :class:`JointPorts`, any other
+controller: its torque minus gravity compensation, which is conservative and bounded).
+
+The passivity observer (Ryu & Hannaford 2002; in the energy-exchange form of Ryu & Preusche
+2007 for a delayed channel, as sai-primitives' POPC bilateral teleoperation does): site i
+integrates E_in,i = Σ max(-P_i, 0) dt (energy its arm put in) and E_out,i = Σ max(P_i, 0) dt
+(energy the network gave its arm), and sends E_in,i to the other site. The network is
+passive when each site has given out no more than the other site has put in,
+E_out,i(t) <= E_in,j(t - T_ji). The passivity controller (``passivity=True``) keeps it so
+at each site: when E_out,i - E_pc,i exceeds the received E_in,j, a damper τ_pc = -α θ̇_i
+dissipates the excess in that step (α capped per joint at M_jj / dt, the largest damping an
+explicit step holds; what the cap leaves is dissipated in the following steps). A lost or
+late packet only makes the received E_in,j older, hence smaller: the controller errs on the
+dissipative side.
+
+Logged per step (keys): ``E_channel`` the energy the network two-port has generated so far,
+Σ (P_m + P_s) dt including the passivity controller's damping (J; <= 0 for a network that
+only dissipates); ``E_in``, ``E_out`` (2: master, slave) the observers' energies; ``E_pc``
+(2) the energy each passivity controller has dissipated; ``alpha_pc`` (2) its damping;
+``q_recv``, ``v_recv`` (2n: the master's rows as the slave site holds them, the slave's
+rows as the master site holds them); ``age`` (2) how old that data is at each site (s);
+``lost`` (2) packets lost so far per direction (master -> slave, slave -> master).
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Callable
+
+import numpy as np
+import pinocchio as pin
+
+from ..controllers.baselines import CartesianImpedance
+from ..controllers.paper import RedundantTeleopController
+from ..errors import ChannelError, RedteleopError
+from ..model import Teleoperator
+from .channel import MASTER_TO_SLAVE, SLAVE_TO_MASTER, Channel
+
+#: Signals the two sites add to the controller's (see the module docstring).
+CHANNEL_SIGNALS = ("E_channel", "E_in", "E_out", "E_pc", "alpha_pc", "q_recv", "v_recv", "age", "lost")
+
+
+class JointPorts:
+    """Port powers of a controller that exposes no coupling: the site's torque minus its
+    gravity compensation g_i(θ_i), times θ̇_i."""
+
+    def __init__(self, tele: Teleoperator):
+        self.tele = tele
+        self._data = tuple(a.create_data() for a in tele.arms)
+
+    def coupling(self, i: int, site, q_i: np.ndarray, v_i: np.ndarray, tau_i: np.ndarray) -> np.ndarray:
+        arm = self.tele.arms[i]
+        return tau_i - pin.computeGeneralizedGravity(arm.model, self._data[i], q_i)
+
+
+class CouplingPorts:
+    """Port powers of :class:`~redteleop.controllers.baselines.CartesianImpedance`: the
+    coupling spring-damper's torque, J_s^T f_c on the slave and -k_f J_m^T f_c on the master
+    (f_c of that site's copy: built from the other arm as received)."""
+
+    def __init__(self, tele: Teleoperator):
+        self.tele = tele
+        self._data = tuple(a.create_data() for a in tele.arms)
+
+    def coupling(self, i: int, site, q_i: np.ndarray, v_i: np.ndarray, tau_i: np.ndarray) -> np.ndarray:
+        arm = self.tele.arms[i]
+        f = site.last["f_c"]
+        J = pin.computeFrameJacobian(arm.model, self._data[i], q_i, arm.frame_id,
+                                     pin.LOCAL_WORLD_ALIGNED)[site._rows]
+        if i == 1:
+            return J.T @ f
+        if site.pose:   # the master's rotation rows see the slave's torque in its own frame
+            (_, Rhm), (_, Rhs) = site._home
+            f = np.concatenate([f[:3], (Rhs @ Rhm.T).T @ f[3:]])
+        return -site.feedback * (J.T @ f)
+
+
+def default_ports(tele: Teleoperator, controller) -> JointPorts | CouplingPorts:
+    """:class:`CouplingPorts` for the impedance baseline, :class:`JointPorts` otherwise."""
+    return CouplingPorts(tele) if isinstance(controller, CartesianImpedance) else JointPorts(tele)
+
+
+def copy_controller(controller):
+    """A second, independent copy of ``controller`` (its own state and Pinocchio data):
+    ``controller.clone()`` when it has one; the paper's controller rebuilt from its
+    configuration (the compiled kernel holds addresses of its own Data, which a deep
+    copy would not move); anything else deep-copied."""
+    clone = getattr(controller, "clone", None)
+    if callable(clone):
+        return clone()
+    if isinstance(controller, RedundantTeleopController):
+        kwargs = {"subtask": copy.deepcopy(controller.subtasks), "assist": controller.assist,
+                  "backend": controller.backend}
+        if hasattr(controller, "reflection"):   # the contact issue's force reflection k_f
+            kwargs["reflection"] = controller.reflection
+        return type(controller)(controller.tele, controller.dt, copy.deepcopy(controller.gains), **kwargs)
+    return copy.deepcopy(controller)
+
+
+class TwoSites:
+    """A controller split into a master site and a slave site joined by ``channel``.
+
+    ``make()`` builds one copy of the controller (called twice: one per site), e.g.
+    ``lambda: RedundantTeleopController(tele, dt, **controller_kwargs)``; or use
+    :meth:`around` / :meth:`paper`. ``passivity``: the time-domain passivity controller at
+    both sites (module docstring). ``ports``: how a site's coupling torque is read
+    (default :func:`default_ports`). The result is a controller (``reset``/``step``/
+    ``signals``) for :func:`redteleop.simulate`.
+    """
+
+    def __init__(self, tele: Teleoperator, make: Callable[[], object], channel: Channel | None = None,
+                 passivity: bool = False, ports=None):
+        if channel is None:
+            channel = Channel()
+        if not isinstance(channel, Channel):
+            raise ChannelError(f"TwoSites: channel must be a redteleop.Channel, got {type(channel).__name__}")
+        if not isinstance(passivity, bool):
+            raise RedteleopError(f"TwoSites: passivity must be True or False, got {passivity!r}")
+        self.tele = tele
+        self.channel = channel
+        self.passivity = passivity
+        self.sites = (make(), make())
+        if self.sites[0] is self.sites[1]:
+            raise RedteleopError("TwoSites: make() must build a new controller per site, it returned the same one")
+        self.dt = getattr(self.sites[0], "dt", None)
+        self.ports = default_ports(tele, self.sites[0]) if ports is None else ports
+        self._n = tele.n
+        self._m = tele.m
+        self._s1, self._s2 = tele.slices
+        self._cap = None
+        self._signals: dict = {}
+        self._ready = False
+
+    @classmethod
+    def around(cls, tele: Teleoperator, controller, channel: Channel | None = None, passivity: bool = False,
+               ports=None) -> "TwoSites":
+        """The two sites of an existing controller: it runs at the master site, a copy
+        (:func:`copy_controller`) at the slave site."""
+        copies = iter((controller, copy_controller(controller)))
+        return cls(tele, lambda: next(copies), channel, passivity, ports)
+
+    @classmethod
+    def paper(cls, tele: Teleoperator, dt: float, channel: Channel | None = None, passivity: bool = False,
+              **controller_kwargs) -> "TwoSites":
+        """The paper's law at both sites: ``RedundantTeleopController(tele, dt,
+        **controller_kwargs)`` per site (gains, subtask, assist, backend, reflection...)."""
+        return cls(tele, lambda: RedundantTeleopController(tele, dt, **controller_kwargs), channel, passivity)
+
+    # the controller attributes simulate records
+    @property
+    def gains(self):
+        return getattr(self.sites[0], "gains", None)
+
+    @property
+    def backend(self) -> str:
+        return getattr(self.sites[0], "backend", "numpy")
+
+    def run_meta(self) -> dict:
+        """What ``simulate`` records in ``log.meta``: the channel (with its packet counts)."""
+        return {"channel": self.channel.to_dict(), "passivity": self.passivity,
+                "site_controller": type(self.sites[0]).__name__}
+
+    def reset(self, q0, v0=None, t0: float = 0.0, **kwargs) -> None:
+        """Both copies start at (q0, v0) (``kwargs``, e.g. ``xi_d0``, passed to both); the
+        channel starts empty, each site holding the other's initial state."""
+        tele = self.tele
+        if v0 is None:
+            v0 = np.zeros(tele.nv)
+        q0, v0 = tele.check_state(q0, v0, "reset: ")
+        for site in self.sites:
+            site.reset(q0.copy(), v0.copy(), t0, **kwargs)
+        if self.dt is None:
+            raise RedteleopError("TwoSites: the site controller has no dt (the channel's clock needs it)")
+        s1, s2 = self._s1, self._s2
+        self.channel.reset(t0, self.dt, np.concatenate([q0[s1], v0[s1], [0.0]]),
+                           np.concatenate([q0[s2], v0[s2], [0.0]]))
+        self._E_in = np.zeros(2)
+        self._E_out = np.zeros(2)
+        self._E_pc = np.zeros(2)
+        self._E_channel = 0.0
+        # the passivity controller's damping cap: M_jj / dt at q0 (explicit-step bound)
+        data = tele.model.createData()
+        self._cap = np.diag(pin.crba(tele.model, data, q0)).copy() / self.dt
+        self._ready = True
+
+    def _site_step(self, i: int, t: float, q: np.ndarray, v: np.ndarray, held):
+        """Site i's copy on (own fresh state, the other's held state): its arm's rows."""
+        own = (self._s1, self._s2)[i]
+        other = (self._s2, self._s1)[i]
+        n_other = self._n[1 - i]
+        q_site, v_site = q.copy(), v.copy()
+        q_site[other] = held.payload[:n_other]
+        v_site[other] = held.payload[n_other:2 * n_other]
+        return np.array(self.sites[i].step(t, q_site, v_site), dtype=float)[own], q_site, v_site
+
+    def step(self, t: float, q, v) -> np.ndarray:
+        if not self._ready:
+            raise RedteleopError("call reset(q0, v0, t0) before step()")
+        ch, s1, s2 = self.channel, self._s1, self._s2
+        # each site sends its fresh state (and the energy its arm has put in so far), then
+        # reads what has arrived: with no delay, the packet of this very step
+        ch.send(MASTER_TO_SLAVE, t, np.concatenate([q[s1], v[s1], [self._E_in[0]]]))
+        ch.send(SLAVE_TO_MASTER, t, np.concatenate([q[s2], v[s2], [self._E_in[1]]]))
+        at_master = ch.receive(SLAVE_TO_MASTER, t)
+        at_slave = ch.receive(MASTER_TO_SLAVE, t)
+        tau_m, qm_site, vm_site = self._site_step(0, t, q, v, at_master)
+        tau_s, qs_site, vs_site = self._site_step(1, t, q, v, at_slave)
+        taus = (tau_m, tau_s)
+        received_E = (at_master.payload[-1], at_slave.payload[-1])   # E_in of the other site
+        alpha = np.zeros(2)
+        dt = self.dt
+        power = 0.0
+        for i, (s, tau_i) in enumerate(zip((s1, s2), taus)):
+            vi = v[s]
+            P = float(self.ports.coupling(i, self.sites[i], q[s], vi, tau_i) @ vi)
+            self._E_in[i] += max(-P, 0.0) * dt
+            self._E_out[i] += max(P, 0.0) * dt
+            if self.passivity:
+                excess = self._E_out[i] - self._E_pc[i] - received_E[i]
+                vv = float(vi @ vi)
+                if excess > 0.0 and vv > 1e-12:
+                    a = excess / (dt * vv)
+                    damp = np.minimum(a, self._cap[s])    # per joint
+                    tau_i -= damp * vi
+                    dissipated = float(damp @ (vi * vi)) * dt
+                    self._E_pc[i] += dissipated
+                    alpha[i] = float(np.max(damp))
+                    P -= dissipated / dt
+            power += P
+        self._E_channel += power * dt
+        tau = np.concatenate(taus)
+        self._record(t, tau, at_master, at_slave, alpha, qm_site, vm_site, qs_site, vs_site)
+        return tau
+
+    def _record(self, t, tau, at_master, at_slave, alpha, qm_site, vm_site, qs_site, vs_site) -> None:
+        """The signals of the step: each row block from the site that owns it (module
+        docstring), and the channel's."""
+        s1, s2, m = self._s1, self._s2, self._m
+        nv, K = self.tele.nv, 2 * m
+        a, b = self.sites[0].signals(), self.sites[1].signals()
+        out = {}
+        for key, va in a.items():
+            va = np.asarray(va)
+            vb = np.asarray(b[key])
+            if va.shape == (nv,):     # joint space: each arm's rows from its own site
+                merged = np.concatenate([va[s1], vb[s2]])
+            elif va.shape == (K,):    # task space: the master's half, the slave's half
+                merged = np.concatenate([va[:m], vb[m:]])
+            else:
+                merged = vb.copy()   # the slave site's (where the task happens)
+            out[key] = merged
+        q_recv = np.concatenate([qs_site[s1], qm_site[s2]])
+        v_recv = np.concatenate([vs_site[s1], vm_site[s2]])
+        ch = self.channel
+        out.update(E_channel=np.float64(self._E_channel), E_in=self._E_in.copy(), E_out=self._E_out.copy(),
+                   E_pc=self._E_pc.copy(), alpha_pc=alpha, q_recv=q_recv, v_recv=v_recv,
+                   age=np.array([t - at_slave.stamp, t - at_master.stamp]),
+                   lost=np.array([ch.counts(MASTER_TO_SLAVE).lost, ch.counts(SLAVE_TO_MASTER).lost], dtype=float))
+        self._signals = out
+
+    def signals(self) -> dict:
+        """The merged signals of the last step (module docstring)."""
+        return self._signals
