@@ -30,6 +30,12 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
                    help="set a scenario key by its dotted path, e.g. --set gains.Ks=80 --set operator.stiffness=300 "
                         "(repeatable; validated like the TOML)")
+    r.add_argument("--delay", type=float, metavar="S",
+                   help="one-way network delay, s: the law runs split at a master and a slave site ([channel] delay)")
+    r.add_argument("--jitter", type=float, metavar="S", help="extra random delay per packet, uniform in [0, S] s")
+    r.add_argument("--loss", type=float, metavar="P", help="packet loss probability in [0, 1) (hold last value)")
+    r.add_argument("--passivity", action="store_true",
+                   help="time-domain passivity controller at both sites ([channel] passivity)")
     r.add_argument("--out", type=Path, help="write the log (npz)")
     r.add_argument("--plot", type=Path, help="write a multi-panel figure (png)")
     r.add_argument("--from", dest="from_log", type=Path,
@@ -61,6 +67,10 @@ def _run(args) -> int:
     overrides = dict(master=args.master, slave=args.slave, task=args.task, dt=args.dt,
                      duration=args.duration, gains=gains)
     settings = [scn.parse_setting(text) for text in args.settings]
+    settings += [(f"channel.{key}", value) for key, value in (("delay", args.delay), ("jitter", args.jitter),
+                                                              ("loss", args.loss)) if value is not None]
+    if args.passivity:
+        settings.append(("channel.passivity", True))
     if args.from_log is not None:
         if args.scenario is not None:
             raise RedteleopError(f"give a scenario ({args.scenario!r}) or --from LOG, not both")

@@ -119,6 +119,8 @@ def valid_value(kind, m: int):
         "bool": st.booleans(),
         "pos_or_vec": st.one_of(POS, st.lists(st.floats(1e-3, 1e3), min_size=2 * m, max_size=2 * m)),
         "pos_pair": st.lists(st.floats(1e-3, 1e3), min_size=2, max_size=2),
+        "nonneg_or_pair": st.one_of(st.floats(0.0, 1.0), st.lists(st.floats(0.0, 1.0), min_size=2, max_size=2)),
+        "fraction": st.one_of(st.just(0), st.floats(0.0, 0.99)),
     }[kind]
 
 
@@ -139,6 +141,8 @@ INVALID = {
     "bool": BAD([1, 0, "true", 1.0]),
     "pos_or_vec": BAD([0, -1.0, math.nan, "x", [], [1.0, -1.0, 1.0, 1.0, 1.0, 1.0], [1.0, 2.0]]),
     "pos_pair": BAD([1.0, [1.0], [1.0, 0.0], [1.0, 2.0, 3.0], ["a", 1.0]]),
+    "nonneg_or_pair": BAD([-1e-3, math.nan, "0.1", True, [0.1], [0.1, -0.1], [0.1, 0.1, 0.1]]),
+    "fraction": BAD([-0.1, 1, 1.0, 2.0, math.nan, "0.1", True]),
 }
 
 

@@ -64,6 +64,16 @@ def summary(log, tele: Teleoperator, late: float = 0.25) -> dict[str, float]:
     out["tau_over_limit_max"] = float(np.max(np.abs(log["tau"]) / tele.effort_limit))
     out["v_over_limit_max"] = float(np.max(np.abs(log["v"]) / tele.velocity_limit))
     out["F_norm_max"] = float(np.max(np.linalg.norm(F, axis=1)))
+    channel = getattr(log, "meta", {}).get("channel")
+    if channel:   # a run split at two sites (redteleop.network)
+        out["delay_master_to_slave"], out["delay_slave_to_master"] = (float(d) for d in channel["delay"])
+        out["jitter"], out["loss"] = float(channel["jitter"]), float(channel["loss"])
+        counts = channel.get("counts", {})
+        out["packets_sent"] = float(sum(c["sent"] for c in counts.values()))
+        out["packets_lost"] = float(sum(c["lost"] for c in counts.values()))
+    if "E_channel" in log:
+        out["E_channel_final"] = float(log["E_channel"][-1])
+        out["E_channel_max"] = float(np.max(log["E_channel"]))
     return out
 
 
@@ -95,6 +105,14 @@ def format_summary(s: dict[str, float], title: str = "") -> str:
                      f"{s['y_a_min']:.4f}..{s['y_a_max']:.4f}")
     lines.append(f"{'joint-limit margin (initial/final/min)':34s} {s['joint_margin_initial']:11.4f} "
                  f"{s['joint_margin_final']:11.4f} {s['joint_margin_min']:11.4f}")
+    if "delay_master_to_slave" in s:
+        lines.append(f"{'channel delay m->s / s->m (ms)':34s} {1e3 * s['delay_master_to_slave']:11.3g} "
+                     f"{1e3 * s['delay_slave_to_master']:11.3g} jitter {1e3 * s['jitter']:.3g} ms, "
+                     f"loss {100 * s['loss']:.3g} %")
+        lines.append(f"{'packets lost / sent':34s} {s['packets_lost']:11.0f} {s['packets_sent']:11.0f}")
+    if "E_channel_final" in s:
+        lines.append(f"{'channel energy generated (J) final/max':34s} {s['E_channel_final']:11.3e} "
+                     f"{s['E_channel_max']:11.3e}")
     row("max |tau| / effort limit", s["tau_over_limit_max"], "{:11.3f}")
     row("max |v| / velocity limit", s["v_over_limit_max"], "{:11.3f}")
     return "\n".join(lines)

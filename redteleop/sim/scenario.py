@@ -23,6 +23,7 @@ from ..controllers.paper import Gains, RedundantTeleopController
 from ..errors import FrameError, ReproducibilityWarning, RobotConfigError, ScenarioError
 from ..forces import FreeSpace, SoftWall, SpringOperator
 from ..model import TASKS, Teleoperator
+from ..network import Channel, TwoSites
 from ..robot import find_robot_file
 from ..subtasks import JointLimits, Manipulability, NoSubTask, ObstacleDistance
 
@@ -41,7 +42,7 @@ SCHEMA: dict[str, dict[str, Any]] = {
     "": {"name": str, "description": str, "master": str, "slave": str, "task": tuple(TASKS),
          "duration": "pos", "dt": "pos", "seed": int,
          "initial": dict, "operator": dict, "environment": dict, "subtask": dict,
-         "assist": dict, "gains": dict, "limits": dict},
+         "assist": dict, "gains": dict, "limits": dict, "channel": dict},
     "initial": {"master_offset": "vec_or_num", "slave_offset": "vec_or_num",
                 "master_near_limit": "pairs", "slave_near_limit": "pairs", "xi_d0": "vec_or_current"},
     "operator": {"type": ("spring", "none"), "stiffness": "pos", "damping": "nonneg",
@@ -54,6 +55,9 @@ SCHEMA: dict[str, dict[str, Any]] = {
                 "radius": "pos"},
     "assist": {"type": ("circle", "none"), "center": "vec3", "normal": "dir3", "radius": "pos",
                "speed": "num", "gain": "pos", "length": "pos"},
+    # the network between the sites (redteleop.Channel); passivity: the TDPA controller
+    "channel": {"delay": "nonneg_or_pair", "jitter": "nonneg", "loss": "fraction", "rate": "pos", "seed": int,
+                "passivity": "bool"},
     "limits": {"velocity_factor": "pos", "torque_factor": "pos", "delta": "nonneg"},
     # the ranges check_gains enforces, checked here so the message names the scenario key
     "gains": {"Ks": "pos", "beta1": "pos", "beta2": "pos", "K_T": "pos", "beta3": "pos",
@@ -68,7 +72,8 @@ _EXPECT = {"pos": "a positive number", "nonneg": "a number >= 0", "num": "a numb
            "pairs": "a list of [joint_index, fraction] pairs with -1 < fraction < 1",
            "bool": "true or false", "pos_or_vec": "a positive number or a list of positive numbers",
            "pos_pair": "a list of 2 positive numbers",
-           "vec_or_current": "a list of 2m numbers or \"current\""}
+           "vec_or_current": "a list of 2m numbers or \"current\"",
+           "nonneg_or_pair": "a number >= 0 or a list of 2 numbers >= 0", "fraction": "a number in [0, 1)"}
 
 
 def available_scenarios() -> list[str]:
@@ -120,6 +125,10 @@ def _ok(value, kind) -> bool:
         return (_number(value) and value > 0) or (_numbers(value) and len(value) > 0 and min(value) > 0)
     if kind == "pos_pair":
         return _numbers(value, 2) and min(value) > 0
+    if kind == "nonneg_or_pair":
+        return (_number(value) and value >= 0) or (_numbers(value, 2) and min(value) >= 0)
+    if kind == "fraction":
+        return _number(value) and 0 <= value < 1
     if kind == "pairs":
         return isinstance(value, list) and all(
             isinstance(p, list) and len(p) == 2 and isinstance(p[0], int) and not isinstance(p[0], bool)
@@ -254,6 +263,8 @@ class Setup:
     velocity_factor: float = 3.0
     torque_factor: float = 5.0
     scene: dict = field(default_factory=dict)   # wall, obstacle, contour: for viewers and plots
+    channel: Any = None       # a redteleop.Channel: the law runs split at two sites ([channel])
+    passivity: bool = False   # the time-domain passivity controller at both sites
 
 
 def _offset(value, arm, key) -> np.ndarray:
@@ -377,10 +388,14 @@ def build(scenario: dict, *, master: str | None = None, slave: str | None = None
     controller = RedundantTeleopController(tele, step, gains_obj, subtask=tuple(subtasks), assist=assist,
                                            backend=backend)
     q0 = initial_configuration(tele, sc.get("initial", {}))
+    ch_t = dict(sc.get("channel", {}))
+    passivity = bool(ch_t.pop("passivity", False))
+    channel = Channel(**ch_t) if ch_t or passivity else None
     return Setup(scenario=sc, tele=tele, controller=controller, operator=operator, environment=environment,
                  q0=q0, duration=float(sc.get("duration", DEFAULT_DURATION)), dt=step,
                  velocity_factor=float(limits.get("velocity_factor", 3.0)),
-                 torque_factor=float(limits.get("torque_factor", 5.0)), scene=scene)
+                 torque_factor=float(limits.get("torque_factor", 5.0)), scene=scene, channel=channel,
+                 passivity=passivity)
 
 
 def run(setup: Setup, progress: bool | None = None, monitor=None):
@@ -390,6 +405,8 @@ def run(setup: Setup, progress: bool | None = None, monitor=None):
 
     xi0 = setup.scenario.get("initial", {}).get("xi_d0")
     ctrl = setup.controller
+    if setup.channel is not None:   # the law split at two sites joined by the channel
+        ctrl = TwoSites.around(setup.tele, ctrl, setup.channel, setup.passivity)
     if xi0 is not None:
         # simulate calls reset(q0, v0, t0); pass xi_d0 through for this run only
         ctrl.reset = functools.partial(type(ctrl).reset, ctrl, xi_d0=xi0)
