@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench compare clean
+.PHONY: demo test bench compare delay clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -24,6 +24,9 @@ bench: $(STAMP)
 
 compare: $(STAMP)
 	$(BIN)/python benchmarks/compare.py
+
+delay: $(STAMP)
+	$(BIN)/python benchmarks/delay_study.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache build *.egg-info

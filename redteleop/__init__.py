@@ -19,7 +19,7 @@ from .controllers import baselines
 
 __version__ = "0.1.0"
 
-__all__ = ["Arm", "Channel", "ChannelError", "Controller", "DivergenceError", "FrameError", "GainError", "Gains", "Log", "NonFiniteError",
-           "RedteleopError", "RedundantTeleopController", "ReproducibilityWarning", "RobotConfigError",
-           "ScenarioError", "ShapeError", "SingularityError", "Snapshot", "Teleoperator", "TwoSites", "available_robots",
-           "baselines", "forces", "load_robot_spec", "scenario", "simulate", "__version__"]
+__all__ = ["Arm", "Channel", "ChannelError", "Controller", "DivergenceError", "FrameError", "GainError", "Gains",
+           "Log", "NonFiniteError", "RedteleopError", "RedundantTeleopController", "ReproducibilityWarning", "RobotConfigError",
+           "ScenarioError", "ShapeError", "SingularityError", "Snapshot", "Teleoperator", "TwoSites",
+           "available_robots", "baselines", "forces", "load_robot_spec", "scenario", "simulate", "__version__"]

@@ -117,6 +117,15 @@ def _run(args) -> int:
         except OSError as err:
             raise RedteleopError(f"cannot write the figure to {args.plot}: {err.strerror or err}") from err
         print(f"figure saved to {args.plot}")
+        if "E_channel" in log:   # split at two sites: the channel's own figure next to it
+            from .plots import plot_network
+
+            net = args.plot.with_name(f"{args.plot.stem}_network{args.plot.suffix}")
+            try:
+                plot_network(log, setup.tele, net)
+            except OSError as err:
+                raise RedteleopError(f"cannot write the figure to {net}: {err.strerror or err}") from err
+            print(f"figure saved to {net}")
     return 0
 
 

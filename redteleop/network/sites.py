@@ -55,7 +55,11 @@ passive when each site has given out no more than the other site has put in,
 E_out,i(t) <= E_in,j(t - T_ji). The passivity controller (``passivity=True``) keeps it so
 at each site: when E_out,i - E_pc,i exceeds the received E_in,j, a damper τ_pc = -α θ̇_i
 dissipates the excess in that step (α capped per joint at M_jj / dt, the largest damping an
-explicit step holds; what the cap leaves is dissipated in the following steps). A lost or
+explicit step holds; what the cap leaves is dissipated in the following steps).
+``initial_energy`` E_0 (J) is what the network stores at t0 and may give back (e.g. the
+coupling spring's ½ K |x_m - x_s|² of an initial offset): half of it is credited to each
+site's budget, E_out,i <= E_in,j + E_0 / 2; with E_0 = 0 (default) the passivity controller
+also dissipates the energy of an initial offset. A lost or
 late packet only makes the received E_in,j older, hence smaller: the controller errs on the
 dissipative side.
 
@@ -155,13 +159,16 @@ class TwoSites:
     """
 
     def __init__(self, tele: Teleoperator, make: Callable[[], object], channel: Channel | None = None,
-                 passivity: bool = False, ports=None):
+                 passivity: bool = False, ports=None, initial_energy: float = 0.0):
         if channel is None:
             channel = Channel()
         if not isinstance(channel, Channel):
             raise ChannelError(f"TwoSites: channel must be a redteleop.Channel, got {type(channel).__name__}")
         if not isinstance(passivity, bool):
             raise RedteleopError(f"TwoSites: passivity must be True or False, got {passivity!r}")
+        if not (isinstance(initial_energy, (int, float)) and np.isfinite(initial_energy) and initial_energy >= 0):
+            raise RedteleopError(f"TwoSites: initial_energy must be a number of joules >= 0, got {initial_energy!r}")
+        self.initial_energy = float(initial_energy)
         self.tele = tele
         self.channel = channel
         self.passivity = passivity
@@ -179,11 +186,11 @@ class TwoSites:
 
     @classmethod
     def around(cls, tele: Teleoperator, controller, channel: Channel | None = None, passivity: bool = False,
-               ports=None) -> "TwoSites":
+               ports=None, initial_energy: float = 0.0) -> "TwoSites":
         """The two sites of an existing controller: it runs at the master site, a copy
         (:func:`copy_controller`) at the slave site."""
         copies = iter((controller, copy_controller(controller)))
-        return cls(tele, lambda: next(copies), channel, passivity, ports)
+        return cls(tele, lambda: next(copies), channel, passivity, ports, initial_energy)
 
     @classmethod
     def paper(cls, tele: Teleoperator, dt: float, channel: Channel | None = None, passivity: bool = False,
@@ -203,7 +210,7 @@ class TwoSites:
 
     def run_meta(self) -> dict:
         """What ``simulate`` records in ``log.meta``: the channel (with its packet counts)."""
-        return {"channel": self.channel.to_dict(), "passivity": self.passivity,
+        return {"channel": self.channel.to_dict(), "passivity": self.passivity, "initial_energy": self.initial_energy,
                 "site_controller": type(self.sites[0]).__name__}
 
     def reset(self, q0, v0=None, t0: float = 0.0, **kwargs) -> None:
@@ -262,7 +269,7 @@ class TwoSites:
             self._E_in[i] += max(-P, 0.0) * dt
             self._E_out[i] += max(P, 0.0) * dt
             if self.passivity:
-                excess = self._E_out[i] - self._E_pc[i] - received_E[i]
+                excess = self._E_out[i] - self._E_pc[i] - received_E[i] - 0.5 * self.initial_energy
                 vv = float(vi @ vi)
                 if excess > 0.0 and vv > 1e-12:
                     a = excess / (dt * vv)
