@@ -2,14 +2,17 @@
 across a network, with and without the time-domain passivity controller.
 
     python benchmarks/delay_study.py [--duration S] [--delays-ms 0 1 2 ...] [--out benchmarks/results]
+    python benchmarks/delay_study.py --from-json benchmarks/results/delay_study.json   # figure + tables only
 
 (``make delay``.) Grid: one-way delays 0, 1, 2, 5, 10, 20, 50, 100, 200 ms; a clean channel
 and a jittered lossy one (jitter uniform in [0, delay / 4], 5 % loss); free motion and
 contact with a soft (400 N/m) and a stiff (2e4 N/m) SoftWall; controllers: the paper's law
 (k_f = 0; k_f = 1 too once ``RedundantTeleopController`` takes ``reflection=``), each with
 and without passivity control, and the bilateral impedance baseline (k_f = 1, coupling
-2000 N/m, critical damping) with and without it (its passivity controller credited with the
-coupling spring's initial energy, ``TwoSites(initial_energy=)``). The rigid MuJoCo contact joins when a
+2000 N/m, critical damping) with and without it. The passivity controllers start with no
+energy budget (``TwoSites(initial_energy=0)``): crediting the coupling spring's initial
+½ K |x_m - x_s|² (about 7 J in free motion) let the 100 and 200 ms runs spend it on a
+sustained oscillation (measured: late ||e2|| 35 and 48 mm). The rigid MuJoCo contact joins when a
 ``rigid-contact`` scenario exists (skipped with a note otherwise).
 
 The operator holds the master lightly (spring 30 N/m, 1 N s/m, the free-motion scenario's
@@ -74,15 +77,10 @@ def controllers(setup) -> dict:
         for pc in (False, True):
             out[f"paper k_f={kf:g}{' +PC' if pc else ''}"] = (
                 lambda ch, kw=kw, pc=pc: TwoSites.paper(tele, dt, ch, passivity=pc, **kw))
-    # the coupling spring's energy at t0, 1/2 K |x_m - x_s|^2: the network may give it back
-    x0 = np.concatenate([tele.arm_terms(i, arm.create_data(), setup.q0[s], np.zeros(arm.n)).x
-                         for i, (arm, s) in enumerate(zip(tele.arms, tele.slices))])
-    V0 = 0.5 * IMPEDANCE_STIFFNESS * float(np.sum((x0[:3] - x0[tele.m:tele.m + 3]) ** 2))
     for pc in (False, True):
         out[f"impedance-bilateral{' +PC' if pc else ''}"] = (
             lambda ch, pc=pc: TwoSites(tele, lambda: CartesianImpedance(tele, dt, stiffness=IMPEDANCE_STIFFNESS,
-                                                                         feedback=1.0), ch, passivity=pc,
-                                       initial_energy=V0))
+                                                                         feedback=1.0), ch, passivity=pc))
     return out
 
 
@@ -199,7 +197,7 @@ def plot(rows, path: Path) -> None:
                         continue
                     grid[a, b] = code[r["status"]]
                     e2 = r.get("e2_late_rms")
-                    txt = "x" if r["status"] == "diverged" else _fmt(e2, 1e3, "{:.0f}")
+                    txt = "x" if r["status"] == "diverged" else _fmt(e2, 1e3, "{:.2g}")
                     ax.text(b, a, txt, ha="center", va="center", fontsize=7)
             ax.imshow(grid, cmap=cmap, vmin=-0.5, vmax=2.5, aspect="auto")
             ax.set_xticks(range(len(delays)), [f"{d:g}" for d in delays], fontsize=8)
@@ -212,12 +210,37 @@ def plot(rows, path: Path) -> None:
     fig.savefig(path, dpi=110)
 
 
+def markdown(rows, channel: str = "clean", delays=(0, 20, 100, 200)) -> str:
+    """One Markdown table per environment: status, late ||e2||, max contact force, force
+    ratio and channel energy per controller at ``delays`` (ms) on ``channel``."""
+    out = []
+    for env in dict.fromkeys(r["environment"] for r in rows):
+        out += [f"\n{env}, {channel} channel:\n",
+                "| controller | delay (ms) | status | e2 late (mm) | F_E max (N) | F_H/F_E late | E_channel end / max (J) | E_pc (J) |",
+                "|---|---|---|---|---|---|---|---|"]
+        for r in rows:
+            if r["environment"] != env or r["channel"] != channel or r["delay_ms"] not in delays:
+                continue
+            at = f" t={r['failed_at']:.2f}s" if r.get("failed_at") is not None else ""
+            out.append(f"| {r['controller']} | {r['delay_ms']:g} | {r['status']}{at} | {_fmt(r.get('e2_late_rms'), 1e3)} | "
+                       f"{_fmt(r.get('contact_force_max'))} | {_fmt(r.get('force_ratio'))} | "
+                       f"{_fmt(r.get('E_channel_final'))} / {_fmt(r.get('E_channel_max'))} | {_fmt(r.get('E_pc'))} |")
+    return "\n".join(out)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--duration", type=float, default=3.0)
     p.add_argument("--delays-ms", type=float, nargs="+", default=list(DELAYS_MS))
     p.add_argument("--out", type=Path, default=Path(__file__).parent / "results")
+    p.add_argument("--from-json", type=Path, help="no runs: redraw the figure and print the tables of a JSON")
     args = p.parse_args(argv)
+    if args.from_json is not None:
+        doc = json.loads(args.from_json.read_text())
+        plot(doc["rows"], args.from_json.with_suffix(".png"))
+        for channel in CHANNELS:
+            print(markdown(doc["rows"], channel))
+        return 0
     start = time.perf_counter()
     rows, notes = study(args.delays_ms, args.duration)
     for note in notes:
@@ -234,6 +257,7 @@ def main(argv=None) -> int:
            "rows": rows}
     (args.out / "delay_study.json").write_text(json.dumps(doc, indent=1))
     plot(rows, args.out / "delay_study.png")
+    print(markdown(rows))
     print(f"wrote {args.out / 'delay_study.json'} and {args.out / 'delay_study.png'} "
           f"({time.perf_counter() - start:.0f} s)")
     return 0

@@ -159,3 +159,38 @@ def test_passivity_controller_bounds_the_delayed_bilateral_impedance():
     assert free["E_channel"].max() > 1.0 and e2_free > 0.02
     assert bounded["E_channel"].max() < 0.01 and e2_pc < 0.005
     assert bounded["E_pc"][-1].sum() > 0.0                 # it did act
+
+
+# -- scenario, command line, figure ---------------------------------------------------------------
+
+def test_cli_runs_split_and_refuses_a_bad_loss(capsys, tmp_path):
+    """--delay/--loss make a [channel]: the summary names the delay and the losses, the
+    log records the channel and the network figure is written; a loss of 1.5 is one line
+    on stderr naming the key, exit 2."""
+    from redteleop.cli import main
+
+    out = tmp_path / "run.npz"
+    assert main(["run", "free-motion", "--duration", "0.2", "--delay", "0.01", "--loss", "0.2",
+                 "--out", str(out), "--plot", str(tmp_path / "run.png")]) == 0
+    text = capsys.readouterr().out
+    assert "channel delay m->s / s->m (ms)" in text and "packets lost / sent" in text
+    meta = rt.Log.load(out).meta
+    assert meta["channel"]["delay"] == [0.01, 0.01] and meta["channel"]["counts"]["master_to_slave"]["lost"] > 0
+    assert (tmp_path / "run_network.png").is_file()
+    assert main(["run", "free-motion", "--duration", "0.2", "--loss", "1.5"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "[channel] loss" in err[0]
+
+
+def test_network_figure_draws_the_logged_energy(contact):
+    from redteleop import plots
+
+    ctrl = TwoSites(contact.tele, lambda: CartesianImpedance(contact.tele, DT, feedback=1.0),
+                    rt.Channel(delay=0.02), passivity=True)
+    log = _run(contact, ctrl, duration=0.2)
+    fig = plots.plot_network(log, contact.tele)
+    axes = {ax.get_gid(): ax for ax in fig.axes if ax.get_gid() in plots.NETWORK_PANELS}
+    assert set(axes) == set(plots.NETWORK_PANELS)
+    line = axes["channel_energy"].get_lines()[0]
+    rows = plots._Thinned(log).rows
+    assert np.array_equal(line.get_ydata(), log["E_channel"][rows])

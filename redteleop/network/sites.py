@@ -59,9 +59,17 @@ explicit step holds; what the cap leaves is dissipated in the following steps).
 ``initial_energy`` E_0 (J) is what the network stores at t0 and may give back (e.g. the
 coupling spring's ½ K |x_m - x_s|² of an initial offset): half of it is credited to each
 site's budget, E_out,i <= E_in,j + E_0 / 2; with E_0 = 0 (default) the passivity controller
-also dissipates the energy of an initial offset. A lost or
+also dissipates the energy of an initial offset. (Measured in ``benchmarks/delay_study.py``:
+crediting the ~7 J of the free-motion offsets lets the 100 ms bilateral impedance spend them
+on a sustained oscillation; with E_0 = 0 it settles.) A lost or
 late packet only makes the received E_in,j older, hence smaller: the controller errs on the
 dissipative side.
+
+On the paper's law the damper is added outside the law, so the RISE observer (37) of that
+site sees it as one more external force (θ̇_f = u + τ_pc + F while (32) integrates u + F̂)
+and the law compensates it: the controllers fight, and the passivity controller dissipates
+far more than the channel generated (``benchmarks/delay_study.py``). A passivity controller
+for the paper's law belongs inside (32): d/dt θ̂_f = u + τ_pc + F̂.
 
 Logged per step (keys): ``E_channel`` the energy the network two-port has generated so far,
 Σ (P_m + P_s) dt including the passivity controller's damping (J; <= 0 for a network that
