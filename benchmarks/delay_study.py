@@ -216,7 +216,8 @@ def markdown(rows, channel: str = "clean", delays=(0, 20, 100, 200)) -> str:
     out = []
     for env in dict.fromkeys(r["environment"] for r in rows):
         out += [f"\n{env}, {channel} channel:\n",
-                "| controller | delay (ms) | status | e2 late (mm) | F_E max (N) | F_H/F_E late | E_channel end / max (J) | E_pc (J) |",
+                "| controller | delay (ms) | status | e2 late (mm) | F_E max (N) | F_H/F_E late "
+                "| E_channel end / max (J) | E_pc (J) |",
                 "|---|---|---|---|---|---|---|---|"]
         for r in rows:
             if r["environment"] != env or r["channel"] != channel or r["delay_ms"] not in delays:

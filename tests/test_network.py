@@ -8,7 +8,7 @@ import pytest
 
 import redteleop as rt
 from redteleop.controllers.baselines import CartesianImpedance
-from redteleop.network import TwoSites
+from redteleop.network import CHANNEL_SIGNALS, TwoSites
 from redteleop.network.channel import MASTER_TO_SLAVE, SLAVE_TO_MASTER
 from redteleop.sim import scenario as scn
 from redteleop.sim.metrics import error_norms
@@ -117,6 +117,7 @@ def test_lost_packets_hold_the_last_value(contact):
     ctrl = TwoSites(s.tele, lambda: CartesianImpedance(s.tele, DT, feedback=1.0), rt.Channel(loss=0.2, seed=7))
     log = _run(s, ctrl)
     assert log.steps == round(s.duration / DT)
+    assert set(CHANNEL_SIGNALS) <= set(log)
     s1, s2 = s.tele.slices
     lag = np.rint(log["age"] / DT).astype(int)             # steps; column 0: master data at the slave site
     k = np.arange(log.steps)
@@ -194,3 +195,12 @@ def test_network_figure_draws_the_logged_energy(contact):
     line = axes["channel_energy"].get_lines()[0]
     rows = plots._Thinned(log).rows
     assert np.array_equal(line.get_ydata(), log["E_channel"][rows])
+
+
+def test_asymmetric_delay_per_direction(contact):
+    """delay = (5 ms, 20 ms): once packets flow, the slave site holds the master's state
+    5 ms old and the master site the slave's 20 ms old, at every step."""
+    ctrl = TwoSites(contact.tele, lambda: CartesianImpedance(contact.tele, DT), rt.Channel(delay=(0.005, 0.02)))
+    log = _run(contact, ctrl, duration=0.1)
+    late = log["t"] >= 0.02 - 1e-12
+    assert np.allclose(log["age"][late], [0.005, 0.02], atol=1e-9)
