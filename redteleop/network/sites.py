@@ -47,8 +47,13 @@ network delivers to arm i is P_i = τ_c,i · θ̇_i, τ_c,i the coupling torque 
 (:class:`CouplingPorts`: the impedance baseline's J^T f_c; :class:`JointPorts`, any other
 controller: its torque minus gravity compensation, which is conservative and bounded).
 
-The passivity observer (Ryu & Hannaford 2002; in the energy-exchange form of Ryu & Preusche
-2007 for a delayed channel, as sai-primitives' POPC bilateral teleoperation does): site i
+The passivity observer (Ryu & Hannaford 2002), in the energy-exchange form of Ryu & Preusche
+(2007) for a delayed channel. sai-primitives' POPCBilateralTeleoperation runs one observer over
+both ports in one process (no delay: power in from the haptic device minus the power out at
+both ends, corrected by the dissipated energy, optionally over a 30-sample window), damps on
+the haptic side only with α = -(PO + E_stored) / (dt |v_h|²), a velocity floor and a cap on α,
+and sets its stored-energy term to zero. Across a delayed channel no site sees both ports, so
+here each site observes its own: site i
 integrates E_in,i = Σ max(-P_i, 0) dt (energy its arm put in) and E_out,i = Σ max(P_i, 0) dt
 (energy the network gave its arm), and sends E_in,i to the other site. The network is
 passive when each site has given out no more than the other site has put in,
