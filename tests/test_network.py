@@ -204,3 +204,20 @@ def test_asymmetric_delay_per_direction(contact):
     log = _run(contact, ctrl, duration=0.1)
     late = log["t"] >= 0.02 - 1e-12
     assert np.allclose(log["age"][late], [0.005, 0.02], atol=1e-9)
+
+
+def test_two_sites_refuse_bad_input(contact):
+    s = contact
+    sites = TwoSites(s.tele, lambda: CartesianImpedance(s.tele, DT))
+    with pytest.raises(rt.RedteleopError, match="its own channel"):
+        _run(s, sites, duration=0.01, channel=rt.Channel())
+    one = CartesianImpedance(s.tele, DT)
+    with pytest.raises(rt.RedteleopError, match="new controller per site"):
+        TwoSites(s.tele, lambda: one)
+    with pytest.raises(rt.ChannelError, match="redteleop.Channel"):
+        TwoSites(s.tele, lambda: CartesianImpedance(s.tele, DT), channel=0.1)
+    with pytest.raises(rt.RedteleopError, match="initial_energy"):
+        TwoSites(s.tele, lambda: CartesianImpedance(s.tele, DT), initial_energy=-1.0)
+    # **controller_kwargs reach both copies
+    paper = TwoSites.paper(s.tele, DT, gains=rt.Gains(Ks=40.0), subtask=s.controller.subtasks)
+    assert [c.gains.Ks for c in paper.sites] == [40.0, 40.0] and paper.sites[0] is not paper.sites[1]
