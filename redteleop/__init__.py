@@ -2,7 +2,7 @@
 redundant arms (RISE force observers, task-space control with a target system and user
 assist, null-space and sub-task control), on Pinocchio models."""
 
-from .errors import (DivergenceError, FrameError, GainError, NonFiniteError, RedteleopError,
+from .errors import (ChannelError, DivergenceError, FrameError, GainError, NonFiniteError, RedteleopError,
                      ReproducibilityWarning, RobotConfigError, ScenarioError, ShapeError,
                      SingularityError)
 from .model import Snapshot, Teleoperator
@@ -11,6 +11,7 @@ from .controllers.paper import Gains, RedundantTeleopController
 from .controllers.safety import SafetyLimits
 from .controllers.protocol import Controller
 from .sim.simulation import Log, simulate
+from .network import Channel, TwoSites
 from . import forces
 # the modules users reached as redteleop.scenario and redteleop.baselines before the
 # subpackages
@@ -21,7 +22,8 @@ from .controllers import baselines
 
 __version__ = "0.1.0"
 
-__all__ = ["Arm", "Controller", "DivergenceError", "FrameError", "GainError", "Gains", "Log", "NonFiniteError",
-           "RedteleopError", "RedundantTeleopController", "ReproducibilityWarning", "RobotConfigError", "SafetyLimits",
-           "ScenarioError", "ShapeError", "SingularityError", "Snapshot", "Teleoperator", "available_robots",
-           "baselines", "condition_report", "forces", "load_robot_spec", "scenario", "simulate", "tune", "__version__"]
+__all__ = ["Arm", "Channel", "ChannelError", "Controller", "DivergenceError", "FrameError", "GainError", "Gains",
+           "Log", "NonFiniteError", "RedteleopError", "RedundantTeleopController", "ReproducibilityWarning",
+           "RobotConfigError", "SafetyLimits", "ScenarioError", "ShapeError", "SingularityError", "Snapshot",
+           "Teleoperator", "TwoSites", "available_robots", "baselines", "condition_report", "forces",
+           "load_robot_spec", "scenario", "simulate", "tune", "__version__"]

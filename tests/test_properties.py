@@ -146,6 +146,8 @@ def valid_value(kind, m: int):
         "force_limit": st.one_of(st.sampled_from(["effort", "none"]), POS),
         "solimp": SOLIMP,
         "tables": st.lists(objects(m), max_size=3),
+        "nonneg_or_pair": st.one_of(st.floats(0.0, 1.0), st.lists(st.floats(0.0, 1.0), min_size=2, max_size=2)),
+        "fraction": st.one_of(st.just(0), st.floats(0.0, 0.99)),
     }[kind]
 
 
@@ -171,6 +173,8 @@ INVALID = {
     "solimp": BAD([[0.9, 0.95], [0.9, 0.95, 0.0], [1.0, 0.95, 0.001], [0.9, 0.95, 0.001, 0.5, 0.5],
                    [0.9, 0.95, 0.001, 0.5, 2.0, 1.0], 0.9, "x"]),
     "tables": BAD([1.0, "x", [1.0], [[1.0]], {"type": "box"}]),
+    "nonneg_or_pair": BAD([-1e-3, math.nan, "0.1", True, [0.1], [0.1, -0.1], [0.1, 0.1, 0.1]]),
+    "fraction": BAD([-0.1, 1, 1.0, 2.0, math.nan, "0.1", True]),
 }
 
 

@@ -25,6 +25,7 @@ from ..errors import FrameError, ReproducibilityWarning, RobotConfigError, Scena
 from ..forces import FreeSpace, SoftWall, SpringOperator
 from ..model import TASKS, Teleoperator
 from ..plants.objects import OBJECT_SIZES, solimp_ok
+from ..network import Channel, TwoSites
 from ..robot import find_robot_file
 from ..subtasks import JointLimits, Manipulability, NoSubTask, ObstacleDistance
 
@@ -47,7 +48,7 @@ SCHEMA: dict[str, dict[str, Any]] = {
          "duration": "pos", "dt": "pos", "seed": int, "plant": PLANTS, "objects": "tables",
          "initial": dict, "operator": dict, "environment": dict, "subtask": dict,
          "assist": dict, "gains": dict, "limits": dict, "teleop": dict, "clutch": dict, "safety": dict,
-         "mujoco": dict},
+         "mujoco": dict, "channel": dict},
     "initial": {"master_offset": "vec_or_num", "slave_offset": "vec_or_num",
                 "master_near_limit": "pairs", "slave_near_limit": "pairs", "xi_d0": "vec_or_current"},
     "operator": {"type": ("spring", "none"), "stiffness": "pos", "damping": "nonneg",
@@ -60,6 +61,9 @@ SCHEMA: dict[str, dict[str, Any]] = {
                 "radius": "pos"},
     "assist": {"type": ("circle", "none"), "center": "vec3", "normal": "dir3", "radius": "pos",
                "speed": "num", "gain": "pos", "length": "pos"},
+    # the network between the sites (redteleop.Channel); passivity: the TDPA controller
+    "channel": {"delay": "nonneg_or_pair", "jitter": "nonneg", "loss": "fraction", "rate": "pos", "seed": int,
+                "passivity": "bool"},
     "limits": {"velocity_factor": "pos", "torque_factor": "pos", "delta": "nonneg"},
     # force feedback and motion scaling (redteleop.law.feedback): RedundantTeleopController's
     # reflection and motion_scale
@@ -97,7 +101,8 @@ _EXPECT = {"pos": "a positive number", "nonneg": "a number >= 0", "num": "a numb
            "force_limit": "a positive number of N, \"effort\" or \"none\"",
            "solimp": "3 to 5 numbers (d0, d_width, width, midpoint, power) with 0 < d0, d_width, midpoint < 1, "
                      "width > 0, power >= 1",
-           "tables": "an array of tables ([[key]] or [{...}, ...])"}
+           "tables": "an array of tables ([[key]] or [{...}, ...])",
+           "nonneg_or_pair": "a number >= 0 or a list of 2 numbers >= 0", "fraction": "a number in [0, 1)"}
 
 
 def available_scenarios() -> list[str]:
@@ -158,6 +163,10 @@ def _ok(value, kind) -> bool:
         return _numbers(value) and solimp_ok(value)
     if kind == "tables":
         return isinstance(value, list) and all(isinstance(e, dict) for e in value)
+    if kind == "nonneg_or_pair":
+        return (_number(value) and value >= 0) or (_numbers(value, 2) and min(value) >= 0)
+    if kind == "fraction":
+        return _number(value) and 0 <= value < 1
     if kind == "pairs":
         return isinstance(value, list) and all(
             isinstance(p, list) and len(p) == 2 and isinstance(p[0], int) and not isinstance(p[0], bool)
@@ -331,6 +340,8 @@ class Setup:
         if self.plant is None:
             return {"operator": self.operator, "environment": self.environment}
         return {"plant": self.plant}
+    channel: Any = None       # a redteleop.Channel: the law runs split at two sites ([channel])
+    passivity: bool = False   # the time-domain passivity controller at both sites
 
 
 def _offset(value, arm, key) -> np.ndarray:
@@ -455,10 +466,16 @@ def build(scenario: dict, *, master: str | None = None, slave: str | None = None
                                            backend=backend, **teleop_options(sc))
     q0 = initial_configuration(tele, sc.get("initial", {}))
     plant = _mujoco_plant(sc, tele, operator, environment, scene) if sc.get("plant") == "mujoco" else None
+    ch_t = dict(sc.get("channel", {}))
+    passivity = bool(ch_t.pop("passivity", False))
+    channel = Channel(**ch_t) if ch_t or passivity else None
     return Setup(scenario=sc, tele=tele, controller=controller, operator=operator, environment=environment,
                  q0=q0, duration=float(sc.get("duration", DEFAULT_DURATION)), dt=step,
                  velocity_factor=float(limits.get("velocity_factor", 3.0)),
-                 torque_factor=float(limits.get("torque_factor", 5.0)), scene=scene, plant=plant)
+                 torque_factor=float(limits.get("torque_factor", 5.0)), scene=scene, plant=plant,
+                 channel=channel,
+                 passivity=passivity)
+
 
 
 def _mujoco_plant(sc: dict, tele: Teleoperator, operator, environment, scene: dict):
@@ -527,6 +544,8 @@ def run(setup: Setup, progress: bool | None = None, monitor=None):
 
     xi0 = setup.scenario.get("initial", {}).get("xi_d0")
     ctrl = setup.controller
+    if setup.channel is not None:   # the law split at two sites joined by the channel
+        ctrl = TwoSites.around(setup.tele, ctrl, setup.channel, setup.passivity)
     if xi0 is not None:
         # simulate calls reset(q0, v0, t0); pass xi_d0 through for this run only
         ctrl.reset = functools.partial(type(ctrl).reset, ctrl, xi_d0=xi0)
