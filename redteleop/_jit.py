@@ -504,7 +504,7 @@ def _source_files(sources) -> list[Path]:
     return files
 
 
-def _cache_dir(sources=_LAW_SOURCES) -> str:
+def _cache_dir(sources=_LAW_SOURCES, extra: bytes = b"") -> str:
     """A cache folder keyed by the sources of the compiled code, so an edit never runs
     stale code.
 
@@ -517,18 +517,20 @@ def _cache_dir(sources=_LAW_SOURCES) -> str:
         digest.update(str(path.relative_to(here)).encode())
         digest.update(path.read_bytes())
     digest.update(numba.__version__.encode())
+    digest.update(extra)
     base = os.environ.get("XDG_CACHE_HOME", str(Path.home() / ".cache"))
     return str(Path(base) / "redteleop" / f"numba-{digest.hexdigest()[:16]}")
 
 
-def compile_law(func: Callable, sources: tuple[str, ...] = _LAW_SOURCES) -> Callable:
+def compile_law(func: Callable, sources: tuple[str, ...] = _LAW_SOURCES, extra: bytes = b"") -> Callable:
     """Compile ``func`` with numba (cached on disk, in a folder keyed by ``sources``, the
-    package files and folders its code comes from); return it unchanged without numba.
-    Compilation itself waits for the first call."""
+    package files and folders its code comes from, and by ``extra``, e.g. the sources of
+    user functions it calls); return it unchanged without numba. Compilation itself waits
+    for the first call."""
     if not HAVE_NUMBA or numba_disabled():
         return func
     old = numba.config.CACHE_DIR
-    numba.config.CACHE_DIR = _cache_dir(sources)
+    numba.config.CACHE_DIR = _cache_dir(sources, extra)
     try:
         return numba.njit(cache=True, fastmath=False, nogil=True)(func)
     finally:

@@ -81,3 +81,8 @@ class DivergenceError(RedteleopError):
 class ReproducibilityWarning(UserWarning):
     """A rerun (``redteleop run --from``) whose robot files or package versions differ
     from the ones the log records: the new log may not be bit-identical."""
+
+
+class FastPathWarning(UserWarning):
+    """The compiled controller falls back to Python for part of its step (a sub-task or
+    velocity field without a kernel function of its own): ``ctrl.fast_path`` is False."""

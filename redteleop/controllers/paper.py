@@ -17,6 +17,10 @@ Tuning notes:
 
 from __future__ import annotations
 
+import hashlib
+import inspect
+import marshal
+import warnings
 from dataclasses import asdict, dataclass, fields
 from typing import Sequence
 
@@ -25,14 +29,14 @@ import pinocchio as pin
 
 from .._checks import as_array
 from .._jit import HAVE_NUMBA, compile_law, numba_disabled
-from ..fields import CircleField, VelocityField
-from ..errors import GainError, NonFiniteError, RedteleopError, ShapeError, SingularityError
-from ..law.coordinates import frame_jacobians
-from ..law.kernel import (BAD_INPUT, INPUT_LAYOUT, N_SCALAR_GAINS, ROTATION, SINGULAR, output_size, pack_arm,
-                  pack_constants, state_size, step_kernel)
+from ..fields import VelocityField
+from ..errors import FastPathWarning, GainError, NonFiniteError, RedteleopError, ShapeError, SingularityError
+from ..law import kernel as _kernel
+from ..law.coordinates import ROTATION_ANGLE_LIMIT, frame_jacobians
+from ..law.kernel import (ARM, BAD_INPUT, CONSTANTS, FIELD_CALLER, FIELD_KERNEL, FIELD_NONE, FLAGS, GAINS, INPUTS,
+                          INTERNAL_OUTPUTS, OUTPUT, ROTATION, SINGULAR, STATE, SUB_CALLER, SUB_KERNEL, SUB_NONE)
 from ..model import Teleoperator
-from ..law.coordinates import ROTATION_ANGLE_LIMIT
-from ..subtasks import JointLimits
+from ..subtasks import JointLimits, NoSubTask
 
 
 @dataclass
@@ -87,12 +91,12 @@ class Gains:
         k = np.asarray(self.k, dtype=float)
         if k.shape != (2,):
             raise GainError(f"k: expected (k_1, k_2), got {self.k!r}")
-        scalars = [on * (self.Ks + 1.0), on * (self.beta1 + self.beta2),
-                   on * (self.K_T + 1.0), on * (self.beta3 + self.beta4),
-                   self.K_N, self.K_g, k[0], k[1], self.sign_epsilon, float(gamma),
-                   self.subtask_ramp, 1.0 if self.jphi_term else 0.0]
-        assert len(scalars) == N_SCALAR_GAINS
-        return np.concatenate([scalars, self.diagonal("B_T", m), self.diagonal("C_T", m)])
+        return GAINS.pack(m, Kf1=on * (self.Ks + 1.0), beta_f=on * (self.beta1 + self.beta2),
+                          KT1=on * (self.K_T + 1.0), beta_T=on * (self.beta3 + self.beta4),
+                          K_N=self.K_N, K_g=self.K_g, k1=k[0], k2=k[1], sign_epsilon=self.sign_epsilon,
+                          gamma=float(gamma), subtask_ramp=self.subtask_ramp,
+                          jphi_on=1.0 if self.jphi_term else 0.0,
+                          B_T=self.diagonal("B_T", m), C_T=self.diagonal("C_T", m))
 
 
 def check_gains(gains: Gains, dt: float, m: int) -> None:
@@ -136,19 +140,14 @@ def check_gains(gains: Gains, dt: float, m: int) -> None:
 
 
 class ControllerState:
-    """The controller's integrals, named views into one flat vector (``.vector``)."""
+    """The controller's integrals, named views into one flat vector (``.vector``), laid
+    out by ``redteleop.law.kernel.STATE`` (a scalar entry such as t0 is a 1-value view)."""
 
     def __init__(self, n1: int, n2: int, m: int):
         self.sizes = (n1, n2, m)
-        self.vector = np.zeros(state_size(n1, n2, m))
-        N, K = n1 + n2, 2 * m
-        o = 0
-        self._slices = {}
-        for name, size in (("theta_f_hat", N), ("int_theta_f_tilde", N), ("int_sgn_theta_f_tilde", N),
-                           ("theta_f_tilde0", N), ("xi_d", K), ("eta_d", K), ("Phi", m),
-                           ("int_s_T", K), ("int_sgn_s_T", K), ("s_T0", K), ("t0", 1)):
-            self._slices[name] = slice(o, o + size)
-            o += size
+        self.vector = STATE.zeros(n1, n2, m)
+        self._slices = {name: where if isinstance(where, slice) else slice(where, where + 1)
+                        for name, where in STATE.slices(n1, n2, m).items()}
 
     def __getattr__(self, name):
         slices = self.__dict__.get("_slices", {})
@@ -165,7 +164,41 @@ class ControllerState:
         return new
 
 
-SIGNALS = ("F_hat", "F_T_hat", "e_T", "s_T", "e_N_dot", "g", "y_a", "sigma_min", "x", "xi_d")
+#: The signals a step gives (``last``, the log): every output but the torque and the
+#: kernel's bookkeeping.
+SIGNALS = tuple(name for name in OUTPUT.names if name != "tau" and name not in INTERNAL_OUTPUTS)
+#: Every output the log records, the torque included.
+LOGGED = ("tau", *SIGNALS)
+
+_WARNED: set[str] = set()
+
+
+def _warn_once(message: str) -> None:
+    if message not in _WARNED:
+        _WARNED.add(message)
+        warnings.warn(message, FastPathWarning, stacklevel=3)
+
+
+def kernel_function(obj, evaluation: str):
+    """(jit_terms, params) when ``obj`` runs inside the compiled kernel, else (None, why).
+
+    A class supplies ``jit_terms`` (a jitable function: sub-task ``(q, v, params) -> (rho,
+    grad, hess_v)``, field ``(xi_1, params) -> (phi, dphi)``) and ``jit_params()`` (a 1-D
+    float vector). A subclass keeps the fast path unless it overrides ``evaluation``
+    (``evaluate`` / ``__call__``) below the class that defines ``jit_terms``: then the
+    kernel function no longer says what the class computes, and the step falls back."""
+    cls = type(obj)
+    if getattr(cls, "jit_terms", None) is None:
+        return None, f"{cls.__name__} has no jit_terms"
+    jit_owner = next(k for k in cls.__mro__ if "jit_terms" in vars(k))
+    eval_owner = next((k for k in cls.__mro__ if evaluation in vars(k)), None)
+    if eval_owner is not None and not issubclass(jit_owner, eval_owner):
+        return None, (f"{cls.__name__} overrides {evaluation} (in {eval_owner.__name__}) but not jit_terms "
+                      f"(defined in {jit_owner.__name__})")
+    params = np.ascontiguousarray(obj.jit_params(), dtype=np.float64)
+    if params.ndim != 1 or not np.all(np.isfinite(params)):
+        raise RedteleopError(f"{cls.__name__}.jit_params() must give a finite 1-D vector, got shape {params.shape}")
+    return cls.jit_terms, params
 
 
 class RedundantTeleopController:
@@ -206,68 +239,93 @@ class RedundantTeleopController:
             raise RedteleopError(f"backend must be 'auto', 'numba' or 'numpy', got {backend!r}")
         if backend == "numba" and not HAVE_NUMBA:
             raise RedteleopError("backend='numba' needs numba (pip install 'redteleop[fast]')")
-        use_numba = HAVE_NUMBA and backend != "numpy" and not (backend == "auto" and numba_disabled())
+        if backend == "numba" and numba_disabled():
+            _warn_once("REDTELEOP_NUMBA=0 disables numba: backend='numba' runs the numpy path")
+        self._backend_arg = backend
+        use_numba = HAVE_NUMBA and backend != "numpy" and not numba_disabled()
         self.backend = "numba" if use_numba else "numpy"
-        self._law = _compiled_law() if use_numba else step_kernel
         self.state = ControllerState(tele.n[0], tele.n[1], tele.m)
         self._flat = None  # the last step's output vector (tau, then the signals)
         self._last: dict | None = {}
         self._ready = False
-        # Everything redteleop.law.kernel.step_kernel reads, made once: the constants packed into
-        # one vector, the output buffer, and views of each arm's Pinocchio data (eigenpy
-        # maps the Data's own memory, so the compute calls refresh them in place and a step
-        # passes them on without a copy).
         m = tele.m
+        n1, n2 = tele.n
+        self._N = N = n1 + n2
+
+        # Where each sub-task and the field are evaluated: in the kernel through their
+        # class's jit_terms, or by Python (into a buffer the kernel reads).
+        kinds, hooks, params, why = [], [], [], []
+        for st, arm, who in zip(self.subtasks, tele.arms, ("master", "slave")):
+            if isinstance(st, NoSubTask) and type(st).evaluate is NoSubTask.evaluate:
+                kinds.append(SUB_NONE)
+                hooks.append(None)
+                params.append(np.zeros(0))
+                continue
+            fn, p = kernel_function(st, "evaluate")
+            kinds.append(SUB_CALLER if fn is None else SUB_KERNEL)
+            hooks.append(fn)
+            params.append(np.zeros(0) if fn is None else p)
+            if fn is None:
+                why.append(f"the {who}'s sub-task: {p}")
+        a = self.assist
+        field_fn, field_params = None, np.zeros(0)
+        if a is None:
+            field_kind = FIELD_NONE
+        else:
+            field_fn, fp = kernel_function(a, "__call__")
+            if field_fn is not None and getattr(a, "m", m) != m:
+                field_fn, fp = None, f"{type(a).__name__} is for m = {a.m}, the task has m = {m}"
+            field_kind = FIELD_CALLER if field_fn is None else FIELD_KERNEL
+            if field_fn is None:
+                why.append(f"the velocity field: {fp}")
+            else:
+                field_params = fp
+        self._assist_mode = field_kind
+        self._hooks = (hooks[0], hooks[1], field_fn)
+        self.fast_path_reasons = tuple(why)
+        if use_numba and why:
+            _warn_once("redteleop: the compiled step calls Python for " + "; ".join(why)
+                       + " (ctrl.fast_path is False; give the class a jit_terms function to keep it compiled)")
+
         # One Data of the combined model: one call of each Pinocchio algorithm does both arms.
         self._data = data = tele.model.createData()
-        blocks, rots, in_kernel, subs = [], [], [], []
-        for arm, jid, home, st in zip(tele.arms, tele.joint_ids, tele.home_placements, self.subtasks):
+        blocks, rots, subs = [], [], []
+        for arm, jid, home in zip(tele.arms, tele.joint_ids, tele.home_placements):
             model = arm.model
             frame = model.frames[arm.frame_id]
             support = np.zeros(arm.n)  # the columns getFrameJacobian keeps
             for j in model.supports[frame.parentJoint]:
                 if j > 0:
                     support[model.joints[j].idx_v:model.joints[j].idx_v + model.joints[j].nv] = 1.0
-            jl = type(st) is JointLimits  # evaluated in the kernel, by the same function
-            in_kernel.append(jl)
-            blocks.append(pack_arm(frame.placement.rotation, frame.placement.translation, home.translation,
-                                   home.rotation, support,
-                                   (st.lower, st.upper, st._scale, st._diag) if jl else None))
+            blocks.append(ARM.pack(arm.n, R_frame=frame.placement.rotation, p_frame=frame.placement.translation,
+                                   p_home=home.translation, R_home=home.rotation, support=support))
             oMi = data.oMi[jid]
             subs.append(np.zeros(2 * arm.n + 1))
             rots.append((oMi.rotation, oMi.translation))
-        # the combined M, C, g, J, dJ, then per arm the joint placement and sub-task buffer
-        views = (data.M, data.C, data.g, data.J, data.dJ, *rots[0], subs[0], *rots[1], subs[1])
-        a = self.assist
-        if a is None:
-            mode, circle = 0, None
-        elif type(a) is CircleField and a.m == m:  # the field evaluated in the kernel
-            mode = 1
-            circle = np.concatenate([a.center, a.normal, [a.radius, a.speed, a.gain, a.length, a._eps]])
-        else:
-            mode, circle = 2, None
-        self._assist_mode = mode
-        self._consts = pack_constants(self.dt, tele.task == "pose", tele.delta, ROTATION_ANGLE_LIMIT,
-                                      self._gains_vec, blocks, in_kernel, mode, tele.n, circle)
+        lengths = tuple(len(p) for p in (*params, field_params))
+        self._consts = CONSTANTS.pack(n1, n2, m, *lengths, dt=self.dt, delta=tele.delta,
+                                      angle_limit=ROTATION_ANGLE_LIMIT, gains=self._gains_vec, arm1=blocks[0],
+                                      arm2=blocks[1], subtask1=params[0], subtask2=params[1], field=field_params)
+        self._flags = FLAGS.pack(pose=int(tele.task == "pose"), n1=n1, n2=n2, p1=lengths[0], p2=lengths[1],
+                                 pf=lengths[2], subtask1=kinds[0], subtask2=kinds[1], field=field_kind)
         # the sub-tasks evaluated in Python, their slice and buffer
-        self._subs = tuple((st, s, buf) for jl, st, s, buf in zip(in_kernel, self.subtasks, tele.slices, subs) if not jl)
+        self._subs = tuple((st, s, buf) for kind, st, s, buf in zip(kinds, self.subtasks, tele.slices, subs)
+                           if kind == SUB_CALLER)
         self._phi = (np.zeros(m), np.zeros((m, m)))
-        n1, n2 = tele.n
-        N, K = n1 + n2, 2 * m
-        self._out_size = output_size(n1, n2, m)
-        layout, o = [], N
-        for name, size in (("F_hat", N), ("F_T_hat", K), ("e_T", K), ("s_T", K), ("e_N_dot", N),
-                           ("g", N), ("y_a", 0), ("sigma_min", 0), ("x", K), ("xi_d", K)):
-            layout.append((name, o if size == 0 else slice(o, o + size)))
-            o += max(size, 1)
-        self._layout = tuple(layout)
-        self._i_sigma = dict(layout)["sigma_min"]
-        self._i_angle = o
-        self._N = N
+        self._out_size = OUTPUT.size(n1, n2, m)
+        where = OUTPUT.slices(n1, n2, m)
+        self._layout = tuple((name, where[name]) for name in SIGNALS)
+        self._outputs = {name: where[name] for name in LOGGED}
+        self._i_sigma = where["sigma_min"]
+        self._i_angle = where["angle"]
         self._pin = (pin.computeCoriolisMatrix, pin.crba, pin.computeGeneralizedGravity, tele.model, data)
-        # Each arm's blocks of the combined arrays, as numpy views (the numpy backend's
-        # inputs; the compiled kernel takes the same blocks of the same memory).
-        M, C, g, J, dJ = views[:5]
+        # Everything the kernel reads in place, by name (INPUTS), checked once: eigenpy
+        # maps the Data's own memory, so the compute calls refresh these views in place.
+        inputs = INPUTS.check({"M": data.M, "C": data.C, "g": data.g, "J": data.J, "dJ": data.dJ,
+                               "R_joint1": rots[0][0], "p_joint1": rots[0][1], "sub1": subs[0],
+                               "R_joint2": rots[1][0], "p_joint2": rots[1][1], "sub2": subs[1],
+                               "phi": self._phi[0], "dphi": self._phi[1]}, n1, n2, m)
+        M, C, g, J, dJ = inputs[:5]
         per_arm = tuple((M[s, s], C[s, s], g[s], J[:, s], dJ[:, s], *rots[i], subs[i])
                         for i, s in enumerate(tele.slices))
         # The views must be live (refreshed by the compute calls): check them once against
@@ -278,20 +336,48 @@ class RedundantTeleopController:
             ref = arm.create_data()
             pin.computeCoriolisMatrix(arm.model, ref, q[s], v[s])
             J6 = pin.getFrameJacobian(arm.model, ref, arm.frame_id, pin.LOCAL_WORLD_ALIGNED)
-            Rf, pf = blk[:9].reshape(3, 3), blk[9:12]
-            mine = frame_jacobians(vw[5], vw[6], Rf, pf, vw[3], vw[4], blk[24:24 + arm.n], v[s])[2]
+            b = ARM.views(blk, arm.n)
+            mine = frame_jacobians(vw[5], vw[6], b.R_frame, b.p_frame, vw[3], vw[4], b.support, v[s])[2]
             if not (np.allclose(vw[0], pin.crba(arm.model, ref, q[s]), atol=1e-12) and np.allclose(mine, J6, atol=1e-12)):
                 raise RedteleopError("this Pinocchio build does not expose its Data as live numpy views; "
                                      "the controller needs them (pinocchio >= 3 with eigenpy >= 3)")
+        kernel, kernel_at = _kernel.specialise(*self._hooks)
         if use_numba:  # the compiled kernel reads the inputs in place, at these addresses
-            arrays = (*views, *self._phi)
-            for arr, column_major in zip(arrays, INPUT_LAYOUT):
-                if not (arr.flags.f_contiguous if column_major else arr.flags.c_contiguous) or arr.dtype != np.float64:
-                    raise RedteleopError("unexpected memory layout of a Pinocchio view")
-            self._kargs = (np.array([arr.ctypes.data for arr in arrays], dtype=np.int64),)
-            self._keep = arrays  # the memory those addresses point to
+            self._law = _compiled_law(self._hooks, kernel_at)
+            self._kargs = (INPUTS.addresses(inputs),)
+            self._keep = inputs  # the memory those addresses point to
         else:
+            self._law = kernel
             self._kargs = (*per_arm[0], *per_arm[1], *self._phi)
+
+    @property
+    def fast_path(self) -> bool:
+        """Whether the whole step runs compiled: the numba backend, and every sub-task and
+        the field evaluated in the kernel (``fast_path_reasons`` says what is not)."""
+        return self.backend == "numba" and not self.fast_path_reasons
+
+    @property
+    def outputs(self) -> dict:
+        """Where each logged output lies in the vector :meth:`step_into` fills: name ->
+        slice (an int index for a scalar), from ``redteleop.law.kernel.OUTPUT``; the torque
+        ("tau") and every signal of :data:`SIGNALS`."""
+        return dict(self._outputs)
+
+    # -- copies: a controller's kernel reads its own buffers at fixed addresses, so a
+    # copy is rebuilt (new Data, new buffers, new addresses) and given the state.
+    def __deepcopy__(self, memo):
+        import copy
+
+        args = copy.deepcopy((self.gains, self.subtasks, self.assist), memo)
+        return _rebuild(self.tele, self.dt, *args, self._backend_arg, self.state.vector.copy(), self._ready)
+
+    def __reduce__(self):
+        return (_rebuild, (self.tele, self.dt, self.gains, self.subtasks, self.assist, self._backend_arg,
+                           self.state.vector.copy(), self._ready))
+
+    def __copy__(self):
+        raise RedteleopError("a shallow copy of a RedundantTeleopController would share its buffers and state; "
+                             "use copy.deepcopy(ctrl)")
 
     # ------------------------------------------------------------------------------
     def reset(self, q0, v0=None, t0: float = 0.0, xi_d0=None) -> None:
@@ -374,7 +460,7 @@ class RedundantTeleopController:
             raise ShapeError(f"step_into: out must be a contiguous float64 vector of {self._out_size} values")
         t = float(t)
         self._inputs(q, v)
-        status = self._law(t, q, v, self._consts, self.state.vector, out, *self._kargs)
+        status = self._law(t, q, v, self._consts, self._flags, self.state.vector, out, *self._kargs)
         if status == BAD_INPUT:
             self.tele.check_state(q, v, "step: ")  # raises NonFiniteError naming the index
             raise NonFiniteError(f"t = {t:.4f} s: non-finite state")
@@ -413,14 +499,35 @@ class RedundantTeleopController:
         return self.last
 
 
-_COMPILED = None
+def _rebuild(tele, dt, gains, subtasks, assist, backend, state, ready):
+    ctrl = RedundantTeleopController(tele, dt, gains=gains, subtask=subtasks, assist=assist, backend=backend)
+    ctrl.state.vector[:] = state
+    ctrl._ready = ready
+    return ctrl
 
 
-def _compiled_law():
-    """The step kernel compiled by numba, once per process (and cached on disk)."""
-    global _COMPILED
-    if _COMPILED is None:
-        from ..law.kernel import step_kernel_at
+_COMPILED: dict = {}
 
-        _COMPILED = compile_law(step_kernel_at)
-    return _COMPILED
+
+def _source_digest(fn) -> bytes:
+    """What identifies a user's kernel function in the cache key: its name and its
+    source (its bytecode when the source is not available)."""
+    fn = getattr(fn, "py_func", fn)  # a numba dispatcher: its Python function
+    digest = hashlib.sha256(f"{fn.__module__}.{fn.__qualname__}".encode())
+    try:
+        digest.update(inspect.getsource(fn).encode())
+    except (OSError, TypeError):
+        digest.update(marshal.dumps(fn.__code__))
+    return digest.digest()
+
+
+def _compiled_law(hooks, kernel_at):
+    """The step kernel for these kernel functions (sub-task, sub-task, field; None: the
+    shipped ones) compiled by numba, once per process and cached on disk in a folder keyed
+    by the law's sources and the user functions' sources."""
+    key = tuple(hooks)
+    if key not in _COMPILED:
+        extra = b"".join(_source_digest(f) for f in hooks if f is not None
+                         and f not in (_kernel.joint_limit_jit, _kernel.circle_jit))
+        _COMPILED[key] = compile_law(kernel_at, extra=extra)
+    return _COMPILED[key]

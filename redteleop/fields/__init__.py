@@ -14,6 +14,7 @@ import numpy as np
 from .._checks import as_array, positive
 from .._jit import jitable
 from ..law.coordinates import skew
+from ..law.layout import Layout
 from ..errors import RedteleopError
 
 
@@ -45,14 +46,38 @@ def circle_field(r, n, radius, speed, gain, length, eps):
     return phi, dphi
 
 
+#: Parameters of the circle field in the kernel (:class:`CircleField`).
+CIRCLE = Layout("circle", (), [
+    ("center", "3"), ("normal", "3"), ("radius", ()), ("speed", ()), ("gain", ()), ("length", ()), ("eps", ())])
+unpack_circle = CIRCLE.unpack  # compiled code reaches module globals only
+
+
+@jitable
+def circle_jit(xi_1, params):
+    """``redteleop.fields.CircleField`` at xi_1 (params laid out by :data:`CIRCLE`): it acts
+    on the position, phi = 0 on the orientation coordinate of the pose task."""
+    m = xi_1.shape[0]
+    c = unpack_circle(params)
+    phi3, dphi3 = circle_field(xi_1[:3] - c.center, c.normal, c.radius, c.speed, c.gain, c.length, c.eps)
+    phi = np.zeros(m)
+    dphi = np.zeros((m, m))
+    phi[:3] = phi3
+    dphi[:3, :3] = dphi3
+    return phi, dphi
+
+
 class CircleField:
     """Draws xi_1 onto a circle (a contour to follow) in a plane and circulates along it.
 
     ``center`` in task coordinates (relative to the master's home end-effector position),
     ``normal`` of the plane, ``radius`` (m), tangential ``speed`` (m/s), convergence
     ``gain`` (m/s) over ``length`` (m). For the pose task (m = 6) the field acts on the
-    position and leaves the orientation coordinate alone (phi = 0 there).
+    position and leaves the orientation coordinate alone (phi = 0 there). Runs inside the
+    compiled kernel (``jit_terms``), subclasses too unless they override ``__call__``.
     """
+
+    #: the kernel's function of this field: (xi_1, jit_params()) -> (phi, dphi)
+    jit_terms = staticmethod(circle_jit)
 
     def __init__(self, center=(0.0, 0.0, 0.0), normal=(1.0, 0.0, 0.0), radius: float = 0.08,
                  speed: float = 0.05, gain: float = 0.05, length: float = 0.02, m: int = 3):
@@ -80,6 +105,11 @@ class CircleField:
         phi[:3] = phi3
         dphi[:3, :3] = dphi3
         return phi, dphi
+
+    def jit_params(self) -> np.ndarray:
+        """The parameters ``jit_terms`` reads (:data:`CIRCLE`)."""
+        return CIRCLE.pack(center=self.center, normal=self.normal, radius=self.radius, speed=self.speed,
+                           gain=self.gain, length=self.length, eps=self._eps)
 
     def contour(self, num: int = 200) -> np.ndarray:
         """Points of the circle (task coordinates), for plots and the viewer."""

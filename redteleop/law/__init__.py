@@ -13,6 +13,6 @@ plain arrays that run as numpy and, compiled by numba, inside the kernel.
 | ``kernel`` | one control step composed from the parts, and its compiled entry point |
 """
 
-from .kernel import control_step, output_size, state_size, step_kernel
+from .kernel import GAINS, OUTPUT, STATE, control_step, output_size, state_size, step_kernel
 
-__all__ = ["control_step", "output_size", "state_size", "step_kernel"]
+__all__ = ["GAINS", "OUTPUT", "STATE", "control_step", "output_size", "state_size", "step_kernel"]

@@ -1,13 +1,26 @@
 """The whole control law of one step, composed from the parts (one source of truth).
 
 :func:`control_step` is the law (30) at one (t, q, v). :func:`step_kernel` wraps it with
-what a step also needs (the frame Jacobians from Pinocchio's data, the joint-limit
-sub-task, the circle assist field, the checks) and writes every output into one buffer:
-the controller calls it as numpy code (backend "numpy") or compiled by numba (backend
-"numba", through :func:`step_kernel_at`, which reads the array inputs in place), the same
-function either way. Its inputs are only what Pinocchio gives at (q, v), the sub-task and
-velocity-field values, the controller's own state and the gains: never the user or
-environment forces.
+what a step also needs (the frame Jacobians from Pinocchio's data, the sub-tasks and the
+velocity field evaluated in the kernel, the checks) and writes every output into one
+buffer: the controller calls it as numpy code (backend "numpy") or compiled by numba
+(backend "numba", through :func:`step_kernel_at`, which reads the array inputs in place),
+the same function either way. Its inputs are only what Pinocchio gives at (q, v), the
+sub-task and velocity-field values, the controller's own state and the gains: never the
+user or environment forces.
+
+Every flat vector the kernel reads or writes is laid out once, by name, in the
+:class:`~redteleop.law.layout.Layout` specs below (:data:`STATE`, :data:`OUTPUT`,
+:data:`GAINS`, :data:`ARM`, :data:`CONSTANTS`, :data:`FLAGS`, the parameters of the
+shipped sub-task and field :data:`JOINT_LIMITS`, ``redteleop.fields.CIRCLE``) and the inputs read in
+place by :data:`INPUTS`; offsets, sizes, Python views and the kernel's unpacking are all
+derived from them. Adding a state entry or an output is one line in its spec.
+
+A sub-task or velocity field runs inside the kernel through a jitable function of its
+class (``jit_terms``) and a parameter vector: ``subtask_terms_1``, ``subtask_terms_2`` and
+``field_terms`` below are the shipped ones (joint limits, circle); :func:`specialise`
+builds the kernel for other functions (numba compiles, and caches, one kernel per
+combination).
 
 Where the time of a compiled step goes (benchmarks/control_rate.py): the three Pinocchio
 calls on the combined model, then about twice as much in the kernel, half of it in the
@@ -17,23 +30,19 @@ step (numba's NRT_incref/NRT_decref alone are ~13 % of a kernel-only profile und
 ``perf``); fastmath changes nothing, and forming P and J_phi is no dearer than applying
 them through their factors (measured: 4 % slower). Fewer, larger arrays (both arms
 batched in one padded kernel) is the way down from here.
-
-State layout (flat, see ``redteleop.controllers.paper.ControllerState``), N = n1 + n2, K = 2m:
-theta_f_hat[N], int theta_f_tilde[N], int sgn theta_f_tilde[N], theta_f_tilde(t0)[N],
-xi_d[K], eta_d[K], Phi = int phi[m], int s_T[K], int sgn s_T[K], s_T(t0)[K], t0.
-
-Gains vector layout (``redteleop.controllers.paper.Gains.vector``):
-[K_s + 1, beta_1 + beta_2, K_T + 1, beta_3 + beta_4, K_N, K_g, k_1, k_2, sign_epsilon,
- gamma, subtask_ramp, J_phi term on/off], then B_T (2m) and C_T (2m).
 """
 
 from __future__ import annotations
 
+import types
+from typing import NamedTuple
+
 import numpy as np
 
-from .._jit import HAVE_NUMBA, address_as_voidptr, all_finite, bmv, dot, jitable, matvec, numba
-from ..fields import circle_field
+from .._jit import HAVE_NUMBA, all_finite, bmv, dot, jitable, matvec
+from ..fields import CIRCLE, circle_jit
 from .coordinates import frame_jacobians, task_coordinates
+from .layout import InputSpec, Layout
 from .nullspace import null_control, null_error_rate
 from .observers import rise_estimate, signum
 from .projector import arm_projector
@@ -41,70 +50,121 @@ from .subtask_control import activation, joint_limit_terms, smoothstep, subtask_
 from .target import target_acceleration, target_velocity
 from .task_space import task_control, task_errors
 
-N_SCALAR_GAINS = 12
+# -- the layouts (one line per field) ----------------------------------------------------
+#: The controller's state (``redteleop.controllers.paper.ControllerState``): every integral.
+STATE = Layout("state", ("n1", "n2", "m"), [
+    ("theta_f_hat", "N"), ("int_theta_f_tilde", "N"), ("int_sgn_theta_f_tilde", "N"),
+    ("theta_f_tilde0", "N"), ("xi_d", "K"), ("eta_d", "K"), ("Phi", "m"), ("int_s_T", "K"),
+    ("int_sgn_s_T", "K"), ("s_T0", "K"), ("t0", ())])
+#: What one step writes: the torque, the paper's signals, the largest rotation angle.
+OUTPUT = Layout("output", ("n1", "n2", "m"), [
+    ("tau", "N"), ("F_hat", "N"), ("F_T_hat", "K"), ("e_T", "K"), ("s_T", "K"), ("e_N_dot", "N"),
+    ("g", "N"), ("y_a", ()), ("sigma_min", ()), ("x", "K"), ("xi_d", "K"), ("angle", ())])
+#: Outputs that are the kernel's bookkeeping, not signals of the paper (not logged).
+INTERNAL_OUTPUTS = ("angle",)
+#: The gains of :func:`control_step` (``redteleop.controllers.paper.Gains.vector``).
+GAINS = Layout("gains", ("m",), [
+    ("Kf1", ()), ("beta_f", ()), ("KT1", ()), ("beta_T", ()), ("K_N", ()), ("K_g", ()),
+    ("k1", ()), ("k2", ()), ("sign_epsilon", ()), ("gamma", ()), ("subtask_ramp", ()),
+    ("jphi_on", ()), ("B_T", "K"), ("C_T", "K")])
+#: Per arm: the end-effector frame's placement on its joint, the home placement, and the
+#: support mask (the Jacobian columns getFrameJacobian keeps).
+ARM = Layout("arm", ("n",), [
+    ("R_frame", ("3", "3")), ("p_frame", "3"), ("p_home", "3"), ("R_home", ("3", "3")), ("support", "n")])
+#: Parameters of the joint-limit sub-task in the kernel (``redteleop.subtasks.JointLimits``).
+JOINT_LIMITS = Layout("joint_limits", ("n",), [
+    ("lower", "n"), ("upper", "n"), ("scale", "n"), ("hess_diag", "n")])
+#: Everything constant of one controller, packed once: p1, p2, pf are the lengths of the
+#: parameter vectors of the master's and slave's sub-task and of the field.
+CONSTANTS = Layout("constants", ("n1", "n2", "m", "p1", "p2", "pf"), [
+    ("dt", ()), ("delta", ()), ("angle_limit", ()), ("gains", "gains_size(m)"),
+    ("arm1", "arm_size(n1)"), ("arm2", "arm_size(n2)"),
+    ("subtask1", "p1"), ("subtask2", "p2"), ("field", "pf")], parts=(GAINS, ARM))
+#: Integer flags and sizes: the task, the arms' sizes, the parameter lengths and where
+#: each sub-task and the field are evaluated (the SUB_* and FIELD_* codes).
+FLAGS = Layout("flags", (), [
+    ("pose", ()), ("n1", ()), ("n2", ()), ("p1", ()), ("p2", ()), ("pf", ()),
+    ("subtask1", ()), ("subtask2", ()), ("field", ())], dtype=np.int64)
+#: The arrays :func:`step_kernel_at` reads in place (addresses in this order): the combined
+#: model's M, C, g, data.J, data.dJ (both arms, block diagonal), per arm the end-effector's
+#: parent joint rotation and translation and the caller-evaluated sub-task [rho, grad,
+#: hess_v]; then the caller-evaluated phi, dphi. True: column-major (Pinocchio's Eigen).
+INPUTS = InputSpec(("n1", "n2", "m"), [
+    ("M", ("N", "N"), True), ("C", ("N", "N"), True), ("g", "N", False), ("J", ("6", "N"), True),
+    ("dJ", ("6", "N"), True),
+    ("R_joint1", ("3", "3"), True), ("p_joint1", "3", False), ("sub1", "2 * n1 + 1", False),
+    ("R_joint2", ("3", "3"), True), ("p_joint2", "3", False), ("sub2", "2 * n2 + 1", False),
+    ("phi", "m", False), ("dphi", ("m", "m"), False)])
+
+# The generated functions the kernel calls (compiled code reaches module globals only).
+unpack_state, unpack_gains, unpack_arm = STATE.unpack, GAINS.unpack, ARM.unpack
+unpack_constants, unpack_flags, write_output = CONSTANTS.unpack, FLAGS.unpack, OUTPUT.write
+unpack_joint_limits, inputs_at = JOINT_LIMITS.unpack, INPUTS.at
+
+#: Where a sub-task is evaluated: by the caller (in Python, into ``sub_i``), in the kernel
+#: (its class's ``jit_terms``), or nowhere (rho = 0).
+SUB_CALLER, SUB_KERNEL, SUB_NONE = 0, 1, 2
+#: The velocity field: none (gamma = 0), in the kernel (``jit_terms``), by the caller.
+FIELD_NONE, FIELD_KERNEL, FIELD_CALLER = 0, 1, 2
+#: Kernel status codes.
+OK, BAD_INPUT, SINGULAR, ROTATION, NONFINITE = 0, 1, 2, 3, 4
 
 
-@jitable
 def state_size(n1, n2, m):
-    return 4 * (n1 + n2) + 5 * (2 * m) + m + 1
+    return STATE.size(n1, n2, m)
+
+
+def output_size(n1, n2, m):
+    """tau, F_hat, F_T_hat, e_T, s_T, e_N_dot, g, y_a, sigma_min, x, xi_d, angle."""
+    return OUTPUT.size(n1, n2, m)
+
+
+class ArmTerms(NamedTuple):
+    """One arm's inputs of :func:`control_step`: Pinocchio's M (armature included) and
+    Coriolis matrix C, the frame Jacobian J6 and its time variation (LOCAL_WORLD_ALIGNED),
+    the frame placement (p, R), the home placement (p_home, R_home), and the sub-task's
+    value rho, gradient grad and Hessian-times-velocity hess_v."""
+
+    M: np.ndarray
+    C: np.ndarray
+    J6: np.ndarray
+    J6d: np.ndarray
+    p: np.ndarray
+    R: np.ndarray
+    p_home: np.ndarray
+    R_home: np.ndarray
+    rho: float
+    grad: np.ndarray
+    hess_v: np.ndarray
 
 
 @jitable
-def control_step(t, dt, pose, gains, state, out, v, g_grav,
-                 M1, C1, J61, J6d1, p1, R1, ph1, Rh1,
-                 M2, C2, J62, J6d2, p2, R2, ph2, Rh2,
-                 rho1, grad1, hv1, rho2, grad2, hv2, phi, dphi):
-    """Torque (30) at (t, q, v) and the paper's signals, written into ``out`` (layout of
-    :func:`output_size`); the state advanced by dt in place. Returns (sigma_min, angle).
+def control_step(t, dt, pose, gains, state, out, v, g_grav, arm1, arm2, phi, dphi):
+    """Torque (30) at (t, q, v) and the paper's signals, written into ``out`` (layout
+    :data:`OUTPUT`); the state (:data:`STATE`) advanced by dt in place. ``gains`` is laid
+    out by :data:`GAINS`. Returns (sigma_min, angle).
 
-    v and g_grav are stacked over both arms. Per arm i: Pinocchio's M_i (armature
-    included) and Coriolis matrix C_i, the frame Jacobian J6_i and its time variation
-    (LOCAL_WORLD_ALIGNED), the frame placement (p_i, R_i), the home placement (ph_i, Rh_i),
-    and the sub-task value rho_i, gradient grad_i and Hessian-times-velocity hv_i. phi,
-    dphi: velocity field and its Jacobian at xi_1. Every stacked matrix of the paper is
-    block diagonal, blkdiag(A_1, A_2), and is applied as such (``bmv``).
+    v and g_grav are stacked over both arms; arm1, arm2 are :class:`ArmTerms`. phi, dphi:
+    velocity field and its Jacobian at xi_1. Every stacked matrix of the paper is block
+    diagonal, blkdiag(A_1, A_2), and is applied as such (``bmv``).
     """
+    M1, C1, J61, J6d1, p1, R1, ph1, Rh1, rho1, grad1, hv1 = arm1
+    M2, C2, J62, J6d2, p2, R2, ph2, Rh2, rho2, grad2, hv2 = arm2
     n1 = M1.shape[0]
-    N = v.shape[0]
+    n2 = M2.shape[0]
     m = phi.shape[0]
-    K = 2 * m
-    Kf1 = gains[0]
-    beta_f = gains[1]
-    KT1 = gains[2]
-    beta_T = gains[3]
-    K_N = gains[4]
-    K_g = gains[5]
-    k1 = gains[6]
-    k2 = gains[7]
-    eps = gains[8]
-    gamma = gains[9]
-    ramp_T = gains[10]
-    jphi_on = gains[11]
-    B_T = gains[N_SCALAR_GAINS:N_SCALAR_GAINS + K]
-    C_T = gains[N_SCALAR_GAINS + K:N_SCALAR_GAINS + 2 * K]
-
-    o = 0
-    theta_f_hat = state[o:o + N]
-    o += N
-    int_tf = state[o:o + N]
-    o += N
-    int_sgn_f = state[o:o + N]
-    o += N
-    tf0 = state[o:o + N]
-    o += N
-    xi_d = state[o:o + K]
-    o += K
-    eta_d = state[o:o + K]
-    o += K
-    Phi = state[o:o + m]
-    o += m
-    int_sT = state[o:o + K]
-    o += K
-    int_sgn_T = state[o:o + K]
-    o += K
-    sT0 = state[o:o + K]
-    o += K
-    t0 = state[o]
+    G = unpack_gains(gains, m)
+    st = unpack_state(state, n1, n2, m)
+    theta_f_hat = st.theta_f_hat
+    int_tf = st.int_theta_f_tilde
+    int_sgn_f = st.int_sgn_theta_f_tilde
+    xi_d = st.xi_d
+    eta_d = st.eta_d
+    int_sT = st.int_s_T
+    int_sgn_T = st.int_sgn_s_T
+    Phi = st.Phi
+    gamma = G.gamma
+    eps = G.sign_epsilon
 
     # Model: task coordinates (4)-(9) and the J_f structure (17), (20)-(28), per arm.
     x1, J1, Jd1, ang1 = task_coordinates(pose, p1, R1, J61, J6d1, v[:n1], ph1, Rh1)
@@ -115,7 +175,7 @@ def control_step(t, dt, pose, gains, state, out, v, g_grav,
 
     # Joint-space force observer (33), (37).
     tf_tilde = theta_f_hat - theta_f
-    F_hat = rise_estimate(tf_tilde, tf0, int_tf, int_sgn_f, Kf1 - 1.0, beta_f)
+    F_hat = rise_estimate(tf_tilde, st.theta_f_tilde0, int_tf, int_sgn_f, G.Kf1 - 1.0, G.beta_f)
 
     # Task space: target velocity (51), errors (46)-(48), (45), observer (64),
     # target acceleration (52), (53), control (58), (61).
@@ -123,19 +183,19 @@ def control_step(t, dt, pose, gains, state, out, v, g_grav,
     x_dot = bmv(J1, J2, v)
     xi_dot = target_velocity(eta_d, gamma, phi)
     e_T, e_T_dot, s_T = task_errors(x, x_dot, xi_d, xi_dot)
-    F_T_hat = rise_estimate(s_T, sT0, int_sT, int_sgn_T, KT1 - 1.0, beta_T)
-    eta_dot, lam = target_acceleration(xi_d, eta_d, Phi, F_T_hat, B_T, C_T, gamma)
+    F_T_hat = rise_estimate(s_T, st.s_T0, int_sT, int_sgn_T, G.KT1 - 1.0, G.beta_T)
+    eta_dot, lam = target_acceleration(xi_d, eta_d, Phi, F_T_hat, G.B_T, G.C_T, gamma)
     phi_dot = matvec(dphi, xi_dot[:m])
     u_T = task_control(bmv(Jfd1, Jfd2, theta_f), eta_dot, F_T_hat, phi_dot, gamma, e_T, s_T)
 
     # Sub-task (77)-(83), started with a C2 ramp.
-    y1, dy1, dyr1 = activation(rho1, grad1, hv1, v[:n1], k1)
-    y2, dy2, dyr2 = activation(rho2, grad2, hv2, v[n1:], k2)
+    y1, dy1, dyr1 = activation(rho1, grad1, hv1, v[:n1], G.k1)
+    y2, dy2, dyr2 = activation(rho2, grad2, hv2, v[n1:], G.k2)
     y_a = y1 + y2
     y_a_dot = dot(dy1, v[:n1]) + dot(dy2, v[n1:])
-    rs, rs_dot = smoothstep(t, t0, ramp_T)
-    gs1, gsd1 = subtask_control(y_a, y_a_dot, dy1, dyr1, Minv1, Md1, K_g, rs, rs_dot)
-    gs2, gsd2 = subtask_control(y_a, y_a_dot, dy2, dyr2, Minv2, Md2, K_g, rs, rs_dot)
+    rs, rs_dot = smoothstep(t, st.t0, G.subtask_ramp)
+    gs1, gsd1 = subtask_control(y_a, y_a_dot, dy1, dyr1, Minv1, Md1, G.K_g, rs, rs_dot)
+    gs2, gsd2 = subtask_control(y_a, y_a_dot, dy2, dyr2, Minv2, Md2, G.K_g, rs, rs_dot)
     g = np.concatenate((gs1, gs2))
     g_dot = np.concatenate((gsd1, gsd2))
 
@@ -143,33 +203,16 @@ def control_step(t, dt, pose, gains, state, out, v, g_grav,
     # T = u + (N - M_dot) theta_dot = u + g(q) - C^T theta_dot.
     w = g - theta_f
     e_N_dot = null_error_rate(P1, P2, w)
-    u_N = null_control(Jphi1, Jphi2, w, jphi_on, g_dot, e_N_dot, F_hat, K_N)
+    u_N = null_control(Jphi1, Jphi2, w, G.jphi_on, g_dot, e_N_dot, F_hat, G.K_N)
     u = bmv(Jfp1, Jfp2, u_T) + bmv(P1, P2, u_N)
-    out[:N] = u + g_grav - bmv(C1.T, C2.T, v)
+    sigma = min(s1, s2)
+    angle = max(ang1, ang2)
 
     # The signals of the step, then the controller's integrals advanced by dt (explicit
     # Euler, the plant's step).
-    o = N
-    out[o:o + N] = F_hat
-    o += N
-    out[o:o + K] = F_T_hat
-    o += K
-    out[o:o + K] = e_T
-    o += K
-    out[o:o + K] = s_T
-    o += K
-    out[o:o + N] = e_N_dot
-    o += N
-    out[o:o + N] = g
-    o += N
-    out[o] = y_a
-    out[o + 1] = min(s1, s2)
-    o += 2
-    out[o:o + K] = x
-    o += K
-    out[o:o + K] = xi_d
-    o += K
-    out[o] = max(ang1, ang2)
+    write_output(out, n1, n2, m, tau=u + g_grav - bmv(C1.T, C2.T, v), F_hat=F_hat, F_T_hat=F_T_hat,
+                 e_T=e_T, s_T=s_T, e_N_dot=e_N_dot, g=g, y_a=y_a, sigma_min=sigma, x=x, xi_d=xi_d,
+                 angle=angle)
 
     theta_f_hat += dt * (u + F_hat)                                        # (32)
     int_tf += dt * tf_tilde
@@ -179,97 +222,44 @@ def control_step(t, dt, pose, gains, state, out, v, g_grav,
     Phi += dt * phi
     int_sT += dt * s_T
     int_sgn_T += dt * signum(s_T, eps)
-    return min(s1, s2), max(ang1, ang2)
+    return sigma, angle
 
 
-# -- the step kernel: one call per control step ----------------------------------------
-#: Head of the constants vector of :func:`step_kernel`: dt, pose (0/1), delta (Remark 2),
-#: largest rotation angle, joint-limit sub-task in the kernel (master, slave: 0/1), assist
-#: mode (0 none, 1 circle field in the kernel, 2 phi given by the caller), n1, n2.
-N_HEAD = 9
-#: Circle field parameters: center (3), normal (3), radius, speed, gain, length, eps.
-N_CIRCLE = 11
-#: Kernel status codes.
-OK, BAD_INPUT, SINGULAR, ROTATION, NONFINITE = 0, 1, 2, 3, 4
+# -- the shipped sub-task and field, as kernel functions ---------------------------------
+@jitable
+def joint_limit_jit(q, v, params):
+    """``redteleop.subtasks.JointLimits`` in the kernel: params laid out by :data:`JOINT_LIMITS`."""
+    p = unpack_joint_limits(params, q.shape[0])
+    return joint_limit_terms(q, v, p.lower, p.upper, p.scale, p.hess_diag)
+
+
+#: The kernel functions of the default kernel; :func:`specialise` swaps in others.
+subtask_terms_1 = joint_limit_jit
+subtask_terms_2 = joint_limit_jit
+field_terms = circle_jit
 
 
 @jitable
-def gains_size(m):
-    return N_SCALAR_GAINS + 4 * m
+def _arm_subtask(kind, q, v, params, buf, n):
+    # buf: the caller-evaluated [rho, grad, hess_v]
+    if kind == SUB_NONE:
+        return 0.0, np.zeros(n), np.zeros(n)
+    return buf[0], buf[1:n + 1], buf[n + 1:2 * n + 1]
 
 
 @jitable
-def arm_constants_size(n):
-    return 24 + 5 * n
-
-
-@jitable
-def output_size(n1, n2, m):
-    """tau, F_hat, F_T_hat, e_T, s_T, e_N_dot, g, y_a, sigma_min, x, xi_d, angle."""
-    return 4 * (n1 + n2) + 5 * (2 * m) + 3
-
-
-def pack_arm(R_frame, p_frame, p_home, R_home, support, joint_limits=None) -> np.ndarray:
-    """One arm's block of the constants vector: the end-effector frame's placement on its
-    joint, the home placement, the support mask and the joint-limit sub-task's
-    (lower, upper, scale, hess_diag) (zeros when the sub-task is not the kernel's)."""
-    n = len(support)
-    jl = np.zeros((4, n)) if joint_limits is None else np.asarray(joint_limits, dtype=float)
-    return np.concatenate([np.asarray(R_frame, dtype=float).ravel(), p_frame, p_home,
-                           np.asarray(R_home, dtype=float).ravel(), support, jl.ravel()])
-
-
-def pack_constants(dt, pose, delta, angle_limit, gains, arms, jl_in_kernel, assist_mode,
-                   n, circle=None) -> np.ndarray:
-    """The constants vector of :func:`step_kernel` (packed once, at construction)."""
-    head = [float(dt), 1.0 if pose else 0.0, float(delta), float(angle_limit),
-            1.0 if jl_in_kernel[0] else 0.0, 1.0 if jl_in_kernel[1] else 0.0, float(assist_mode),
-            float(n[0]), float(n[1])]
-    circle = np.zeros(N_CIRCLE) if circle is None else np.asarray(circle, dtype=float)
-    assert len(head) == N_HEAD and circle.shape == (N_CIRCLE,)
-    return np.concatenate([head, circle, gains, arms[0], arms[1]])
-
-
-@jitable
-def _arm_block(consts, o, n):
-    R_frame = consts[o:o + 9].reshape((3, 3))
-    p_frame = consts[o + 9:o + 12]
-    p_home = consts[o + 12:o + 15]
-    R_home = consts[o + 15:o + 24].reshape((3, 3))
-    o += 24
-    support = consts[o:o + n]
-    lower = consts[o + n:o + 2 * n]
-    upper = consts[o + 2 * n:o + 3 * n]
-    scale = consts[o + 3 * n:o + 4 * n]
-    hess_diag = consts[o + 4 * n:o + 5 * n]
-    return R_frame, p_frame, p_home, R_home, support, lower, upper, scale, hess_diag
-
-
-@jitable
-def circle_assist(xi_1, circle, m):
-    """``redteleop.fields.CircleField`` at xi_1 (the same field, evaluated in the kernel):
-    it acts on the position, phi = 0 on the orientation coordinate of the pose task."""
-    phi3, dphi3 = circle_field(xi_1[:3] - circle[0:3], circle[3:6], circle[6], circle[7],
-                               circle[8], circle[9], circle[10])
-    phi = np.zeros(m)
-    dphi = np.zeros((m, m))
-    phi[:3] = phi3
-    dphi[:3, :3] = dphi3
-    return phi, dphi
-
-
-@jitable
-def step_kernel(t, q, v, consts, state, out,
+def step_kernel(t, q, v, consts, flags, state, out,
                 M1, C1, g1, Jw1, Jwd1, Rj1, pj1, sub1,
                 M2, C2, g2, Jw2, Jwd2, Rj2, pj2, sub2, phi_in, dphi_in):
     """One control step: the torque (30) and the signals into ``out``, the state advanced.
 
-    Per arm i, straight from Pinocchio's data after computeCoriolisMatrix, crba and
+    ``consts`` and ``flags`` are laid out by :data:`CONSTANTS` and :data:`FLAGS`. Per arm
+    i, straight from Pinocchio's data after computeCoriolisMatrix, crba and
     computeGeneralizedGravity at (q, v) on the combined model: arm i's blocks M_i, C_i,
     g_i of M, C, g and its columns Jw_i, Jwd_i of the world joint Jacobians data.J,
-    data.dJ, the parent joint's placement (Rj_i, pj_i);
-    sub_i = [rho, grad, hess_v] of the sub-task when the kernel does not evaluate it
-    itself; phi_in, dphi_in the velocity field when the caller evaluates it.
+    data.dJ, the parent joint's placement (Rj_i, pj_i); sub_i = [rho, grad, hess_v] of the
+    sub-task when the caller evaluates it; phi_in, dphi_in the velocity field when the
+    caller evaluates it.
 
     Returns a status: OK, BAD_INPUT (non-finite q or v: nothing computed, state kept),
     SINGULAR (sigma_min(J_f) < delta, Remark 2), ROTATION (pose coordinate near pi) or
@@ -278,85 +268,81 @@ def step_kernel(t, q, v, consts, state, out,
     """
     if not (all_finite(q) and all_finite(v)):
         return BAD_INPUT
-    n1 = M1.shape[0]
-    n2 = M2.shape[0]
+    f = unpack_flags(flags)
+    n1 = f.n1
+    n2 = f.n2
     N = n1 + n2
-    dt = consts[0]
-    pose = consts[1] > 0.5
+    pose = f.pose != 0
     m = 6 if pose else 3
-    o = N_HEAD
-    circle = consts[o:o + N_CIRCLE]
-    o += N_CIRCLE
-    gains = consts[o:o + gains_size(m)]
-    o += gains_size(m)
-    Rf1, pf1, ph1, Rh1, sup1, lo1, hi1, sc1, hd1 = _arm_block(consts, o, n1)
-    o += arm_constants_size(n1)
-    Rf2, pf2, ph2, Rh2, sup2, lo2, hi2, sc2, hd2 = _arm_block(consts, o, n2)
+    c = unpack_constants(consts, n1, n2, m, f.p1, f.p2, f.pf)
+    a1 = unpack_arm(c.arm1, n1)
+    a2 = unpack_arm(c.arm2, n2)
 
     q1 = q[:n1]
     v1 = v[:n1]
     q2 = q[n1:]
     v2 = v[n1:]
-    p1, R1, J61, J6d1 = frame_jacobians(Rj1, pj1, Rf1, pf1, Jw1, Jwd1, sup1, v1)
-    p2, R2, J62, J6d2 = frame_jacobians(Rj2, pj2, Rf2, pf2, Jw2, Jwd2, sup2, v2)
-    if consts[4] > 0.5:
-        rho1, grad1, hv1 = joint_limit_terms(q1, v1, lo1, hi1, sc1, hd1)
+    p1, R1, J61, J6d1 = frame_jacobians(Rj1, pj1, a1.R_frame, a1.p_frame, Jw1, Jwd1, a1.support, v1)
+    p2, R2, J62, J6d2 = frame_jacobians(Rj2, pj2, a2.R_frame, a2.p_frame, Jw2, Jwd2, a2.support, v2)
+    if f.subtask1 == SUB_KERNEL:
+        rho1, grad1, hv1 = subtask_terms_1(q1, v1, c.subtask1)
     else:
-        rho1, grad1, hv1 = sub1[0], sub1[1:n1 + 1], sub1[n1 + 1:2 * n1 + 1]
-    if consts[5] > 0.5:
-        rho2, grad2, hv2 = joint_limit_terms(q2, v2, lo2, hi2, sc2, hd2)
+        rho1, grad1, hv1 = _arm_subtask(f.subtask1, q1, v1, c.subtask1, sub1, n1)
+    if f.subtask2 == SUB_KERNEL:
+        rho2, grad2, hv2 = subtask_terms_2(q2, v2, c.subtask2)
     else:
-        rho2, grad2, hv2 = sub2[0], sub2[1:n2 + 1], sub2[n2 + 1:2 * n2 + 1]
-    if consts[6] > 0.5 and consts[6] < 1.5:
-        xo = 4 * N
-        phi, dphi = circle_assist(state[xo:xo + m], circle, m)
+        rho2, grad2, hv2 = _arm_subtask(f.subtask2, q2, v2, c.subtask2, sub2, n2)
+    if f.field == FIELD_KERNEL:
+        phi, dphi = field_terms(unpack_state(state, n1, n2, m).xi_d[:m], c.field)
     else:
         phi, dphi = phi_in, dphi_in
 
     sigma, angle = control_step(
-        t, dt, pose, gains, state, out, v, np.concatenate((g1, g2)),
-        M1, C1, J61, J6d1, p1, R1, ph1, Rh1,
-        M2, C2, J62, J6d2, p2, R2, ph2, Rh2,
-        rho1, grad1, hv1, rho2, grad2, hv2, phi, dphi)
-    if sigma < consts[2]:
+        t, c.dt, pose, c.gains, state, out, v, np.concatenate((g1, g2)),
+        ArmTerms(M1, C1, J61, J6d1, p1, R1, a1.p_home, a1.R_home, rho1, grad1, hv1),
+        ArmTerms(M2, C2, J62, J6d2, p2, R2, a2.p_home, a2.R_home, rho2, grad2, hv2), phi, dphi)
+    if sigma < c.delta:
         return SINGULAR
-    if angle > consts[3]:
+    if angle > c.angle_limit:
         return ROTATION
     if not all_finite(out[:N]):
         return NONFINITE
     return OK
 
 
-#: The inputs of :func:`step_kernel_at`, read in place, in order: the combined model's M,
-#: C, g, data.J, data.dJ (both arms, block diagonal), then per arm the end-effector's
-#: parent joint rotation and translation and the sub-task buffer; then phi, dphi.
-#: True: column-major (Pinocchio's Eigen matrices).
-INPUT_LAYOUT = (True, True, False, True, True) + (True, False, False) * 2 + (False, False)
+def step_kernel_at(t, q, v, consts, flags, state, out, addresses):
+    """:func:`step_kernel` on its array inputs read in place at ``addresses`` (an int64
+    vector, see :data:`INPUTS`): the combined Pinocchio data, cut into each arm's blocks,
+    and the controller's buffers, whose memory lives as long as the controller. It spares
+    the compiled call the unboxing of 13 arrays (about 0.1 us each) at every step.
+    Compiled code only (it makes views from raw addresses)."""
+    n1 = flags[1]
+    n2 = flags[2]
+    m = 6 if flags[0] != 0 else 3
+    x = inputs_at(addresses, n1, n2, m)
+    M, C, g, J, dJ = x.M, x.C, x.g, x.J, x.dJ
+    return step_kernel(
+        t, q, v, consts, flags, state, out,
+        M[:n1, :n1], C[:n1, :n1], g[:n1], J[:, :n1], dJ[:, :n1], x.R_joint1, x.p_joint1, x.sub1,
+        M[n1:, n1:], C[n1:, n1:], g[n1:], J[:, n1:], dJ[:, n1:], x.R_joint2, x.p_joint2, x.sub2,
+        x.phi, x.dphi)
 
-if HAVE_NUMBA:
-    def step_kernel_at(t, q, v, consts, state, out, addresses):
-        """:func:`step_kernel` on its array inputs read in place at ``addresses`` (an
-        int64 vector, see :data:`INPUT_LAYOUT`): the combined Pinocchio data, cut into
-        each arm's blocks, and the controller's buffers, whose memory lives as long as the
-        controller. It spares the compiled call the unboxing of 13 arrays (about 0.1 us
-        each) at every step."""
-        n1 = int(consts[7])
-        n2 = int(consts[8])
-        N = n1 + n2
-        m = 6 if consts[1] > 0.5 else 3
-        f8 = np.float64
-        a = addresses
-        M = numba.farray(address_as_voidptr(a[0]), (N, N), f8)
-        C = numba.farray(address_as_voidptr(a[1]), (N, N), f8)
-        g = numba.carray(address_as_voidptr(a[2]), (N,), f8)
-        J = numba.farray(address_as_voidptr(a[3]), (6, N), f8)
-        dJ = numba.farray(address_as_voidptr(a[4]), (6, N), f8)
-        return step_kernel(
-            t, q, v, consts, state, out,
-            M[:n1, :n1], C[:n1, :n1], g[:n1], J[:, :n1], dJ[:, :n1],
-            numba.farray(address_as_voidptr(a[5]), (3, 3), f8), numba.carray(address_as_voidptr(a[6]), (3,), f8),
-            numba.carray(address_as_voidptr(a[7]), (2 * n1 + 1,), f8),
-            M[n1:, n1:], C[n1:, n1:], g[n1:], J[:, n1:], dJ[:, n1:],
-            numba.farray(address_as_voidptr(a[8]), (3, 3), f8), numba.carray(address_as_voidptr(a[9]), (3,), f8),
-            numba.carray(address_as_voidptr(a[10]), (2 * n2 + 1,), f8),
-            numba.carray(address_as_voidptr(a[11]), (m,), f8), numba.carray(address_as_voidptr(a[12]), (m, m), f8))
+
+def specialise(subtask_1=None, subtask_2=None, field=None):
+    """(step_kernel, step_kernel_at) calling these kernel functions for the sub-tasks
+    and the field (None: the shipped ones): the same code with other functions bound to
+    ``subtask_terms_1``, ``subtask_terms_2`` and ``field_terms``. The defaults return the
+    module's own functions."""
+    hooks = {"subtask_terms_1": subtask_1 or joint_limit_jit, "subtask_terms_2": subtask_2 or joint_limit_jit,
+             "field_terms": field or circle_jit}
+    if all(globals()[k] is f for k, f in hooks.items()):
+        return step_kernel, step_kernel_at
+    namespace = dict(globals())
+    namespace.update(hooks)
+    kernel = jitable(types.FunctionType(step_kernel.__code__, namespace, "step_kernel"))
+    namespace["step_kernel"] = kernel
+    return kernel, types.FunctionType(step_kernel_at.__code__, namespace, "step_kernel_at")
+
+
+if not HAVE_NUMBA:  # pragma: no cover
+    step_kernel_at = None

@@ -145,7 +145,7 @@ def _json_default(obj):
 
 def _flat_signals(controller) -> bool:
     """Whether ``controller`` is the paper's controller, whose step writes the torque and
-    all its signals into one vector (laid out by ``_layout``): the log's row itself."""
+    all its signals into one vector (laid out by its public ``outputs``): the log's row itself."""
     cls = type(controller)
     return (isinstance(controller, RedundantTeleopController) and cls.step is RedundantTeleopController.step
             and cls.step_into is RedundantTeleopController.step_into
@@ -225,10 +225,10 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
     TAU = None
     if flat:
         SIG = np.empty((steps, controller.output_size))
-        rows["tau"] = SIG[:, :nv]
-        rows["F"] = FF
-        for key, where in controller._layout:
+        outputs = controller.outputs
+        for key, where in outputs.items():
             rows[key] = SIG[:, where]
+        rows["F"] = FF
     else:
         rows["tau"] = TAU = np.empty((steps, nv))
         rows["F"] = FF
@@ -326,5 +326,5 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
         if bar is not None:
             bar.close()
     if flat:  # the signals as arrays of their own, not views of SIG
-        rows.update({key: np.ascontiguousarray(rows[key]) for key in ("tau", *dict(controller._layout))})
+        rows.update({key: np.ascontiguousarray(rows[key]) for key in outputs})
     return Log(rows, _meta(), tele)

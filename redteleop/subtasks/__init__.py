@@ -17,6 +17,7 @@ import pinocchio as pin
 from .._checks import as_array
 from ..errors import FrameError, RedteleopError
 from ..robot import Arm
+from ..law.kernel import JOINT_LIMITS, joint_limit_jit
 from ..law.subtask_control import joint_limit_terms
 
 
@@ -61,8 +62,12 @@ class JointLimits(_Base):
     """Joint-limit avoidance: rho = (1/n) sum_j 4 d_j (1 - d_j), d_j = (q_j - lo_j)/(hi_j - lo_j).
 
     rho is 1 with every joint mid-range and falls to 0 at a limit; its Hessian is constant.
-    ``lower``/``upper`` default to the arm's limits.
+    ``lower``/``upper`` default to the arm's limits. Runs inside the compiled kernel
+    (``jit_terms``), subclasses too unless they override ``evaluate``.
     """
+
+    #: the kernel's function of this sub-task: (q, v, jit_params()) -> (rho, grad, hess_v)
+    jit_terms = staticmethod(joint_limit_jit)
 
     def __init__(self, arm: Arm, lower=None, upper=None):
         super().__init__(arm)
@@ -78,6 +83,11 @@ class JointLimits(_Base):
         # The same function the compiled controller evaluates in its kernel.
         rho, grad, hess_v = joint_limit_terms(q, v, self.lower, self.upper, self._scale, self._diag)
         return float(rho), grad, hess_v
+
+    def jit_params(self) -> np.ndarray:
+        """The parameters ``jit_terms`` reads (``redteleop.law.kernel.JOINT_LIMITS``)."""
+        return JOINT_LIMITS.pack(self.n, lower=self.lower, upper=self.upper, scale=self._scale,
+                                 hess_diag=self._diag)
 
     def margin(self, q) -> np.ndarray:
         """Distance of each joint to its nearest limit, as a fraction of its range."""
