@@ -5,6 +5,7 @@ assist, null-space and sub-task control), on Pinocchio models."""
 from .errors import (DivergenceError, FastPathWarning, FrameError, GainError, NonFiniteError, RedteleopError,
                      ReproducibilityWarning, RobotConfigError, ScenarioError, ShapeError,
                      SingularityError)
+from ._jit import jitable
 from .model import Snapshot, Teleoperator
 from .robot import Arm, available_robots, load_robot_spec
 from .controllers.paper import Gains, RedundantTeleopController
@@ -21,4 +22,4 @@ __version__ = "0.1.0"
 __all__ = ["Arm", "Controller", "DivergenceError", "FastPathWarning", "FrameError", "GainError", "Gains", "Log", "NonFiniteError",
            "RedteleopError", "RedundantTeleopController", "ReproducibilityWarning", "RobotConfigError",
            "ScenarioError", "ShapeError", "SingularityError", "Snapshot", "Teleoperator", "available_robots",
-           "baselines", "forces", "load_robot_spec", "scenario", "simulate", "__version__"]
+           "baselines", "forces", "jitable", "load_robot_spec", "scenario", "simulate", "__version__"]
