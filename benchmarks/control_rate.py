@@ -22,6 +22,11 @@ and summarised as the median:
 (e)  one full closed-loop step of ``simulate`` (controller, plant, log, checks): its wall
      time over a K-step run, divided by K.
 
+Then the shipped sub-task and field against subclasses of them with no change
+(``JointLimits``, ``CircleField``, target: at most 1.1 x the shipped class's step, both
+in the kernel) and, for scale, subclasses that override the evaluation (Python fallback),
+timed interleaved as (b).
+
 Then the simulation throughput: ``simulate`` of the free-motion scenario at dt = 1e-3,
 logging on (10 s of simulated time, 2 s with --quick), and the first step of a fresh
 process (import, construction, the first step loading the cached compiled kernel).
@@ -53,6 +58,7 @@ from redteleop.sim import scenario as scn  # noqa: E402
 from redteleop.fields import CircleField  # noqa: E402
 from redteleop.forces import SpringOperator  # noqa: E402
 from redteleop.plants.euler import Plant  # noqa: E402
+from redteleop.subtasks import JointLimits  # noqa: E402
 from redteleop.sim.simulation import versions  # noqa: E402
 
 CONFIGS = [(pair, task, gamma) for pair in (("panda", "panda"), ("panda", "ur5"))
@@ -189,6 +195,69 @@ def bench_config(master, slave, task, gamma, steps, repeat, ref_steps, numpy_ste
             "max_rel_tau_diff_reference": err_ref, "max_rel_tau_diff_numpy": err_np}
 
 
+class PlainJointLimits(JointLimits):
+    """A user's subclass with no change: keeps the kernel's function."""
+
+
+class PlainCircle(CircleField):
+    """A user's subclass with no change."""
+
+
+class OverriddenJointLimits(JointLimits):
+    """Overrides the evaluation: the step calls it from Python."""
+
+    def evaluate(self, q, v):
+        return super().evaluate(q, v)
+
+
+class OverriddenCircle(CircleField):
+    def __call__(self, xi_1):
+        return super().__call__(xi_1)
+
+
+def subclass_ratios(steps: int, repeat: int) -> list[dict]:
+    """(b) of a subclass over (b) of the shipped class, panda/panda position, the same
+    trajectory, interleaved rounds: a no-change subclass (target <= 1.1) and an
+    overriding one (the Python fallback)."""
+    import warnings
+
+    tele, _, operator, q0 = _setup("panda", "panda", "position", 1)
+    out = []
+    for kind, shipped, plain, overridden in (("JointLimits", JointLimits, PlainJointLimits, OverriddenJointLimits),
+                                             ("CircleField", CircleField, PlainCircle, OverriddenCircle)):
+        def make(cls, kind=kind):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", redteleop.FastPathWarning)
+                if kind == "JointLimits":
+                    return RedundantTeleopController(tele, DT, subtask=cls)
+                return RedundantTeleopController(tele, DT, assist=cls(center=(0.0, 0.08, 0.0), m=tele.m))
+
+        ctrls = {"shipped": make(shipped), "subclass": make(plain), "overridden": make(overridden)}
+        T, Q, V, _ = _trajectory(tele, ctrls["shipped"].assist, operator, q0, steps)
+        s = {key: [] for key in ctrls}
+        for _ in range(repeat):
+            for key, c in ctrls.items():
+                _steps(c, T, Q, V, s[key])
+        med = {key: _us(val) for key, val in s.items()}
+        out.append({"class": kind, "median_us": med, "fast_path": {k: c.fast_path for k, c in ctrls.items()},
+                    "ratio_subclass": med["subclass"] / med["shipped"],
+                    "ratio_overridden": med["overridden"] / med["shipped"], "target": 1.1})
+    return out
+
+
+def _print_subclasses(rows: list[dict]) -> bool:
+    print("Subclasses (panda/panda position, (b) in us): shipped, no-change subclass, overriding subclass")
+    ok = True
+    for r in rows:
+        m = r["median_us"]
+        good = r["ratio_subclass"] <= r["target"]
+        ok &= good
+        print(f"  {r['class']:12s} {m['shipped']:6.1f} {m['subclass']:6.1f} {m['overridden']:6.1f} | "
+              f"subclass/shipped {r['ratio_subclass']:.2f} (target <= {r['target']:g}{'' if good else ', MISSED'}), "
+              f"overriding/shipped {r['ratio_overridden']:.2f} | fast path {r['fast_path']}")
+    return ok
+
+
 def simulate_throughput(duration: float, runs: int = 5) -> dict:
     """simulate on the free-motion scenario at dt = 1e-3 with logging: steps per second."""
     setup = scn.build(scn.load_scenario("free-motion"), duration=duration, dt=DT)
@@ -239,7 +308,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=HERE / "results")
     p.add_argument("--simulate-only", action="store_true",
                    help="only the simulate throughput (10 s of free-motion, 5 runs); prints, writes nothing")
+    p.add_argument("--subclass-only", action="store_true",
+                   help="only the subclass rows (shipped class vs subclasses); prints, writes nothing")
     args = p.parse_args(argv)
+    if args.subclass_only:
+        _print_subclasses(subclass_ratios(args.steps, args.repeat))
+        return 0
     if args.simulate_only:
         thr = simulate_throughput(10.0)
         print(f"simulate (free-motion, panda/panda, dt = 1e-3, logging on): 10 s simulated in "
@@ -258,6 +332,7 @@ def main(argv: list[str] | None = None) -> int:
         row = bench_config(master, slave, task, gamma, steps, repeat, ref_steps, numpy_steps)
         rows.append(row)
         print(f"  {master}/{slave} {task} gamma={gamma}: done", file=sys.stderr, flush=True)
+    subclasses = subclass_ratios(steps, repeat)
     thr = simulate_throughput(2.0 if args.quick else 10.0)
     fresh = fresh_process()
 
@@ -278,6 +353,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['ratio_b_over_a']:7.2f} {r['ratio_b_over_a3']:8.2f} {r['ratio_c_over_b']:7.1f} | "
               f"{r['rate_hz']['b']:7.0f} {r['rate_hz']['e']:7.0f} | {r['max_rel_tau_diff_reference']:10.1e} "
               f"{r['max_rel_tau_diff_numpy']:8.1e}{'' if good else '  FAIL'}")
+    print()
+    _print_subclasses(subclasses)
     print(f"\nsimulate (free-motion, panda/panda, dt = 1e-3, logging on): {thr['duration_s']:g} s simulated in "
           f"{thr['wall_s_median']:.3f} s (median of {len(thr['wall_s_all'])}): {thr['steps_per_s']:.0f} steps/s, "
           f"{thr['us_per_step']:.1f} us/step")
@@ -290,7 +367,7 @@ def main(argv: list[str] | None = None) -> int:
 
     args.out.mkdir(parents=True, exist_ok=True)
     result = {"command": " ".join([Path(sys.executable).name, *sys.argv]), "rows": rows,
-              "simulate": thr, "fresh_process": fresh, "tolerance": TOL, "versions": versions(),
+              "subclasses": subclasses, "simulate": thr, "fresh_process": fresh, "tolerance": TOL, "versions": versions(),
               "machine": {"processor": platform.processor(), "machine": platform.machine(),
                           "cpus": __import__("os").cpu_count()},
               "redteleop": redteleop.__version__}

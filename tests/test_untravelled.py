@@ -260,8 +260,8 @@ def test_subclasses_keep_the_fast_path_and_overrides_warn_once():
     q, v = _q0(tele), np.full(tele.nv, 0.1)
     for c in (plain, slow):
         c.reset(q, v, t0=-0.5)
-    for k in range(3):
-        np.testing.assert_array_equal(plain.step(k * DT, q, v), slow.step(k * DT, q, v))
+    for k in range(3):  # the same function, as numpy (Python) or loops (kernel): equal to rounding
+        np.testing.assert_allclose(plain.step(k * DT, q, v), slow.step(k * DT, q, v), rtol=1e-13, atol=1e-13)
 
 
 def test_numba_disabled_with_numba_backend_runs_numpy(monkeypatch):

@@ -22,7 +22,7 @@ import inspect
 import marshal
 import warnings
 from dataclasses import asdict, dataclass, fields
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 import pinocchio as pin
@@ -201,6 +201,45 @@ def kernel_function(obj, evaluation: str):
     return cls.jit_terms, params
 
 
+class KernelPlan(NamedTuple):
+    """Where the sub-tasks and the field of a controller are evaluated."""
+
+    subtasks: tuple[int, int]        # SUB_KERNEL, SUB_CALLER or SUB_NONE per arm
+    field: int                       # FIELD_NONE, FIELD_KERNEL or FIELD_CALLER
+    functions: tuple                 # the kernel functions (sub-task 1, 2, field; None: not in the kernel)
+    params: tuple                    # their parameter vectors (empty when not in the kernel)
+    reasons: tuple[str, ...]         # why a part is evaluated by Python (empty: all in the kernel)
+
+
+def kernel_plan(subtasks, assist, m: int) -> KernelPlan:
+    """In the kernel, each sub-task and the field with a kernel function (:func:`kernel_function`);
+    ``NoSubTask`` as rho = 0; anything else by Python, with the reason."""
+    kinds, fns, params, why = [], [], [], []
+    for st, who in zip(subtasks, ("master", "slave")):
+        if isinstance(st, NoSubTask) and type(st).evaluate is NoSubTask.evaluate:
+            fn, p, kind = None, np.zeros(0), SUB_NONE
+        else:
+            fn, p = kernel_function(st, "evaluate")
+            kind = SUB_CALLER if fn is None else SUB_KERNEL
+            if fn is None:
+                why.append(f"the {who}'s sub-task: {p}")
+                p = np.zeros(0)
+        kinds.append(kind)
+        fns.append(fn)
+        params.append(p)
+    field_fn, field_params, field = None, np.zeros(0), FIELD_NONE
+    if assist is not None:
+        field_fn, fp = kernel_function(assist, "__call__")
+        if field_fn is not None and getattr(assist, "m", m) != m:
+            field_fn, fp = None, f"{type(assist).__name__} is for m = {assist.m}, the task has m = {m}"
+        if field_fn is None:
+            field = FIELD_CALLER
+            why.append(f"the velocity field: {fp}")
+        else:
+            field, field_params = FIELD_KERNEL, fp
+    return KernelPlan(tuple(kinds), field, (*fns, field_fn), (*params, field_params), tuple(why))
+
+
 class RedundantTeleopController:
     """The controller of the paper on a :class:`~redteleop.model.Teleoperator`.
 
@@ -250,41 +289,14 @@ class RedundantTeleopController:
         self._ready = False
         m = tele.m
         n1, n2 = tele.n
-        self._N = N = n1 + n2
+        self._N = n1 + n2
 
-        # Where each sub-task and the field are evaluated: in the kernel through their
-        # class's jit_terms, or by Python (into a buffer the kernel reads).
-        kinds, hooks, params, why = [], [], [], []
-        for st, arm, who in zip(self.subtasks, tele.arms, ("master", "slave")):
-            if isinstance(st, NoSubTask) and type(st).evaluate is NoSubTask.evaluate:
-                kinds.append(SUB_NONE)
-                hooks.append(None)
-                params.append(np.zeros(0))
-                continue
-            fn, p = kernel_function(st, "evaluate")
-            kinds.append(SUB_CALLER if fn is None else SUB_KERNEL)
-            hooks.append(fn)
-            params.append(np.zeros(0) if fn is None else p)
-            if fn is None:
-                why.append(f"the {who}'s sub-task: {p}")
-        a = self.assist
-        field_fn, field_params = None, np.zeros(0)
-        if a is None:
-            field_kind = FIELD_NONE
-        else:
-            field_fn, fp = kernel_function(a, "__call__")
-            if field_fn is not None and getattr(a, "m", m) != m:
-                field_fn, fp = None, f"{type(a).__name__} is for m = {a.m}, the task has m = {m}"
-            field_kind = FIELD_CALLER if field_fn is None else FIELD_KERNEL
-            if field_fn is None:
-                why.append(f"the velocity field: {fp}")
-            else:
-                field_params = fp
-        self._assist_mode = field_kind
-        self._hooks = (hooks[0], hooks[1], field_fn)
-        self.fast_path_reasons = tuple(why)
-        if use_numba and why:
-            _warn_once("redteleop: the compiled step calls Python for " + "; ".join(why)
+        plan = kernel_plan(self.subtasks, self.assist, m)
+        self._assist_mode = plan.field
+        self._hooks = plan.functions
+        self.fast_path_reasons = plan.reasons
+        if use_numba and plan.reasons:
+            _warn_once("redteleop: the compiled step calls Python for " + "; ".join(plan.reasons)
                        + " (ctrl.fast_path is False; give the class a jit_terms function to keep it compiled)")
 
         # One Data of the combined model: one call of each Pinocchio algorithm does both arms.
@@ -302,14 +314,16 @@ class RedundantTeleopController:
             oMi = data.oMi[jid]
             subs.append(np.zeros(2 * arm.n + 1))
             rots.append((oMi.rotation, oMi.translation))
-        lengths = tuple(len(p) for p in (*params, field_params))
+        lengths = tuple(len(p) for p in plan.params)
         self._consts = CONSTANTS.pack(n1, n2, m, *lengths, dt=self.dt, delta=tele.delta,
                                       angle_limit=ROTATION_ANGLE_LIMIT, gains=self._gains_vec, arm1=blocks[0],
-                                      arm2=blocks[1], subtask1=params[0], subtask2=params[1], field=field_params)
+                                      arm2=blocks[1], subtask1=plan.params[0], subtask2=plan.params[1],
+                                      field=plan.params[2])
         self._flags = FLAGS.pack(pose=int(tele.task == "pose"), n1=n1, n2=n2, p1=lengths[0], p2=lengths[1],
-                                 pf=lengths[2], subtask1=kinds[0], subtask2=kinds[1], field=field_kind)
+                                 pf=lengths[2], subtask1=plan.subtasks[0], subtask2=plan.subtasks[1],
+                                 field=plan.field)
         # the sub-tasks evaluated in Python, their slice and buffer
-        self._subs = tuple((st, s, buf) for kind, st, s, buf in zip(kinds, self.subtasks, tele.slices, subs)
+        self._subs = tuple((st, s, buf) for kind, st, s, buf in zip(plan.subtasks, self.subtasks, tele.slices, subs)
                            if kind == SUB_CALLER)
         self._phi = (np.zeros(m), np.zeros((m, m)))
         self._out_size = OUTPUT.size(n1, n2, m)

@@ -40,7 +40,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import HAVE_NUMBA, all_finite, bmv, dot, jitable, matvec
-from ..fields import CIRCLE, circle_jit
+from ..fields import circle_jit
 from .coordinates import frame_jacobians, task_coordinates
 from .layout import InputSpec, Layout
 from .nullspace import null_control, null_error_rate
@@ -240,8 +240,8 @@ field_terms = circle_jit
 
 
 @jitable
-def _arm_subtask(kind, q, v, params, buf, n):
-    # buf: the caller-evaluated [rho, grad, hess_v]
+def _arm_subtask(kind, buf, n):
+    # rho = 0 (NoSubTask), or buf: the caller-evaluated [rho, grad, hess_v]
     if kind == SUB_NONE:
         return 0.0, np.zeros(n), np.zeros(n)
     return buf[0], buf[1:n + 1], buf[n + 1:2 * n + 1]
@@ -287,11 +287,11 @@ def step_kernel(t, q, v, consts, flags, state, out,
     if f.subtask1 == SUB_KERNEL:
         rho1, grad1, hv1 = subtask_terms_1(q1, v1, c.subtask1)
     else:
-        rho1, grad1, hv1 = _arm_subtask(f.subtask1, q1, v1, c.subtask1, sub1, n1)
+        rho1, grad1, hv1 = _arm_subtask(f.subtask1, sub1, n1)
     if f.subtask2 == SUB_KERNEL:
         rho2, grad2, hv2 = subtask_terms_2(q2, v2, c.subtask2)
     else:
-        rho2, grad2, hv2 = _arm_subtask(f.subtask2, q2, v2, c.subtask2, sub2, n2)
+        rho2, grad2, hv2 = _arm_subtask(f.subtask2, sub2, n2)
     if f.field == FIELD_KERNEL:
         phi, dphi = field_terms(unpack_state(state, n1, n2, m).xi_d[:m], c.field)
     else:

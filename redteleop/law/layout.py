@@ -215,11 +215,11 @@ class InputSpec:
         out = []
         for spec in self.inputs:
             arr = arrays[spec.name]
-            order = arr.flags.f_contiguous if spec.fortran else arr.flags.c_contiguous
             if not (isinstance(arr, np.ndarray) and arr.dtype == np.float64 and arr.shape == shapes[spec.name]
-                    and order):
+                    and (arr.flags.f_contiguous if spec.fortran else arr.flags.c_contiguous)):
                 raise ShapeError(f"kernel input {spec.name}: expected a {'column' if spec.fortran else 'row'}-major "
-                                 f"float64 array of shape {shapes[spec.name]}, got {arr.dtype} {arr.shape}")
+                                 f"float64 array of shape {shapes[spec.name]}, got {np.asarray(arr).dtype} "
+                                 f"{np.shape(arr)}")
             out.append(arr)
         return tuple(out)
 
