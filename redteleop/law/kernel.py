@@ -316,10 +316,10 @@ def step_kernel_at(t, q, v, consts, flags, state, out, addresses):
     and the controller's buffers, whose memory lives as long as the controller. It spares
     the compiled call the unboxing of 13 arrays (about 0.1 us each) at every step.
     Compiled code only (it makes views from raw addresses)."""
-    n1 = flags[1]
-    n2 = flags[2]
-    m = 6 if flags[0] != 0 else 3
-    x = inputs_at(addresses, n1, n2, m)
+    f = unpack_flags(flags)
+    n1 = f.n1
+    n2 = f.n2
+    x = inputs_at(addresses, n1, n2, 6 if f.pose != 0 else 3)
     M, C, g, J, dJ = x.M, x.C, x.g, x.J, x.dJ
     return step_kernel(
         t, q, v, consts, flags, state, out,
