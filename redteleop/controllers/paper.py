@@ -524,12 +524,14 @@ _COMPILED: dict = {}
 
 
 def _source_digest(fn) -> bytes:
-    """What identifies a user's kernel function in the cache key: its name and its
-    source (its bytecode when the source is not available)."""
+    """What identifies a user's kernel function in the cache key: its name and the whole
+    source file it is defined in (so helpers it calls from the same file are covered),
+    or its bytecode when there is no file."""
     fn = getattr(fn, "py_func", fn)  # a numba dispatcher: its Python function
     digest = hashlib.sha256(f"{fn.__module__}.{fn.__qualname__}".encode())
     try:
-        digest.update(inspect.getsource(fn).encode())
+        with open(inspect.getsourcefile(fn), "rb") as fh:
+            digest.update(fh.read())
     except (OSError, TypeError):
         digest.update(marshal.dumps(fn.__code__))
     return digest.digest()
