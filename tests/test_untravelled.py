@@ -26,70 +26,11 @@ from redteleop.plants.euler import Plant
 from redteleop.subtasks import JointLimits, Manipulability, NoSubTask, ObstacleDistance
 
 from benchmarks.reference import ReferenceController
+from user_classes import Posture, Sink
 
 BACKENDS = ["numpy"] + (["numba"] if _jit.HAVE_NUMBA and not _jit.numba_disabled() else [])
 DT = 1e-3
 TOL = 1e-9
-
-
-# -- classes a user writes: their own kernel function and parameters --------------------
-@rt.jitable
-def posture_terms(q, v, params):
-    """rho = -1/2 sum w_j (q_j - q_ref_j)^2 (params: q_ref, w): stay near a posture."""
-    n = q.shape[0]
-    d = q - params[:n]
-    w = params[n:2 * n]
-    return -0.5 * np.sum(w * d * d), -w * d, -w * v
-
-
-class Posture:
-    """A user's sub-task with its own kernel function (jit_terms) and parameters."""
-
-    jit_terms = staticmethod(posture_terms)
-
-    def __init__(self, arm, weight=0.5):
-        self.q_ref = arm.q_home + 0.1
-        self.w = np.linspace(weight, 2 * weight, arm.n)
-
-    def jit_params(self):
-        return np.concatenate([self.q_ref, self.w])
-
-    def evaluate(self, q, v):
-        rho, grad, hess_v = posture_terms(q, v, self.jit_params())
-        return float(rho), grad, hess_v
-
-
-@rt.jitable
-def sink_terms(xi_1, params):
-    """phi = -speed tanh(A (xi - c) / l) on the position, A a fixed non-symmetric matrix
-    (so dphi is not symmetric); params: c (3), speed, l."""
-    m = xi_1.shape[0]
-    A = np.array([[1.0, 0.4, 0.0], [-0.3, 1.0, 0.2], [0.1, 0.0, 1.0]])
-    z = np.zeros(3)
-    for i in range(3):
-        for j in range(3):
-            z[i] += A[i, j] * (xi_1[j] - params[j]) / params[4]
-    th = np.tanh(z)
-    phi = np.zeros(m)
-    dphi = np.zeros((m, m))
-    phi[:3] = -params[3] * th
-    dphi[:3, :3] = (-params[3] / params[4]) * ((1.0 - th * th).reshape((3, 1)) * A)
-    return phi, dphi
-
-
-class Sink:
-    """A user's velocity field with its own kernel function (bounded by ``speed``)."""
-
-    jit_terms = staticmethod(sink_terms)
-
-    def __init__(self, center, speed=0.03, length=0.05):
-        self.params = np.concatenate([center, [speed, length]])
-
-    def jit_params(self):
-        return self.params
-
-    def __call__(self, xi_1):
-        return sink_terms(np.ascontiguousarray(xi_1, dtype=float), self.params)
 
 
 class MyJointLimits(JointLimits):
@@ -351,3 +292,32 @@ def test_pickle_roundtrip_or_clear_error():
         pytest.skip(f"the teleoperator does not pickle: {err}")
     np.testing.assert_array_equal(b.state.vector, a.state.vector)
     np.testing.assert_array_equal(b.step(DT, q, v), a.step(DT, q, v))
+
+
+def test_kernel_inputs_are_checked_by_name():
+    """The arrays read in place are checked against the named spec: a wrong shape or
+    memory order is a ShapeError naming the input, not a kernel reading past its end."""
+    from redteleop.law.kernel import INPUTS
+
+    tele = Teleoperator("panda", "ur5")
+    data = tele.model.createData()
+    n1, n2 = tele.n
+    arrays = {"M": data.M, "C": data.C, "g": data.g, "J": data.J, "dJ": data.dJ,
+              "R_joint1": np.eye(3, order="F"), "p_joint1": np.zeros(3), "sub1": np.zeros(2 * n1 + 1),
+              "R_joint2": np.eye(3, order="F"), "p_joint2": np.zeros(3), "sub2": np.zeros(2 * n2 + 1),
+              "phi": np.zeros(3), "dphi": np.zeros((3, 3))}
+    assert len(INPUTS.check(arrays, n1, n2, 3)) == len(INPUTS.names)
+    with pytest.raises(rt.ShapeError, match="kernel input sub2"):
+        INPUTS.check({**arrays, "sub2": np.zeros(2 * n1 + 1)}, n1, n2, 3)
+    with pytest.raises(rt.ShapeError, match="kernel input R_joint1: expected a column-major"):
+        INPUTS.check({**arrays, "R_joint1": np.eye(3)[:, [0, 2, 1]].copy()}, n1, n2, 3)
+
+
+def test_bad_kernel_parameters_are_refused():
+    class Broken(Posture):
+        def jit_params(self):
+            return np.full((2, 3), np.nan)
+
+    tele = Teleoperator("panda", "panda")
+    with pytest.raises(rt.RedteleopError, match="Broken.jit_params\\(\\) must give a finite 1-D vector"):
+        RedundantTeleopController(tele, DT, subtask=Broken)
