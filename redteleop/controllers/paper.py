@@ -86,7 +86,8 @@ class Gains:
         return value.copy()
 
     def vector(self, m: int, gamma: float) -> np.ndarray:
-        """The flat gains vector of ``redteleop.law.kernel.control_step``."""
+        """The flat gains vector of ``redteleop.law.kernel.control_step``, laid out by
+        ``redteleop.law.kernel.GAINS`` (each entry given by name)."""
         on = 1.0 if self.observers else 0.0
         k = np.asarray(self.k, dtype=float)
         if k.shape != (2,):
