@@ -2,9 +2,11 @@
 redundant arms (RISE force observers, task-space control with a target system and user
 assist, null-space and sub-task control), on Pinocchio models."""
 
-from .errors import (ChannelError, DivergenceError, FrameError, GainError, NonFiniteError, RedteleopError,
+from .errors import (ChannelError, DivergenceError, FastPathWarning, FrameError, GainError, NonFiniteError,
+                     RedteleopError,
                      ReproducibilityWarning, RobotConfigError, ScenarioError, ShapeError,
                      SingularityError)
+from ._jit import jitable
 from .model import Snapshot, Teleoperator
 from .robot import Arm, available_robots, load_robot_spec
 from .controllers.paper import Gains, RedundantTeleopController
@@ -22,8 +24,8 @@ from .controllers import baselines
 
 __version__ = "0.1.0"
 
-__all__ = ["Arm", "Channel", "ChannelError", "Controller", "DivergenceError", "FrameError", "GainError", "Gains",
-           "Log", "NonFiniteError", "RedteleopError", "RedundantTeleopController", "ReproducibilityWarning",
-           "RobotConfigError", "SafetyLimits", "ScenarioError", "ShapeError", "SingularityError", "Snapshot",
-           "Teleoperator", "TwoSites", "available_robots", "baselines", "condition_report", "forces",
-           "load_robot_spec", "scenario", "simulate", "tune", "__version__"]
+__all__ = ["Arm", "Channel", "ChannelError", "Controller", "DivergenceError", "FastPathWarning", "FrameError",
+           "GainError", "Gains", "Log", "NonFiniteError", "RedteleopError", "RedundantTeleopController",
+           "ReproducibilityWarning", "RobotConfigError", "SafetyLimits", "ScenarioError", "ShapeError",
+           "SingularityError", "Snapshot", "Teleoperator", "TwoSites", "available_robots", "baselines",
+           "condition_report", "forces", "jitable", "load_robot_spec", "scenario", "simulate", "tune", "__version__"]

@@ -85,3 +85,8 @@ class ReproducibilityWarning(UserWarning):
 
 class ChannelError(RedteleopError, ValueError):
     """A network channel with a bad delay, jitter, loss or packet rate."""
+
+
+class FastPathWarning(UserWarning):
+    """The compiled controller falls back to Python for part of its step (a sub-task or
+    velocity field without a kernel function of its own): ``ctrl.fast_path`` is False."""

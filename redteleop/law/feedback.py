@@ -81,11 +81,9 @@ def reflect(F_T_in, A1, f_e, k_f):
 
 
 @jitable
-def saturate(tau, tau_max, on):
-    """(tau_out, saturated): tau clipped to +-tau_max when ``on``; tau itself (the same
-    array) when no entry is beyond its limit or ``on`` is False."""
-    if not on:
-        return tau, False
+def saturate(tau, tau_max):
+    """(tau_out, saturated): tau clipped to +-tau_max (inf: no limit); tau itself (the
+    same array) when no entry is beyond its limit."""
     hit = False
     for j in range(tau.shape[0]):
         if abs(tau[j]) > tau_max[j]:
