@@ -78,13 +78,16 @@ def test_packet_rate_below_the_control_rate():
 
 # -- the split law ------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("make", ["paper", "impedance", "impedance-bilateral"])
+@pytest.mark.parametrize("make", ["paper", "paper-reflection", "impedance", "impedance-bilateral"])
 def test_zero_delay_split_equals_the_centralised_law(contact, make):
     """Each site's copy sees exactly the centralised inputs through an ideal channel, so
-    the torques agree to rounding (1e-9 N m) at every step of a contact run."""
+    the torques agree to rounding (1e-9 N m) at every step of a contact run; with force
+    reflection the master site reflects the slave site's estimate, sent with its state."""
     s = contact
     build = {"paper": lambda: rt.RedundantTeleopController(s.tele, DT, s.controller.gains,
                                                            subtask=s.controller.subtasks),
+             "paper-reflection": lambda: rt.RedundantTeleopController(s.tele, DT, s.controller.gains,
+                                                                      subtask=s.controller.subtasks, reflection=1.0),
              "impedance": lambda: CartesianImpedance(s.tele, DT),
              "impedance-bilateral": lambda: CartesianImpedance(s.tele, DT, feedback=1.0)}[make]
     central = _run(s, build())

@@ -396,14 +396,19 @@ class RedundantTeleopController:
         kp = np.ones(m)
         kp[:3] = self.motion_scale  # position rows; orientation rows are not scaled
         teleop = TELEOP.pack(n1, n2, m, k_f=self.reflection, tau_max=resolved.tau_max, f_max=resolved.task_force,
-                             clutch_target=1.0, clutch_ramp=self.clutch_ramp, kp=kp)
+                             clutch_target=1.0, clutch_ramp=self.clutch_ramp, kp=kp, f_e_given=0.0,
+                             f_e_in=np.zeros(m))
         self._consts = CONSTANTS.pack(n1, n2, m, *lengths, dt=self.dt, delta=tele.delta,
                                       angle_limit=ROTATION_ANGLE_LIMIT, gains=self._gains_vec, teleop=teleop,
                                       arm1=blocks[0], arm2=blocks[1], subtask1=plan.params[0],
                                       subtask2=plan.params[1], field=plan.params[2])
         # the teleoperation block of the constants, as views (clutch() writes its target)
         self._teleop = TELEOP.views(self._consts[CONSTANTS.slices(n1, n2, m, *lengths)["teleop"]], n1, n2, m)
-        self._clutch_at = CONSTANTS.slices(n1, n2, m, *lengths)["teleop"].start + TELEOP.slices(n1, n2, m)["clutch_target"]
+        at = CONSTANTS.slices(n1, n2, m, *lengths)["teleop"].start
+        where = TELEOP.slices(n1, n2, m)
+        self._clutch_at = at + where["clutch_target"]
+        self._f_e_given_at = at + where["f_e_given"]
+        self._f_e_in = self._consts[at + where["f_e_in"].start:at + where["f_e_in"].stop]
         self._flags = FLAGS.pack(pose=int(tele.task == "pose"), n1=n1, n2=n2, p1=lengths[0], p2=lengths[1],
                                  pf=lengths[2], subtask1=plan.subtasks[0], subtask2=plan.subtasks[1],
                                  field=plan.field)
@@ -607,6 +612,17 @@ class RedundantTeleopController:
         if not isinstance(engaged, (bool, np.bool_)):
             raise RedteleopError(f"clutch(engaged): expected True or False, got {engaged!r}")
         self._consts[self._clutch_at] = 1.0 if engaged else 0.0
+
+    def reflect_force(self, f_e=None) -> None:
+        """The environment force (m values, N at the slave's tool point) that reflection
+        feeds back from the next step on, instead of this controller's own estimate; None:
+        the own estimate again. A master site across a network reflects the slave site's
+        estimate, received over the channel (``redteleop.network.TwoSites``)."""
+        if f_e is None:
+            self._consts[self._f_e_given_at] = 0.0
+            return
+        self._f_e_in[:] = as_array(f_e, self._f_e_in.shape, "reflect_force: f_e")
+        self._consts[self._f_e_given_at] = 1.0
 
     @property
     def engaged(self) -> bool:

@@ -76,11 +76,14 @@ GAINS = Layout("gains", ("m",), [
     ("jphi_on", ()), ("B_T", "K"), ("C_T", "K")])
 #: Teleoperation beyond the paper (redteleop.law.feedback): force reflection k_f, the
 #: torque limits (inf for none), task-force limit (N, inf for none), clutch target (1
-#: engaged, 0 released) and engaging ramp (s), k_p per task row. The controller's clutch()
-#: writes clutch_target in place.
+#: engaged, 0 released) and engaging ramp (s), k_p per task row, and an environment force
+#: given from outside. The controller's clutch() and reflect_force() write in place.
 TELEOP = Layout("teleop", ("n1", "n2", "m"), [
     ("k_f", ()), ("tau_max", "N"), ("f_max", ()), ("clutch_target", ()), ("clutch_ramp", ()),
-    ("kp", "m")])
+    ("kp", "m"),
+    # the environment force to reflect when it comes from elsewhere (f_e_given = 1): the
+    # slave site's own estimate, received over the network (redteleop.network)
+    ("f_e_given", ()), ("f_e_in", "m")])
 #: Per arm: the end-effector frame's placement on its joint, the home placement, and the
 #: support mask (the Jacobian columns getFrameJacobian keeps).
 ARM = Layout("arm", ("n",), [
@@ -222,7 +225,8 @@ def control_step(t, dt, pose, gains, state, out, v, g_grav, arm1, arm2, phi, dph
     # The tool-point forces the joint-space estimate implies, and the reflection (52').
     A1, f_h = tool_force(Jf1, J1, F_hat[:n1])
     A2, f_e = tool_force(Jf2, J2, F_hat[n1:])
-    F_T_in = reflect(F_T_hat, A1, f_e, tp.k_f * kappa)
+    f_ref = tp.f_e_in if tp.f_e_given != 0.0 else f_e
+    F_T_in = reflect(F_T_hat, A1, f_ref, tp.k_f * kappa)
     eta_dot, lam = target_acceleration(xi_d, eta_d, Phi, F_T_in, G.B_T, G.C_T, gamma)
     phi_dot = matvec(dphi, xi_dot[:m])
     u_T = task_control(bmv(Jfd1, Jfd2, theta_f), eta_dot, F_T_hat, phi_dot, gamma, e_T, s_T, kappa * kp, a_ff)

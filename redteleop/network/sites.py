@@ -8,7 +8,10 @@ arm's state as last received, and applies its own arm's rows of that copy's torq
 
 - master -> slave: θ_1 = q_m and θ̇_1 = v_m (the master's joint state), and E_in,m, the
   energy the master has put into the network so far (for the passivity controller);
-- slave -> master: θ_2 = q_s, θ̇_2 = v_s and E_in,s.
+- slave -> master: θ_2 = q_s, θ̇_2 = v_s, E_in,s, and f̂_e, the slave site's own estimate
+  of the environment force at its tool point (``redteleop.law.feedback``): a master site
+  with force reflection (k_f > 0) reflects that one, not its own copy's (below). The slave
+  site steps first, so with no delay the master reflects this very step's estimate.
 
 Nothing else crosses: every other signal of the paper (x, J_f, θ_f = M θ̇, e_T, s_T, F̂,
 F̂_T, ξ_d, η_d, y_a, g) is a function of (θ, θ̇) and of integrals of them, which each site
@@ -238,8 +241,13 @@ class TwoSites:
         if self.dt is None:
             raise RedteleopError("TwoSites: the site controller has no dt (the channel's clock needs it)")
         s1, s2 = self._s1, self._s2
+        # master -> slave: (theta_m, theta_m_dot, E_in,m); slave -> master: (theta_s,
+        # theta_s_dot, E_in,s, f_e_hat), the slave site's own estimate of the environment
+        # force, which a master site with force reflection feeds back
         self.channel.reset(t0, self.dt, np.concatenate([q0[s1], v0[s1], [0.0]]),
-                           np.concatenate([q0[s2], v0[s2], [0.0]]))
+                           np.concatenate([q0[s2], v0[s2], [0.0], np.zeros(self._m)]))
+        self._reflects = callable(getattr(self.sites[0], "reflect_force", None)) and \
+            getattr(self.sites[0], "reflection", 0.0) > 0.0
         self._E_in = np.zeros(2)
         self._E_out = np.zeros(2)
         self._E_pc = np.zeros(2)
@@ -248,6 +256,12 @@ class TwoSites:
         data = tele.model.createData()
         self._cap = np.diag(pin.crba(tele.model, data, q0)).copy() / self.dt
         self._ready = True
+
+    def _slave_force(self) -> np.ndarray:
+        """The slave site's estimate of the environment force at its tool point (the slave
+        half of the paper controller's ``f_hat``; zeros for controllers without it)."""
+        f = self.sites[1].signals().get("f_hat") if hasattr(self.sites[1], "signals") else None
+        return np.zeros(self._m) if f is None else np.asarray(f, dtype=float)[self._m:]
 
     def _site_step(self, i: int, t: float, q: np.ndarray, v: np.ndarray, held):
         """Site i's copy on (own fresh state, the other's held state): its arm's rows."""
@@ -265,14 +279,20 @@ class TwoSites:
         ch, s1, s2 = self.channel, self._s1, self._s2
         # each site sends its fresh state (and the energy its arm has put in so far), then
         # reads what has arrived: with no delay, the packet of this very step
+        # (the slave site steps first, so its packet carries this step's estimate of the
+        # environment force)
         ch.send(MASTER_TO_SLAVE, t, np.concatenate([q[s1], v[s1], [self._E_in[0]]]))
-        ch.send(SLAVE_TO_MASTER, t, np.concatenate([q[s2], v[s2], [self._E_in[1]]]))
-        at_master = ch.receive(SLAVE_TO_MASTER, t)
         at_slave = ch.receive(MASTER_TO_SLAVE, t)
-        tau_m, qm_site, vm_site = self._site_step(0, t, q, v, at_master)
         tau_s, qs_site, vs_site = self._site_step(1, t, q, v, at_slave)
+        f_e = self._slave_force()
+        ch.send(SLAVE_TO_MASTER, t, np.concatenate([q[s2], v[s2], [self._E_in[1]], f_e]))
+        at_master = ch.receive(SLAVE_TO_MASTER, t)
+        n1, n2 = self._n
+        if self._reflects:
+            self.sites[0].reflect_force(at_master.payload[2 * n2 + 1:])
+        tau_m, qm_site, vm_site = self._site_step(0, t, q, v, at_master)
         taus = (tau_m, tau_s)
-        received_E = (at_master.payload[-1], at_slave.payload[-1])   # E_in of the other site
+        received_E = (at_master.payload[2 * n2], at_slave.payload[2 * n1])   # E_in of the other site
         alpha = np.zeros(2)
         dt = self.dt
         power = 0.0
