@@ -4,12 +4,13 @@ assist, null-space and sub-task control), on Pinocchio models."""
 
 from .errors import (DivergenceError, FrameError, GainError, NonFiniteError, RedteleopError,
                      ReproducibilityWarning, RobotConfigError, ScenarioError, ShapeError,
-                     SingularityError)
+                     SingularityError, SweepError)
 from .model import Snapshot, Teleoperator
 from .robot import Arm, available_robots, load_robot_spec
 from .controllers.paper import Gains, RedundantTeleopController
 from .controllers.protocol import Controller
 from .sim.simulation import Log, simulate
+from .sim.sweep import sweep
 from . import forces
 # the modules users reached as redteleop.scenario and redteleop.baselines before the
 # subpackages
@@ -20,5 +21,5 @@ __version__ = "0.1.0"
 
 __all__ = ["Arm", "Controller", "DivergenceError", "FrameError", "GainError", "Gains", "Log", "NonFiniteError",
            "RedteleopError", "RedundantTeleopController", "ReproducibilityWarning", "RobotConfigError",
-           "ScenarioError", "ShapeError", "SingularityError", "Snapshot", "Teleoperator", "available_robots",
-           "baselines", "forces", "load_robot_spec", "scenario", "simulate", "__version__"]
+           "ScenarioError", "ShapeError", "SingularityError", "Snapshot", "SweepError", "Teleoperator", "available_robots",
+           "baselines", "forces", "load_robot_spec", "scenario", "simulate", "sweep", "__version__"]

@@ -1,4 +1,4 @@
-"""Command line: ``redteleop run``, ``redteleop view``, ``redteleop list``.
+"""Command line: ``redteleop run``, ``redteleop view``, ``redteleop list``, ``redteleop sweep``.
 
 Bad input (any RedteleopError) gets one line on stderr and exit status 2; a bug (any
 other exception) keeps its traceback.
@@ -42,6 +42,12 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--meshes", choices=["visual", "collision"], default="visual",
                    help="visual meshes (~30 MB HTML for 8 s of two Pandas) or the lighter collision ones")
     sub.add_parser("list", help="list the shipped scenarios and robots")
+    w = sub.add_parser("sweep", help="run a sweep spec (grid x Monte-Carlo) on every core or on a Dask cluster")
+    w.add_argument("spec", type=Path, help="sweep spec (TOML): scenario, overrides, [grid], [random]")
+    w.add_argument("--out", type=Path, required=True,
+                   help="results folder (Parquet parts + manifest); rerun with the same --out to finish a sweep")
+    w.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
+    w.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask cluster, e.g. tcp://host:8786")
     return p
 
 
@@ -134,6 +140,26 @@ def _list(args) -> int:
     return 0
 
 
+def _sweep(args) -> int:
+    from .sim.sweep import sweep
+
+    if args.workers is not None and args.scheduler is not None:
+        raise RedteleopError("give --workers (a local cluster) or --scheduler (an existing one), not both")
+    try:
+        df = sweep(args.spec, client=args.scheduler, out=args.out, workers=args.workers)
+    except KeyboardInterrupt:
+        from .sim.sweep import Store
+
+        done = len(Store(args.out).done())
+        print(f"redteleop: interrupted; {done} finished runs are in {args.out}, rerun the same command to "
+              "run the rest", file=sys.stderr)
+        return 130
+    counts = df["status"].value_counts()
+    print(f"{len(df)} runs: " + ", ".join(f"{counts.get(k, 0)} {k}" for k in ("ok", "diverged", "error"))
+          + f"; results in {args.out} (pandas.read_parquet)")
+    return 0
+
+
 def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
     """Our own warnings (a rerun that may not reproduce its log) as one stderr line."""
     if issubclass(category, ReproducibilityWarning):
@@ -151,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.showwarning = _one_line_warning
-            return {"run": _run, "view": _view, "list": _list}[args.command](args)
+            return {"run": _run, "view": _view, "list": _list, "sweep": _sweep}[args.command](args)
     except RedteleopError as err:
         line = f"redteleop: {type(err).__name__}: {err}".splitlines()[0]
         if getattr(err, "saved", None):

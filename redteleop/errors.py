@@ -55,6 +55,11 @@ class ScenarioError(RedteleopError, ValueError):
     """A scenario file with an unknown key, or a value of the wrong type or range."""
 
 
+class SweepError(RedteleopError, ValueError):
+    """A sweep spec that is not a sweep (bad [grid] / [random] block), or a results folder
+    (``--out``) that records another sweep."""
+
+
 class SingularityError(RedteleopError):
     """sigma_min(J_f) fell below the configured delta of Remark 2 (or the orientation
     coordinate reached its singularity)."""
