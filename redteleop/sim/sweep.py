@@ -331,14 +331,19 @@ class Store:
         return {int(i) for p in self.parts() for i in pq.read_table(p, columns=["run"]).column("run").to_pylist()}
 
     def write(self, rows: list[dict], columns: list[str]) -> Path:
-        import pandas as pd
+        """One part with ``rows`` (columns: ``columns`` first, then every other key in the
+        order the rows give them; a key a row lacks is null there)."""
+        import pyarrow as pa
+        import pyarrow.parquet as pq
 
         n = len(self.parts())
         while (path := self.path / f"part-{n:06d}.parquet").exists():
             n += 1
-        frame = _frame(pd.DataFrame(rows), columns)
+        keys = [c for c in columns if any(c in r for r in rows)]
+        keys += [k for k in dict.fromkeys(k for r in rows for k in r) if k not in keys]
+        table = pa.table({k: [r.get(k) for r in rows] for k in keys})
         tmp = path.with_name(f".{path.name}.tmp")
-        frame.to_parquet(tmp, index=False)
+        pq.write_table(table, tmp)
         os.replace(tmp, path)
         return path
 

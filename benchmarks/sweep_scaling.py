@@ -1,0 +1,144 @@
+"""How does a sweep scale? runs/s in one process, on 1 and on 2 local Dask workers.
+
+    python benchmarks/sweep_scaling.py [--runs N] [--duration S] [--rounds R] [--out DIR]
+
+The same Monte-Carlo sweep of N runs of the free-motion scenario (S s simulated each,
+default 10 s at dt = 1e-3) runs, in R interleaved rounds (so the machine's load weighs
+on every column alike):
+
+- ``inprocess``: ``redteleop.sim.sweep.run_one`` called in a loop in this process (no
+  Dask: the floor a worker cannot beat);
+- ``workers_1``, ``workers_2``: ``redteleop.sweep`` on a LocalCluster of 1 / 2
+  single-threaded worker processes, results written to a Parquet ``--out``. The cluster
+  is started (and warmed up: each worker loads the compiled law once) before the clock
+  starts; start-up is reported on its own.
+
+Per column: runs/s = N / wall time of the sweep, the mean wall time of one run as the row
+records it (build, simulate, metrics), and the per-run overhead = (workers x sweep wall
+time - sum of the rows' wall times) / N: the time a worker spends per run on anything but
+the run (scheduling, serialisation, writing the parts, idling at the end), also as a
+fraction of the mean run. ``first_over_median``: the first run on each worker over the
+median run: ~1 when the warm-up loaded the compiled code before the first run.
+
+Writes a table to stdout and ``DIR/sweep_scaling.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from redteleop.sim import sweep as sw  # noqa: E402
+
+
+def spec(runs: int, duration: float) -> dict:
+    return {"scenario": "free-motion", "duration": duration, "dt": 1e-3,
+            "random": {"samples": runs, "seed": 0, "operator.stiffness": {"uniform": [100.0, 300.0]}}}
+
+
+def inprocess(s: sw.SweepSpec) -> tuple[float, list[dict]]:
+    t0 = time.perf_counter()
+    rows = [sw.run_one(s.base, r) for r in s.runs()]
+    return time.perf_counter() - t0, rows
+
+
+def on_cluster(s: sw.SweepSpec, workers: int) -> tuple[float, float, list[dict]]:
+    from dask.distributed import Client
+
+    from redteleop.sim._warmup import WarmUp
+
+    t0 = time.perf_counter()
+    cluster = sw.local_cluster(workers)
+    client = Client(cluster)
+    client.wait_for_workers(workers)
+    client.register_plugin(WarmUp(s.base), name=WarmUp.name)
+    startup = time.perf_counter() - t0
+    sw.sweep(spec(1, 0.01), client=client, progress=False)  # this process imports pandas / pyarrow
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            t1 = time.perf_counter()
+            df = sw.sweep(s, client=client, out=Path(tmp) / "out", progress=False)
+            wall = time.perf_counter() - t1
+    finally:
+        client.close()
+        cluster.close()
+    return wall, startup, df.to_dict("records")
+
+
+def column(name: str, wall: float, rows: list[dict], workers: int, startup: float | None = None) -> dict:
+    n = len(rows)
+    times = [r["wall_time"] for r in rows]
+    mean = statistics.fmean(times)
+    overhead = (workers * wall - sum(times)) / n
+    first = {}
+    for r in rows:  # rows in completion order per worker: the lowest run index came first
+        w = r.get("worker", "inprocess")
+        if w not in first or r["run"] < first[w]["run"]:
+            first[w] = r
+    med = statistics.median(times)
+    out = {"column": name, "workers": workers, "runs": n, "wall_s": wall, "runs_per_s": n / wall,
+           "run_mean_s": mean, "run_median_s": med, "overhead_per_run_s": overhead,
+           "overhead_fraction": overhead / mean,
+           "first_over_median": statistics.fmean(r["wall_time"] for r in first.values()) / med,
+           "statuses": sorted({r["status"] for r in rows})}
+    if startup is not None:
+        out["startup_s"] = startup
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--runs", type=int, default=8)
+    p.add_argument("--duration", type=float, default=10.0)
+    p.add_argument("--rounds", type=int, default=2)
+    p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    args = p.parse_args(argv)
+    s = sw.load_spec(spec(args.runs, args.duration))
+    inprocess(sw.load_spec(spec(1, 0.01)))  # this process loads the compiled law before timing
+    rounds = []
+    for k in range(args.rounds):
+        cols = []
+        wall, rows = inprocess(s)
+        cols.append(column("inprocess", wall, rows, 1))
+        for w in (1, 2):
+            wall, startup, rows = on_cluster(s, w)
+            cols.append(column(f"workers_{w}", wall, rows, w, startup))
+        rounds.append(cols)
+        for c in cols:
+            print(f"round {k}: {c['column']:10s} {c['runs_per_s']:6.3f} runs/s  run {c['run_mean_s']:.3f} s  "
+                  f"overhead/run {c['overhead_per_run_s'] * 1e3:7.1f} ms ({100 * c['overhead_fraction']:5.1f} %)  "
+                  f"first/median {c['first_over_median']:.2f}  start-up {c.get('startup_s', 0.0):.1f} s", flush=True)
+    names = [c["column"] for c in rounds[0]]
+    med = {n: {key: statistics.median(r[i][key] for r in rounds)
+               for key in ("runs_per_s", "run_mean_s", "overhead_per_run_s", "overhead_fraction", "first_over_median")}
+           for i, n in enumerate(names)}
+    ratios = {"workers_1_over_inprocess": med["workers_1"]["runs_per_s"] / med["inprocess"]["runs_per_s"],
+              "workers_2_over_workers_1": med["workers_2"]["runs_per_s"] / med["workers_1"]["runs_per_s"]}
+    print("median over rounds:")
+    for n in names:
+        m = med[n]
+        print(f"  {n:10s} {m['runs_per_s']:6.3f} runs/s  overhead/run {m['overhead_per_run_s'] * 1e3:7.1f} ms "
+              f"({100 * m['overhead_fraction']:5.1f} % of a run)")
+    print("  ratios: " + ", ".join(f"{k} = {v:.2f}" for k, v in ratios.items()))
+    result = {"spec": spec(args.runs, args.duration), "rounds": rounds, "median": med, "ratios": ratios,
+              "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
+                          "loadavg_at_end": os.getloadavg()}}
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / "sweep_scaling.json"
+    path.write_text(json.dumps(result, indent=1))
+    print(f"written {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
