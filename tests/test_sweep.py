@@ -264,3 +264,26 @@ def test_cluster_of_separate_processes(one_worker):
         for proc in (worker, sched):
             if proc is not None:
                 _stop(proc)
+
+
+def test_plot_sweep_draws_the_table():
+    """The heatmap's cells are the median metric per (x, hue) cell of the ok rows, a
+    diverged row is left out and counted in the title, the histogram counts every ok row,
+    an unknown column is one clear error."""
+    pytest.importorskip("matplotlib")
+    from redteleop.plots import plot_sweep
+
+    rng = np.random.default_rng(0)
+    rows = [{"gains.Ks": k, "gains.beta1": b, "status": "ok", "err": float(rng.uniform(0.01, 1.0))}
+            for k in (20.0, 50.0, 150.0) for b in (0.5, 2.0) for _ in range(3)]
+    rows.append({"gains.Ks": 20.0, "gains.beta1": 0.5, "status": "diverged", "err": 1e9})
+    df = pd.DataFrame(rows)
+    fig = plot_sweep(df, x="gains.Ks", y="err", hue="gains.beta1", kind="heatmap")
+    ok = df[df["status"] == "ok"]
+    want = ok.pivot_table(index="gains.beta1", columns="gains.Ks", values="err", aggfunc="median").to_numpy()
+    assert np.array_equal(fig.axes[0].images[0].get_array(), want)
+    assert "1 diverged or failed" in fig._suptitle.get_text()
+    hist = plot_sweep(df, x="err", bins=5)
+    assert sum(p.get_height() for p in hist.axes[0].patches) == len(ok)
+    with pytest.raises(rt.RedteleopError, match="no column 'nope'"):
+        plot_sweep(df, x="nope", y="err")

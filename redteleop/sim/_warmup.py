@@ -10,7 +10,8 @@ from . import scenario as scn
 
 class WarmUp(WorkerPlugin):
     """Worker plugin: a short run of the sweep's scenario when a worker starts, so the
-    process loads the compiled law (numba cache) and the robot models once, not per run."""
+    process loads the compiled law (numba cache), the robot models and the metrics' code
+once, before its first row, not per run."""
 
     name = "redteleop-warmup"
     idempotent = False
@@ -19,8 +20,10 @@ class WarmUp(WorkerPlugin):
         self.base = base
 
     def setup(self, worker=None) -> None:
-        try:
+        from .sweep import Run, run_one
+
+        try:  # the whole path of a row (build, simulate, metrics), 3 steps long
             dt = float(self.base.get("dt", scn.DEFAULT_DT))
-            scn.run(scn.build(scn.apply_settings(self.base, {"duration": 3 * dt})), progress=False)
+            run_one(scn.apply_settings(self.base, {"duration": 3 * dt}), Run(-1, 0, {}))
         except Exception:  # noqa: BLE001 - best effort: the runs themselves report failures
             pass
