@@ -156,7 +156,7 @@ def _sweep(args) -> int:
         return 130
     counts = df["status"].value_counts()
     print(f"{len(df)} runs: " + ", ".join(f"{counts.get(k, 0)} {k}" for k in ("ok", "diverged", "error"))
-          + f"; results in {args.out} (pandas.read_parquet)")
+          + f"; results in {args.out} (redteleop.sim.sweep.load_results)")
     return 0
 
 

@@ -359,6 +359,11 @@ def plot_run(log: Mapping, tele: Teleoperator, path: str | Path | None = None, s
                  f"dt = {meta.get('dt', float(np.diff(np.asarray(full['t'][:2]))[0]) if len(full['t']) > 1 else 0):g} s, "
                  f"{meta.get('controller', '')}")
     fig.suptitle(title, fontsize=12)
+    return _saved(fig, path)
+
+
+def _saved(fig, path: str | Path | None):
+    """``fig``, also written to ``path`` (PNG, PDF, SVG: by the suffix) when one is given."""
     if path is not None:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -462,8 +467,4 @@ def plot_sweep(df, x: str, y: str | list[str] | None = None, hue: str | None = N
     if title is None:
         title = f"{len(ok)} runs" + (f" ({left_out} diverged or failed, not drawn)" if left_out else "")
     fig.suptitle(title, fontsize=11)
-    if path is not None:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=100)
-    return fig
+    return _saved(fig, path)

@@ -83,7 +83,7 @@ def test_grid_on_two_workers_equals_one_worker(one_worker, client2, tmp_path):
     assert df["seed"].nunique() == 6
     assert len(set(df["worker"])) == 2, "both workers ran rows"
     same_rows(df, one_worker)
-    same_rows(sw.Store(tmp_path / "out").load().sort_values("run").reset_index(drop=True), one_worker)
+    same_rows(sw.load_results(tmp_path / "out"), one_worker)
     # rerunning on a complete --out runs nothing and returns the same table
     again = rt.sweep(GRID, client=object(), out=tmp_path / "out", progress=False)
     same_rows(again, one_worker)
@@ -153,12 +153,21 @@ def test_bad_sweep_block_is_refused(spec, words):
         assert w in str(err.value)
 
 
-def test_cli_bad_key_is_one_line(tmp_path, capsys):
+@pytest.mark.parametrize("text, extra, kind, words", [
+    ('scenario = "free-motion"\n[grid]\n"gains.Kss" = [1.0]\n', [], "ScenarioError", ["'Kss'"]),
+    ('scenario = "free-motion\n', [], "SweepError", ["s.toml", "cannot read the sweep spec"]),
+    ('scenario = "free-motion"\n', ["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "RedteleopError",
+     ["--workers", "--scheduler", "not both"]),
+    ('scenario = "free-motion"\n', ["--workers", "0"], "SweepError", ["workers", "positive integer"]),
+])
+def test_cli_bad_input_is_one_line(text, extra, kind, words, tmp_path, capsys):
     spec = tmp_path / "s.toml"
-    spec.write_text('scenario = "free-motion"\n[grid]\n"gains.Kss" = [1.0]\n')
-    assert cli.main(["sweep", str(spec), "--out", str(tmp_path / "out")]) == 2
+    spec.write_text(text)
+    assert cli.main(["sweep", str(spec), "--out", str(tmp_path / "out"), *extra]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("redteleop: ScenarioError: ") and "'Kss'" in err[0]
+    assert len(err) == 1 and err[0].startswith(f"redteleop: {kind}: "), err
+    for w in words:
+        assert w in err[0]
 
 
 def test_random_block_is_deterministic_and_crossed_with_the_grid():

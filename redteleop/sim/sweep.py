@@ -161,8 +161,8 @@ def load_spec(spec) -> SweepSpec:
             raise SweepError(f"sweep spec not found: {path}")
         try:
             raw = tomllib.loads(path.read_text(encoding="utf-8"))
-        except tomllib.TOMLDecodeError as err:
-            raise SweepError(f"{path}: not valid TOML: {err}") from err
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError, OSError) as err:
+            raise SweepError(f"{path}: cannot read the sweep spec: {err}") from err
         # a scenario path is relative to the spec's folder, like an include
         ref = raw.get("scenario")
         if isinstance(ref, str) and ref.endswith(".toml") and not Path(ref).is_absolute():
@@ -348,6 +348,16 @@ class Store:
         return path
 
 
+def load_results(out: str | Path):
+    """The rows a sweep wrote to ``out`` so far, sorted by run index. (``pandas.read_parquet``
+    on the folder takes its columns from the first part only: a part written by a batch
+    of failed runs has no metric columns, and their values in later parts would be lost.)"""
+    store = Store(out)
+    if not (store.path / MANIFEST).is_file():
+        raise SweepError(f"{store.path} is not a sweep's results folder (no {MANIFEST})")
+    return store.load().sort_values("run", kind="stable").reset_index(drop=True)
+
+
 def _first_difference(a, b, where: str = "") -> str:
     if isinstance(a, dict) and isinstance(b, dict):
         for key in sorted(set(a) | set(b)):
@@ -398,6 +408,13 @@ class _Progress:
             self.bar.close()
 
 
+def _workers(workers: int | None) -> int:
+    """The number of local workers: ``workers``, checked, or one per core."""
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise SweepError(f"workers: expected a positive integer, got {workers!r}")
+    return workers or os.cpu_count() or 1
+
+
 def local_cluster(workers: int | None = None):
     """A LocalCluster of ``workers`` (default: one per core) single-threaded worker
     processes; a worker that dies takes its task with it, and the scheduler retries that
@@ -407,9 +424,7 @@ def local_cluster(workers: int | None = None):
     import dask
     from dask.distributed import LocalCluster
 
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
-        raise SweepError(f"workers: expected a positive integer, got {workers!r}")
-    n = workers or os.cpu_count() or 1
+    n = _workers(workers)
     with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
         return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=":0",
                             silence_logs=logging.ERROR)
@@ -428,6 +443,8 @@ def sweep(spec, client=None, out: str | Path | None = None, *, workers: int | No
     from dask.distributed import Client, as_completed
 
     spec = load_spec(spec)
+    if client is None:
+        _workers(workers)
     store = Store(out) if out is not None else None
     if store is not None:
         store.open(spec)
