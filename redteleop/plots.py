@@ -423,7 +423,7 @@ def plot_sweep(df, x: str, y: str | list[str] | None = None, hue: str | None = N
             values = ok[x].to_numpy(float)
             edges = np.histogram_bin_edges(values[np.isfinite(values)], bins=bins)
             for value, g in groups:
-                ax.hist(g[x].to_numpy(float), bins=edges, alpha=0.6 if hue else 0.9,
+                ax.hist(g[x].to_numpy(float), bins=edges, alpha=0.6 if hue else 0.9, edgecolor="white",
                         label=None if hue is None else f"{hue} = {value:g}")
             ax.set_xlabel(x)
             ax.set_ylabel("runs")
@@ -452,8 +452,9 @@ def plot_sweep(df, x: str, y: str | list[str] | None = None, hue: str | None = N
                 dark = np.isfinite(shown[i, j]) and (shown[i, j] - lo) < 0.5 * (hi - lo)
                 ax.text(j, i, "-" if not np.isfinite(v) else f"{v:.3g}", ha="center", va="center", fontsize=8,
                         color="w" if dark else "k")
-            bar = fig.colorbar(im, ax=ax, label=f"log10 {metric}" if logy else metric)
-            bar.formatter.set_useOffset(False)
+            if not flat:
+                bar = fig.colorbar(im, ax=ax, label=f"log10 {metric}" if logy else metric)
+                bar.formatter.set_useOffset(False)
             ax.grid(False)
             ax.set_xlabel(x)
             ax.set_ylabel(hue)
