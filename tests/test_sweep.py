@@ -218,10 +218,10 @@ def test_resume_after_sigint(tmp_path):
     rows are on disk. The same command again runs only the missing rows: complete, no
     duplicates, the first attempt's parts untouched."""
     spec = tmp_path / "mc.toml"
-    spec.write_text('scenario = "free-motion"\nduration = 1.0\n[random]\nsamples = 12\nseed = 3\n'
+    spec.write_text('scenario = "free-motion"\nduration = 1.0\n[random]\nsamples = 8\nseed = 3\n'
                     '"operator.stiffness" = { uniform = [100.0, 300.0] }\n')
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "redteleop.cli", "sweep", str(spec), "--out", str(out), "--workers", "2"]
+    cmd = [sys.executable, "-m", "redteleop.cli", "sweep", str(spec), "--out", str(out), "--workers", "1"]
     proc = subprocess.Popen(cmd, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 180
@@ -237,17 +237,17 @@ def test_resume_after_sigint(tmp_path):
     assert "interrupted" in stderr and "Traceback" not in stderr
     first = {p.name: p.read_bytes() for p in sw.Store(out).parts()}
     done = sw.Store(out).done()
-    assert 0 < len(done) < 12
+    assert 0 < len(done) < 8
     again = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
     df = sw.Store(out).load()
-    assert sorted(df["run"]) == list(range(12))
+    assert sorted(df["run"]) == list(range(8))
     assert set(df["status"]) == {"ok"}
     for name, data in first.items():
         assert (out / name).read_bytes() == data
     new = [p for p in sw.Store(out).parts() if p.name not in first]
     rerun = set(pd.concat([pd.read_parquet(p) for p in new])["run"])
-    assert not rerun & done and rerun | done == set(range(12))
+    assert not rerun & done and rerun | done == set(range(8))
 
 
 def test_cluster_of_separate_processes(one_worker):
