@@ -52,7 +52,7 @@ def inprocess(s: sw.SweepSpec) -> tuple[float, list[dict]]:
     return time.perf_counter() - t0, rows
 
 
-def on_cluster(s: sw.SweepSpec, workers: int) -> tuple[float, float, list[dict]]:
+def on_cluster(s: sw.SweepSpec, workers: int) -> tuple[float, float, float, list[dict]]:
     from dask.distributed import Client
 
     from redteleop.sim._warmup import WarmUp
@@ -63,8 +63,12 @@ def on_cluster(s: sw.SweepSpec, workers: int) -> tuple[float, float, list[dict]]
     client.wait_for_workers(workers)
     client.register_plugin(WarmUp(s.base), name=WarmUp.name)
     startup = time.perf_counter() - t0
-    sw.sweep(spec(1, 0.01), client=client, progress=False)  # this process imports pandas / pyarrow
     try:
+        sw.sweep(spec(1, 0.01), client=client, progress=False)  # this process imports pandas / pyarrow
+        with tempfile.TemporaryDirectory() as tmp:  # what a sweep costs besides its runs
+            t1 = time.perf_counter()
+            tiny = sw.sweep(spec(1, 0.01), client=client, out=Path(tmp) / "out", progress=False)
+            fixed = time.perf_counter() - t1 - float(tiny["wall_time"].sum())
         with tempfile.TemporaryDirectory() as tmp:
             t1 = time.perf_counter()
             df = sw.sweep(s, client=client, out=Path(tmp) / "out", progress=False)
@@ -72,10 +76,11 @@ def on_cluster(s: sw.SweepSpec, workers: int) -> tuple[float, float, list[dict]]
     finally:
         client.close()
         cluster.close()
-    return wall, startup, df.to_dict("records")
+    return wall, startup, fixed, df.to_dict("records")
 
 
-def column(name: str, wall: float, rows: list[dict], workers: int, startup: float | None = None) -> dict:
+def column(name: str, wall: float, rows: list[dict], workers: int, startup: float | None = None,
+           fixed: float = 0.0) -> dict:
     n = len(rows)
     times = [r["wall_time"] for r in rows]
     mean = statistics.fmean(times)
@@ -93,6 +98,9 @@ def column(name: str, wall: float, rows: list[dict], workers: int, startup: floa
            "statuses": sorted({r["status"] for r in rows})}
     if startup is not None:
         out["startup_s"] = startup
+        # the sweep's own fixed cost (spec, manifest, plugin, reading back) taken out
+        out["fixed_s"] = fixed
+        out["overhead_per_run_excl_fixed_s"] = (workers * (wall - fixed) - sum(times)) / n
     return out
 
 
@@ -111,24 +119,26 @@ def main(argv=None) -> int:
         wall, rows = inprocess(s)
         cols.append(column("inprocess", wall, rows, 1))
         for w in (1, 2):
-            wall, startup, rows = on_cluster(s, w)
-            cols.append(column(f"workers_{w}", wall, rows, w, startup))
+            wall, startup, fixed, rows = on_cluster(s, w)
+            cols.append(column(f"workers_{w}", wall, rows, w, startup, fixed))
         rounds.append(cols)
         for c in cols:
             print(f"round {k}: {c['column']:10s} {c['runs_per_s']:6.3f} runs/s  run {c['run_mean_s']:.3f} s  "
                   f"overhead/run {c['overhead_per_run_s'] * 1e3:7.1f} ms ({100 * c['overhead_fraction']:5.1f} %)  "
-                  f"first/median {c['first_over_median']:.2f}  start-up {c.get('startup_s', 0.0):.1f} s", flush=True)
+                  f"first/median {c['first_over_median']:.2f}  start-up {c.get('startup_s', 0.0):.1f} s  "
+                  f"fixed {c.get('fixed_s', 0.0):.2f} s", flush=True)
     names = [c["column"] for c in rounds[0]]
-    med = {n: {key: statistics.median(r[i][key] for r in rounds)
-               for key in ("runs_per_s", "run_mean_s", "overhead_per_run_s", "overhead_fraction", "first_over_median")}
-           for i, n in enumerate(names)}
+    med = {n: {key: statistics.median(r[i][key] for r in rounds) for key, v in rounds[0][i].items()
+               if isinstance(v, float)} for i, n in enumerate(names)}
     ratios = {"workers_1_over_inprocess": med["workers_1"]["runs_per_s"] / med["inprocess"]["runs_per_s"],
               "workers_2_over_workers_1": med["workers_2"]["runs_per_s"] / med["workers_1"]["runs_per_s"]}
     print("median over rounds:")
     for n in names:
         m = med[n]
-        print(f"  {n:10s} {m['runs_per_s']:6.3f} runs/s  overhead/run {m['overhead_per_run_s'] * 1e3:7.1f} ms "
-              f"({100 * m['overhead_fraction']:5.1f} % of a run)")
+        excl = m.get("overhead_per_run_excl_fixed_s")
+        print(f"  {n:10s} {m['runs_per_s']:6.3f} runs/s  run {m['run_mean_s']:.3f} s  overhead/run "
+              f"{m['overhead_per_run_s'] * 1e3:7.1f} ms ({100 * m['overhead_fraction']:5.1f} % of a run)"
+              + (f", {excl * 1e3:.1f} ms without the sweep's fixed {m['fixed_s']:.2f} s" if excl is not None else ""))
     print("  ratios: " + ", ".join(f"{k} = {v:.2f}" for k, v in ratios.items()))
     result = {"spec": spec(args.runs, args.duration), "rounds": rounds, "median": med, "ratios": ratios,
               "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
