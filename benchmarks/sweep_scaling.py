@@ -17,7 +17,8 @@ Per column: runs/s = N / wall time of the sweep, the mean wall time of one run a
 records it (build, simulate, metrics), and the per-run overhead = (workers x sweep wall
 time - sum of the rows' wall times) / N: the time a worker spends per run on anything but
 the run (scheduling, serialisation, writing the parts, idling at the end), also as a
-fraction of the mean run. ``first_over_median``: the first run on each worker over the
+fraction of the mean run. ``cpu_over_wall``: the rows' CPU time over their wall time (below 1
+when the runs waited for a core: a machine busier than its workers). ``first_over_median``: the first run on each worker over the
 median run: ~1 when the warm-up loaded the compiled code before the first run.
 
 Writes a table to stdout and ``DIR/sweep_scaling.json``.
@@ -95,6 +96,8 @@ def column(name: str, wall: float, rows: list[dict], workers: int, startup: floa
            "run_mean_s": mean, "run_median_s": med, "overhead_per_run_s": overhead,
            "overhead_fraction": overhead / mean,
            "first_over_median": statistics.fmean(r["wall_time"] for r in first.values()) / med,
+           # < 1: the runs waited for a core (other processes on the machine)
+           "cpu_over_wall": sum(r["cpu_time"] for r in rows) / sum(times),
            "statuses": sorted({r["status"] for r in rows})}
     if startup is not None:
         out["startup_s"] = startup
@@ -125,7 +128,8 @@ def main(argv=None) -> int:
         for c in cols:
             print(f"round {k}: {c['column']:10s} {c['runs_per_s']:6.3f} runs/s  run {c['run_mean_s']:.3f} s  "
                   f"overhead/run {c['overhead_per_run_s'] * 1e3:7.1f} ms ({100 * c['overhead_fraction']:5.1f} %)  "
-                  f"first/median {c['first_over_median']:.2f}  start-up {c.get('startup_s', 0.0):.1f} s  "
+                  f"first/median {c['first_over_median']:.2f}  cpu/wall {c['cpu_over_wall']:.2f}  "
+                  f"start-up {c.get('startup_s', 0.0):.1f} s  "
                   f"fixed {c.get('fixed_s', 0.0):.2f} s", flush=True)
     names = [c["column"] for c in rounds[0]]
     med = {n: {key: statistics.median(r[i][key] for r in rounds) for key, v in rounds[0][i].items()

@@ -33,11 +33,11 @@ ROOT = Path(__file__).resolve().parent.parent
 GRID = {"scenario": "free-motion", "duration": 1.0, "dt": 1e-3,
         "grid": {"gains.Ks": [30.0, 60.0], "operator.stiffness": [100.0, 150.0, 250.0]}}
 #: Columns that depend on where and when a run ran, not on what it computed.
-WHERE_WHEN = ("wall_time", "worker")
+WHERE_WHEN = ("wall_time", "cpu_time", "worker")
 
 
 def same_rows(a, b) -> None:
-    """Every column but wall time and worker equal, floats bit for bit (NaN == NaN)."""
+    """Every column but wall / CPU time and worker equal, floats bit for bit (NaN == NaN)."""
     assert list(a["run"]) == list(b["run"])
     cols = [c for c in a.columns if c not in WHERE_WHEN]
     assert sorted(cols) == sorted(c for c in b.columns if c not in WHERE_WHEN)

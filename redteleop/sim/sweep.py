@@ -26,6 +26,7 @@ only the missing rows, and an ``--out`` that records another spec is refused.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import math
@@ -35,6 +36,7 @@ import sys
 import time
 import tomllib
 import traceback
+import uuid
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -46,7 +48,7 @@ from . import scenario as scn
 #: Sweep-spec keys that are not scenario keys.
 SPEC_KEYS = ("scenario", "grid", "random")
 #: Columns every row has besides its parameters and metrics, in table order.
-ROW_COLUMNS = ("run", "seed", "status", "message", "wall_time", "t_end", "worker")
+ROW_COLUMNS = ("run", "seed", "status", "message", "wall_time", "cpu_time", "t_end", "worker")
 STATUSES = ("ok", "diverged", "error")
 MANIFEST = "_manifest.json"
 #: Bump when the meaning of a row changes: an --out written by another layout is refused.
@@ -253,7 +255,7 @@ def run_one(base: dict, run: Run) -> dict:
     fails is a row with its status and message (metrics of the partial log, if any)."""
     from .metrics import summary
 
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     row: dict[str, Any] = {"run": run.index, **run.params, "seed": run.seed, "status": "ok", "message": "",
                            "t_end": math.nan, "worker": f"{os.uname().nodename}:{os.getpid()}"}
     log = tele = None
@@ -274,7 +276,8 @@ def run_one(base: dict, run: Run) -> dict:
             if row["status"] == "ok":
                 row["status"] = "error"
             row["message"] = (row["message"] + "; " if row["message"] else "") + f"metrics: {err}"
-    row["wall_time"] = time.perf_counter() - start
+    # cpu_time < wall_time: the worker waited for a core (a machine busier than its workers)
+    row["wall_time"], row["cpu_time"] = time.perf_counter() - start, time.process_time() - cpu
     return row
 
 
@@ -439,7 +442,8 @@ def sweep(spec, client=None, out: str | Path | None = None, *, workers: int | No
     (default one per core) is started and closed. ``out``: the results folder, written as
     runs finish; with an ``out`` that already holds some rows of this spec only the
     missing runs run. An interrupt (Ctrl-C) keeps every finished row in ``out`` and is
-    raised again."""
+    raised again. From a script, call it under ``if __name__ == "__main__":``: the local
+    workers are spawned processes that import the main module."""
     from dask.distributed import Client, as_completed
 
     spec = load_spec(spec)
@@ -455,6 +459,7 @@ def sweep(spec, client=None, out: str | Path | None = None, *, workers: int | No
     bar = _Progress(len(spec), len(spec) - len(todo),
                     sys.stderr.isatty() if progress is None else progress)
     own_cluster = own_client = None
+    futures: list = []
     try:
         if todo:
             if client is None:
@@ -467,18 +472,26 @@ def sweep(spec, client=None, out: str | Path | None = None, *, workers: int | No
                     raise SweepError(f"cannot reach the Dask scheduler at {client}: {err}") from None
             from ._warmup import WarmUp
 
-            client.register_plugin(WarmUp(spec.base), name=WarmUp.name)
-            prefix = f"redteleop-run-{os.getpid()}-{id(spec):x}"
+            try:
+                client.register_plugin(WarmUp(spec.base), name=WarmUp.name)
+            except Exception as err:  # noqa: BLE001 - the workers cannot even unpickle the plugin
+                raise SweepError(f"the cluster's workers cannot set up redteleop ({type(err).__name__}: {err}); "
+                                 "redteleop and its dependencies must be installed where the workers run") from err
+            # keys unique to this call: the cluster must never hand back another sweep's run
+            prefix = f"redteleop-run-{uuid.uuid4().hex[:12]}"
             futures = [client.submit(run_one, spec.base, r, key=f"{prefix}-{r.index}", pure=False) for r in todo]
             by_key = {f.key: r for f, r in zip(futures, todo)}
             for batch in as_completed(futures, with_results=False).batches():
-                got = [_result(f, by_key[f.key], spec) for f in batch]
+                got = [_result(f, by_key[f.key]) for f in batch]
                 if store is not None:
                     store.write(got, columns)
                 rows += got
                 bar.update(got)
     finally:
         bar.close()
+        if futures and own_cluster is None and len(rows) < len(futures):
+            with contextlib.suppress(Exception):  # an interrupt: free the user's cluster, if it still answers
+                client.cancel([f for f in futures if not f.done()])
         if own_client is not None:
             own_client.close()
         if own_cluster is not None:
@@ -492,14 +505,14 @@ def sweep(spec, client=None, out: str | Path | None = None, *, workers: int | No
     return _frame(table, columns).sort_values("run", kind="stable").reset_index(drop=True)
 
 
-def _result(future, run: Run, spec: SweepSpec) -> dict:
+def _result(future, run: Run) -> dict:
     """The row of a finished future; a task the cluster could not finish (its worker
     died on every try) is an ``error`` row naming why."""
     try:
         return future.result()
     except Exception as err:  # noqa: BLE001 - KilledWorker, a lost node, a cancelled task
         return {"run": run.index, **run.params, "seed": run.seed, "status": "error",
-                "message": f"{type(err).__name__}: {err}", "wall_time": math.nan, "t_end": math.nan,
+                "message": f"{type(err).__name__}: {err}", "wall_time": math.nan, "cpu_time": math.nan, "t_end": math.nan,
                 "worker": ""}
     finally:
         future.release()
