@@ -17,7 +17,10 @@ Per column: runs/s = N / wall time of the sweep, the mean wall time of one run a
 records it (build, simulate, metrics), and the per-run overhead = (workers x sweep wall
 time - sum of the rows' wall times) / N: the time a worker spends per run on anything but
 the run (scheduling, serialisation, writing the parts, idling at the end), also as a
-fraction of the mean run. ``cpu_over_wall``: the rows' CPU time over their wall time (below 1
+fraction of the mean run; ``overhead_per_run_busiest_s``: the same for the worker that ran
+longest, without the sweep's fixed cost (spec, manifest, plugin, reading back: a sweep of one
+tiny run, measured on the same cluster) and without the other workers' idle tail, i.e. the
+per-run cost of the machinery a long sweep pays. ``cpu_over_wall``: the rows' CPU time over their wall time (below 1
 when the runs waited for a core: a machine busier than its workers). ``first_over_median``: the first run on each worker over the
 median run: ~1 when the warm-up loaded the compiled code before the first run.
 
@@ -99,6 +102,14 @@ def column(name: str, wall: float, rows: list[dict], workers: int, startup: floa
            # < 1: the runs waited for a core (other processes on the machine)
            "cpu_over_wall": sum(r["cpu_time"] for r in rows) / sum(times),
            "statuses": sorted({r["status"] for r in rows})}
+    # the busiest worker's idle time per run: the tail (other workers done, waiting for
+    # the last run) and the fixed cost left out, what is left is the per-run machinery
+    busy: dict = {}
+    for r in rows:
+        busy.setdefault(r.get("worker"), []).append(r["wall_time"])
+    slowest = max(busy.values(), key=sum)
+    out["overhead_per_run_busiest_s"] = (wall - fixed - sum(slowest)) / len(slowest)
+    out["overhead_fraction_busiest"] = out["overhead_per_run_busiest_s"] / statistics.fmean(slowest)
     if startup is not None:
         out["startup_s"] = startup
         # the sweep's own fixed cost (spec, manifest, plugin, reading back) taken out
@@ -140,9 +151,12 @@ def main(argv=None) -> int:
     for n in names:
         m = med[n]
         excl = m.get("overhead_per_run_excl_fixed_s")
+        busiest = (f"; busiest worker idle {m['overhead_per_run_busiest_s'] * 1e3:.1f} ms per run "
+                   f"({100 * m['overhead_fraction_busiest']:.1f} %)")
         print(f"  {n:10s} {m['runs_per_s']:6.3f} runs/s  run {m['run_mean_s']:.3f} s  overhead/run "
               f"{m['overhead_per_run_s'] * 1e3:7.1f} ms ({100 * m['overhead_fraction']:5.1f} % of a run)"
-              + (f", {excl * 1e3:.1f} ms without the sweep's fixed {m['fixed_s']:.2f} s" if excl is not None else ""))
+              + (f", {excl * 1e3:.1f} ms without the sweep's fixed {m['fixed_s']:.2f} s" if excl is not None else "")
+              + busiest)
     print("  ratios: " + ", ".join(f"{k} = {v:.2f}" for k, v in ratios.items()))
     result = {"spec": spec(args.runs, args.duration), "rounds": rounds, "median": med, "ratios": ratios,
               "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
