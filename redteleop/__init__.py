@@ -3,9 +3,8 @@ redundant arms (RISE force observers, task-space control with a target system an
 assist, null-space and sub-task control), on Pinocchio models."""
 
 from .errors import (ChannelError, DivergenceError, FastPathWarning, FrameError, GainError, NonFiniteError,
-                     RedteleopError,
-                     ReproducibilityWarning, RobotConfigError, ScenarioError, ShapeError,
-                     SingularityError)
+                     RedteleopError, ReproducibilityWarning, RobotConfigError, ScenarioError, ShapeError,
+                     SingularityError, SweepError)
 from ._jit import jitable
 from .model import Snapshot, Teleoperator
 from .robot import Arm, available_robots, load_robot_spec
@@ -14,6 +13,7 @@ from .controllers.safety import SafetyLimits
 from .controllers.protocol import Controller
 from .sim.simulation import Log, simulate
 from .network import Channel, TwoSites
+from .sim.sweep import sweep
 from . import forces
 # the modules users reached as redteleop.scenario and redteleop.baselines before the
 # subpackages
@@ -27,5 +27,6 @@ __version__ = "0.1.0"
 __all__ = ["Arm", "Channel", "ChannelError", "Controller", "DivergenceError", "FastPathWarning", "FrameError",
            "GainError", "Gains", "Log", "NonFiniteError", "RedteleopError", "RedundantTeleopController",
            "ReproducibilityWarning", "RobotConfigError", "SafetyLimits", "ScenarioError", "ShapeError",
-           "SingularityError", "Snapshot", "Teleoperator", "TwoSites", "available_robots", "baselines",
-           "condition_report", "forces", "jitable", "load_robot_spec", "scenario", "simulate", "tune", "__version__"]
+           "SingularityError", "Snapshot", "SweepError", "Teleoperator", "TwoSites", "available_robots", "baselines",
+           "condition_report", "forces", "jitable", "load_robot_spec", "scenario", "simulate", "sweep", "tune",
+           "__version__"]
