@@ -12,8 +12,8 @@ and without passivity control, and the bilateral impedance baseline (k_f = 1, co
 2000 N/m, critical damping) with and without it. The passivity controllers start with no
 energy budget (``TwoSites(initial_energy=0)``): crediting the coupling spring's initial
 ½ K |x_m - x_s|² (about 7 J in free motion) let the 100 and 200 ms runs spend it on a
-sustained oscillation (measured: late ||e2|| 35 and 48 mm). The rigid MuJoCo contact joins when a
-``rigid-contact`` scenario exists (skipped with a note otherwise).
+sustained oscillation (measured: late ||e2|| 35 and 48 mm). Rigid contact: MuJoCo's box of
+the ``wall-contact-rigid`` scenario (the plant owns the contact).
 
 The operator holds the master lightly (spring 30 N/m, 1 N s/m, the free-motion scenario's
 initial offsets, a 7 cm push in contact, no sinusoid): a light grip is what lets a delayed
@@ -57,6 +57,8 @@ ENVIRONMENTS = {
     "free": ("free-motion", {}),
     "soft 400 N/m": ("wall-contact", {"environment.stiffness": 400.0, "environment.point_offset": [0.02, 0.0, 0.0]}),
     "stiff 2e4 N/m": ("wall-contact", {"environment.stiffness": 2e4, "environment.point_offset": [0.02, 0.0, 0.0]}),
+    # MuJoCo's rigid box 4 cm in front of the slave (the plant owns the contact)
+    "rigid (MuJoCo)": ("wall-contact-rigid", {}),
 }
 CHANNELS = {"clean": lambda d: rt.Channel(delay=d),
             "jitter + 5% loss": lambda d: rt.Channel(delay=d, jitter=d / 4.0, loss=0.05, seed=1)}
@@ -92,8 +94,8 @@ def measure(setup, env: str, make, channel) -> dict:
     row = {"status": "stable", "failed_at": None, "error": ""}
     start = time.perf_counter()
     try:
-        log = rt.simulate(setup.tele, make(channel), setup.q0, None, setup.duration, setup.dt, setup.operator,
-                          setup.environment, progress=False)
+        log = rt.simulate(setup.tele, make(channel), setup.q0, None, setup.duration, setup.dt, progress=False,
+                          **setup.plant_args())
     except rt.RedteleopError as err:
         log = err.log
         row.update(status="diverged", failed_at=float(err.time), error=str(err).splitlines()[0])
@@ -122,8 +124,6 @@ def measure(setup, env: str, make, channel) -> dict:
 
 def study(delays_ms, duration: float, progress=print) -> tuple[list[dict], list[str]]:
     rows, notes = [], []
-    if "rigid-contact" not in scn.available_scenarios():
-        notes.append("rigid MuJoCo contact skipped: no rigid-contact scenario in this checkout")
     if not has_reflection():
         notes.append("paper k_f = 1 skipped: RedundantTeleopController has no reflection= keyword yet")
     for env, (name, settings) in ENVIRONMENTS.items():

@@ -30,3 +30,13 @@ def positive(value: float, name: str, error: type[Exception] = GainError) -> flo
     if not np.isfinite(f) or f <= 0.0:
         raise error(f"{name}: expected a positive number, got {value!r}")
     return f
+
+
+def unit(value, name: str, error: type[Exception] = GainError) -> np.ndarray:
+    """``value`` as a unit 3-vector (normalised), or ``error`` naming it when it is not 3
+    finite numbers or is zero."""
+    v = as_array(value, (3,), name)
+    norm = float(np.linalg.norm(v))
+    if norm < 1e-9:
+        raise error(f"{name} must be a non-zero vector")
+    return v / norm

@@ -11,7 +11,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from .._checks import as_array, positive
+from .._checks import as_array, positive, unit
 from .._jit import jitable
 from ..law.coordinates import skew
 from ..law.layout import Layout
@@ -82,10 +82,7 @@ class CircleField:
     def __init__(self, center=(0.0, 0.0, 0.0), normal=(1.0, 0.0, 0.0), radius: float = 0.08,
                  speed: float = 0.05, gain: float = 0.05, length: float = 0.02, m: int = 3):
         self.center = as_array(center, (3,), "assist center")
-        normal = as_array(normal, (3,), "assist normal")
-        if np.linalg.norm(normal) < 1e-9:
-            raise RedteleopError("assist normal must be a non-zero vector")
-        self.normal = normal / np.linalg.norm(normal)
+        self.normal = unit(normal, "assist normal", RedteleopError)
         self.radius = positive(radius, "assist radius", RedteleopError)
         self.speed = float(speed)
         self.gain = positive(gain, "assist gain", RedteleopError)

@@ -13,7 +13,7 @@ from typing import Callable
 import numpy as np
 import pinocchio as pin
 
-from .._checks import as_array, positive
+from .._checks import as_array, positive, unit
 from .._jit import compile_law, dot, jitable, matvec
 from ..errors import ScenarioError
 from ..robot import Arm
@@ -160,10 +160,7 @@ class SoftWall(_PointForce):
                  eps: float = 0.002, frame: str | None = None):
         super().__init__(arm, frame)
         self.point = as_array(point, (3,), "wall point")
-        normal = as_array(normal, (3,), "wall normal")
-        if np.linalg.norm(normal) < 1e-9:
-            raise ScenarioError("wall normal must be non-zero")
-        self.normal = normal / np.linalg.norm(normal)
+        self.normal = unit(normal, "wall normal", ScenarioError)
         self.stiffness = positive(stiffness, "wall stiffness", ScenarioError)
         self.damping = float(damping)
         self.eps = positive(eps, "wall eps", ScenarioError)
