@@ -2,8 +2,8 @@
 redundant arms (RISE force observers, task-space control with a target system and user
 assist, null-space and sub-task control), on Pinocchio models."""
 
-from .errors import (DivergenceError, FrameError, GainError, NonFiniteError, RedteleopError,
-                     ReproducibilityWarning, RobotConfigError, ScenarioError, ShapeError,
+from .errors import (DivergenceError, ForceModelError, FrameError, GainError, LogError, NonFiniteError,
+                     RedteleopError, ReproducibilityWarning, RobotConfigError, ScenarioError, ShapeError,
                      SingularityError)
 from .model import Snapshot, Teleoperator
 from .robot import Arm, available_robots, load_robot_spec
@@ -18,7 +18,8 @@ from .controllers import baselines
 
 __version__ = "0.1.0"
 
-__all__ = ["Arm", "Controller", "DivergenceError", "FrameError", "GainError", "Gains", "Log", "NonFiniteError",
+__all__ = ["Arm", "Controller", "DivergenceError", "ForceModelError", "FrameError", "GainError", "Gains", "Log",
+           "LogError", "NonFiniteError",
            "RedteleopError", "RedundantTeleopController", "ReproducibilityWarning", "RobotConfigError",
            "ScenarioError", "ShapeError", "SingularityError", "Snapshot", "Teleoperator", "available_robots",
            "baselines", "forces", "load_robot_spec", "scenario", "simulate", "__version__"]

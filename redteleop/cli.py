@@ -7,7 +7,10 @@ other exception) keeps its traceback.
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
+import threading
 import warnings
 from pathlib import Path
 
@@ -30,7 +33,11 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
                    help="set a scenario key by its dotted path, e.g. --set gains.Ks=80 --set operator.stiffness=300 "
                         "(repeatable; validated like the TOML)")
-    r.add_argument("--out", type=Path, help="write the log (npz)")
+    r.add_argument("--out", type=Path, help="write the log (npz; atomically, and the partial log if the run "
+                                            "stops or is interrupted)")
+    r.add_argument("--log-every", type=int, default=1, metavar="K",
+                   help="log every K-th step only (long runs: the log's memory and size divided by K)")
+    r.add_argument("--compress", action="store_true", help="write the log compressed (smaller, slower)")
     r.add_argument("--plot", type=Path, help="write a multi-panel figure (png)")
     r.add_argument("--from", dest="from_log", type=Path,
                    help="rerun the scenario a log records (its overrides and backend included)")
@@ -45,11 +52,29 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _save(log, path: Path) -> None:
+def _save(log, path: Path, compress: bool = False) -> None:
     try:
-        log.save(path)
+        log.save(path, compress=compress)
     except OSError as err:  # a path the user gave: bad input, not a bug
         raise RedteleopError(f"cannot write the log to {path}: {err.strerror or err}") from err
+
+
+def _save_partial(err: BaseException, args) -> None:
+    """Keep the run up to the step that stopped it (an error or an interrupt): never
+    thrown away when the user asked for the log. Sets ``err.saved`` for the message."""
+    partial = getattr(err, "log", None)
+    if args.out is None or partial is None or "t" not in partial or not partial.steps:
+        return
+    try:
+        _save(partial, args.out, args.compress)
+    except RedteleopError as save_err:  # report both, the run's error first
+        err.saved = f"the partial log was not saved: {save_err}"
+        return
+    if isinstance(err, KeyboardInterrupt):
+        err.saved = f"partial log saved to {args.out}"
+    else:
+        err.saved = (f"partial log ({partial.steps} steps, up to t = {partial['t'][-1]:.4f} s) "
+                     f"saved to {args.out}")
 
 
 def _run(args) -> int:
@@ -61,10 +86,16 @@ def _run(args) -> int:
     overrides = dict(master=args.master, slave=args.slave, task=args.task, dt=args.dt,
                      duration=args.duration, gains=gains)
     settings = [scn.parse_setting(text) for text in args.settings]
+    if args.log_every < 1:
+        raise RedteleopError(f"--log-every must be an integer >= 1, got {args.log_every}")
+    if args.plot is not None:
+        _check_figure_path(args.plot)
     if args.from_log is not None:
         if args.scenario is not None:
             raise RedteleopError(f"give a scenario ({args.scenario!r}) or --from LOG, not both")
-        setup = scn.from_log(Log.load(args.from_log), backend=args.backend, settings=settings, **overrides)
+        # the metadata alone: the recorded arrays are not needed to rerun
+        setup = scn.from_log(Log({}, Log.load_meta(args.from_log)), backend=args.backend, settings=settings,
+                             **overrides)
     else:
         scenario = scn.apply_settings(scn.load_scenario(args.scenario or "free-motion"), settings)
         setup = scn.build(scenario, backend=args.backend or "auto", **overrides)
@@ -75,20 +106,19 @@ def _run(args) -> int:
         monitor = LiveView(setup.tele, scene=setup.scene, controller=setup.controller, open=True, wait=True)
     try:
         # a progress bar only on a terminal: piped stderr stays one line per error
-        log = scn.run(setup, progress=None if sys.stderr.isatty() else False, monitor=monitor)
-    except RedteleopError as err:
-        partial = getattr(err, "log", None)
-        if args.out is not None and partial is not None and "t" in partial and partial.steps:
-            try:  # keep the run up to the failing step (never thrown away)
-                _save(partial, args.out)
-                err.saved = (f"partial log ({partial.steps} steps, up to t = {partial['t'][-1]:.4f} s) "
-                             f"saved to {args.out}")
-            except RedteleopError as save_err:  # report both, the run's error first
-                err.saved = f"the partial log was not saved: {save_err}"
+        log = scn.run(setup, progress=None if sys.stderr.isatty() else False, monitor=monitor,
+                      log_every=args.log_every)
+    except (RedteleopError, KeyboardInterrupt) as err:
+        _save_partial(err, args)
         raise
     finally:
         if monitor is not None:
             monitor.close()
+    # the files first: a closed stdout (``| head``) must not cost the log
+    if args.out is not None:
+        _save(log, args.out, args.compress)
+    if args.plot is not None:
+        _write_figure(log, setup.tele, args.plot, setup.scene)
     s = summary(log, setup.tele)
     sc = setup.scenario
     eps = setup.controller.gains.sign_epsilon
@@ -97,17 +127,30 @@ def _run(args) -> int:
              f"backend={setup.controller.backend}")
     print(format_summary(s, title))
     if args.out is not None:
-        _save(log, args.out)
         print(f"log saved to {args.out}")
     if args.plot is not None:
-        from .plots import plot_run
-
-        try:
-            plot_run(log, setup.tele, args.plot, scene=setup.scene)
-        except OSError as err:
-            raise RedteleopError(f"cannot write the figure to {args.plot}: {err.strerror or err}") from err
         print(f"figure saved to {args.plot}")
     return 0
+
+
+#: Figure formats matplotlib writes (``--plot``, ``plot --out``).
+_FIGURE_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
+
+
+def _check_figure_path(path: Path) -> None:
+    if path.suffix.lower() not in _FIGURE_SUFFIXES:
+        raise RedteleopError(f"cannot write a figure to {path}: give a file ending in "
+                             f"{', '.join(_FIGURE_SUFFIXES)}")
+
+
+def _write_figure(log, tele, path: Path, scene=None) -> None:
+    from .plots import plot_run
+
+    _check_figure_path(path)
+    try:
+        plot_run(log, tele, path, scene=scene)
+    except OSError as err:
+        raise RedteleopError(f"cannot write the figure to {path}: {err.strerror or err}") from err
 
 
 def _view(args) -> int:
@@ -145,19 +188,60 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
 _show_warning = warnings.showwarning
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread as Ctrl-C raises KeyboardInterrupt: the run
+    stops the same way (partial log saved), with exit status 143 instead of 130."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise Terminated()
+
+
+def _interrupted_line(err: KeyboardInterrupt) -> str:
+    line = "redteleop: interrupted"
+    if getattr(err, "step", -1) >= 0:
+        line += f" at t = {err.time:.4f} s (step {err.step})"
+    saved = getattr(err, "saved", None)
+    return f"{line}; {saved}" if saved else line
+
+
+def _silence_stdout() -> None:
+    """After a BrokenPipeError: point stdout at /dev/null so the interpreter's final
+    flush does not raise again (the Python docs' recipe for SIGPIPE)."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):  # no real stdout (an embedding, a test)
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; returns the exit status (2 for bad input)."""
+    """Run the command line; returns the exit status (2 for bad input, 130 for Ctrl-C,
+    143 for SIGTERM)."""
     args = _parser().parse_args(argv)
+    in_main = threading.current_thread() is threading.main_thread()
+    old_term = signal.signal(signal.SIGTERM, _on_sigterm) if in_main else None
     try:
         with warnings.catch_warnings():
             warnings.showwarning = _one_line_warning
-            return {"run": _run, "view": _view, "list": _list}[args.command](args)
+            status = {"run": _run, "view": _view, "list": _list}[args.command](args)
+            sys.stdout.flush()  # a closed stdout shows here, not in the interpreter's exit
+            return status
     except RedteleopError as err:
         line = f"redteleop: {type(err).__name__}: {err}".splitlines()[0]
         if getattr(err, "saved", None):
             line += f"; {err.saved}"
         print(line, file=sys.stderr)
         return 2
+    except KeyboardInterrupt as err:
+        print(_interrupted_line(err), file=sys.stderr)
+        return 143 if isinstance(err, Terminated) else 130
+    except BrokenPipeError:  # ``redteleop run ... | head``: the files are already written
+        _silence_stdout()
+        return 0
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
 
 
 if __name__ == "__main__":  # pragma: no cover

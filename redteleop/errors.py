@@ -55,6 +55,20 @@ class ScenarioError(RedteleopError, ValueError):
     """A scenario file with an unknown key, or a value of the wrong type or range."""
 
 
+class LogError(RedteleopError, ValueError):
+    """A log file that cannot be read: missing, not an npz archive, truncated or damaged,
+    or whose arrays and metadata disagree. The message names the file and the fault."""
+
+
+class ForceModelError(RedteleopError):
+    """A force model (a user's callable ``(t, q_i, v_i) -> F_i``) raised or returned a
+    non-finite force during a run; ``simulate`` adds the time, the step and the log."""
+
+    def __init__(self, message: str, quantity: str = "F"):
+        super().__init__(message)
+        self.quantity = quantity
+
+
 class SingularityError(RedteleopError):
     """sigma_min(J_f) fell below the configured delta of Remark 2 (or the orientation
     coordinate reached its singularity)."""

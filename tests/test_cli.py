@@ -72,13 +72,13 @@ CASES = {
     "start outside joint limits": (
         lambda p: ["run", _write(p, "s.toml", 'name = "s"\n[initial]\nslave_offset = [0, 0, 0, 0, 0, 0, 3]\n')],
         "ScenarioError", ["[initial] slave_offset", "joint 6", "outside its joint limits"]),
-    "missing log for --from": (lambda p: ["run", "--from", str(p / "gone.npz")], "RedteleopError",
+    "missing log for --from": (lambda p: ["run", "--from", str(p / "gone.npz")], "LogError",
                                ["log file not found", "gone.npz"]),
     "--from a file that is not a log": (lambda p: ["run", "--from", _write(p, "x.npz", "not a log")],
-                                        "RedteleopError", ["x.npz", "not a redteleop log"]),
+                                        "LogError", ["x.npz", "not a redteleop log"]),
     "scenario and --from": (lambda p: ["run", "free-motion", "--from", str(p / "a.npz")], "RedteleopError",
                             ["'free-motion'", "--from", "not both"]),
-    "view a missing log": (lambda p: ["view", str(p / "gone.npz")], "RedteleopError", ["log file not found"]),
+    "view a missing log": (lambda p: ["view", str(p / "gone.npz")], "LogError", ["log file not found"]),
 }
 
 

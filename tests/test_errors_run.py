@@ -445,20 +445,41 @@ def test_torque_beyond_limit():
     assert abs(e.log["tau"][-1, j]) > 0.01 * setup.tele.effort_limit[j]
 
 
-def test_non_finite_state():
-    """A force model that returns NaN from t = 0.02 s: the state goes NaN, the run stops."""
+def test_non_finite_force_names_the_force_model():
+    """A force model that returns NaN from t = 0.02 s stops the run at that step, before
+    the NaN reaches the state, with an error naming the model; the log keeps the rows
+    before it."""
     setup = scn.build(scn.load_scenario("free-motion"), duration=0.05)
     n = setup.tele.master.n
 
     def bad_hand(t, q, v):
         return np.full(n, np.nan) if t >= 0.02 - 1e-12 else np.zeros(n)
 
-    with pytest.raises(DivergenceError) as err:
+    with pytest.raises(redteleop.ForceModelError) as err:
         redteleop.simulate(setup.tele, setup.controller, setup.q0, duration=0.05, operator=bad_hand)
     e = err.value
-    _assert_partial_log(e, "q/v")
-    assert_names(e, "non-finite state")
-    assert e.step == 21 and abs(e.time - 0.021) < 1e-12  # the state after the first NaN force
+    _assert_partial_log(e, "F")
+    assert_names(e, "bad_hand", "non-finite force", "panda", "t = 0.0200 s", "step 20")
+    assert e.step == 20 and e.log.steps == 20 and np.isfinite(e.log["F"]).all()
+
+
+def test_force_callable_that_raises_names_it():
+    """An exception inside a user's force callable is a ForceModelError naming the
+    callable, the original error, the time and the step, with the rows before it."""
+    setup = scn.build(scn.load_scenario("free-motion"), duration=0.05)
+    n = setup.tele.master.n
+
+    def broken_hand(t, q, v):
+        if t >= 0.03 - 1e-12:
+            raise ZeroDivisionError("division by zero in my model")
+        return np.zeros(n)
+
+    with pytest.raises(redteleop.ForceModelError) as err:
+        redteleop.simulate(setup.tele, setup.controller, setup.q0, duration=0.05, operator=broken_hand)
+    e = err.value
+    assert_names(e, "broken_hand", "ZeroDivisionError", "division by zero in my model", "t = 0.0300 s", "step 30")
+    assert e.step == 30 and e.log.steps == 30
+    assert isinstance(e.__cause__, ZeroDivisionError)
 
 
 def test_singularity_during_a_run():

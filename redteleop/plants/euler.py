@@ -11,7 +11,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._jit import compile_law, jitable
-from ..errors import ShapeError
+from ..errors import ForceModelError, RedteleopError, ShapeError
 from ..forces import FreeSpace
 from ..model import Teleoperator
 
@@ -77,14 +77,29 @@ class Plant:
             if into is not None:
                 into(t, q[s], v[s], out[s])
                 continue
-            Fi = f(t, q[s], v[s])
+            try:
+                Fi = f(t, q[s], v[s])
+            except RedteleopError:
+                raise
+            except Exception as err:  # a user's callable: name it (simulate adds where)
+                raise ForceModelError(f"force model {self._name(f, s)} raised {type(err).__name__}: {err}") from err
             if not (type(Fi) is np.ndarray and Fi.shape == (n,)):
-                Fi = np.asarray(Fi, dtype=float)
+                try:
+                    Fi = np.asarray(Fi, dtype=float)
+                except (TypeError, ValueError) as err:
+                    raise ForceModelError(f"force model {self._name(f, s)} returned {Fi!r}, not {n} numbers") from err
                 if Fi.shape != (n,):
-                    arm = self.tele.arms[0 if s.start == 0 else 1]
-                    raise ShapeError(f"force model {f!r} on {arm.name} returned shape {Fi.shape}, expected ({n},)")
+                    raise ShapeError(f"force model {self._name(f, s)} returned shape {Fi.shape}, expected ({n},)")
+            if not np.isfinite(Fi).all():
+                raise ForceModelError(f"force model {self._name(f, s)} returned a non-finite force "
+                                      f"{np.array2string(Fi, precision=3)}", quantity="F")
             out[s] = Fi
         return out
+
+    def _name(self, f, s: slice) -> str:
+        """The force model and the arm it acts on, for an error message."""
+        arm = self.tele.arms[0 if s.start == 0 else 1]
+        return f"{getattr(f, '__qualname__', None) or repr(f)} on {arm.name}"
 
     def force(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """F = [F_H; F_E] at (t, q, v) (14)."""

@@ -383,9 +383,10 @@ def build(scenario: dict, *, master: str | None = None, slave: str | None = None
                  torque_factor=float(limits.get("torque_factor", 5.0)), scene=scene)
 
 
-def run(setup: Setup, progress: bool | None = None, monitor=None):
+def run(setup: Setup, progress: bool | None = None, monitor=None, log_every: int = 1):
     """Simulate a built scenario; the log's meta records the scenario (overrides applied)
-    and its seed. Running the same setup again gives the same log."""
+    and its seed. Running the same setup again gives the same log. ``log_every``: log
+    every K-th step (``simulate``)."""
     from .simulation import simulate
 
     xi0 = setup.scenario.get("initial", {}).get("xi_d0")
@@ -398,7 +399,7 @@ def run(setup: Setup, progress: bool | None = None, monitor=None):
         return simulate(setup.tele, ctrl, setup.q0, None, setup.duration, setup.dt, setup.operator,
                         setup.environment, progress=progress, monitor=monitor,
                         velocity_factor=setup.velocity_factor, torque_factor=setup.torque_factor,
-                        meta={"scenario": setup.scenario, "scene": scene_meta,
+                        log_every=log_every, meta={"scenario": setup.scenario, "scene": scene_meta,
                               "seed": setup.scenario.get("seed", 0)})
     finally:
         if xi0 is not None:

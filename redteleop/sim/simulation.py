@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import platform
+import sys
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Callable, Iterator
@@ -16,6 +17,7 @@ from ..errors import DivergenceError, RedteleopError, ShapeError
 from ..plants.euler import Plant
 from ..model import Teleoperator
 from ..law.task_space import apply_S
+from . import logfile
 
 #: Keys every log holds.
 BASE_KEYS = ("t", "q", "v", "tau", "F", "x")
@@ -104,30 +106,31 @@ class Log(Mapping):
         self._arrays["xdot"] = xdot
 
     # Files
-    def save(self, path: str | Path) -> Path:
-        """Write an npz with every array (derived ones included) and the metadata."""
-        path = Path(path)
+    def save(self, path: str | Path, compress: bool = False) -> Path:
+        """Write an npz with every array (derived ones included) and the metadata,
+        atomically (``redteleop.sim.logfile.write``); ``compress``: deflate the members
+        (smaller, slower to write and read)."""
         if "F" in self._arrays and "F_T_bar" not in self._arrays and self.steps:
             self._derive()
         arrays = {k: np.asarray(v) for k, v in self._arrays.items()}
-        meta = json.dumps(self.meta, default=_json_default, sort_keys=True)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "wb") as fh:
-            np.savez_compressed(fh, __meta__=np.array(meta), **arrays)
-        return path
+        # the layout goes into the metadata: load checks each member's header against it
+        layout = {k: [list(a.shape), a.dtype.str] for k, a in arrays.items()}
+        meta = json.dumps({**self.meta, "arrays": layout}, default=_json_default, sort_keys=True)
+        return logfile.write(path, arrays, meta, compress)
 
     @classmethod
-    def load(cls, path: str | Path) -> "Log":
-        path = Path(path)
-        if not path.is_file():
-            raise RedteleopError(f"log file not found: {path}")
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                arrays = {k: z[k] for k in z.files if k != "__meta__"}
-                meta = json.loads(str(z["__meta__"])) if "__meta__" in z.files else {}
-        except (OSError, ValueError) as err:
-            raise RedteleopError(f"{path}: not a redteleop log ({err})") from err
+    def load(cls, path: str | Path, max_bytes: int | None = None) -> "Log":
+        """Read a log saved by :meth:`save`; every member's header is checked against the
+        metadata before anything is inflated (``redteleop.sim.logfile``). Any fault is a
+        :class:`~redteleop.errors.LogError` naming the file. ``max_bytes``: the bound on
+        the arrays' size (default :func:`~redteleop.sim.logfile.max_log_bytes`)."""
+        arrays, meta = logfile.read(path, max_bytes)
         return cls(arrays, meta)
+
+    @staticmethod
+    def load_meta(path: str | Path) -> dict[str, Any]:
+        """The metadata of a saved log, without reading its arrays."""
+        return logfile.read_meta(path)
 
     def __repr__(self) -> str:
         return f"Log({self.steps} steps, keys={sorted(self._arrays)})"
@@ -152,23 +155,40 @@ def _flat_signals(controller) -> bool:
             and cls.signals is RedundantTeleopController.signals)
 
 
+#: Rows of the paper's controller's output the run buffers before copying them into the
+#: log's per-signal arrays (small: the buffer is the only second copy of a row).
+_CHUNK = 1024
+
+
+def _log_bytes(rows: int, tele: Teleoperator, controller, flat: bool) -> int:
+    """Bytes the log of ``rows`` rows preallocates (t, q, v, F, tau and the signals)."""
+    width = 1 + 3 * tele.nv + (controller.output_size if flat else tele.nv + 2 * tele.m)
+    return 8 * rows * width
+
+
 def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
              dt: float | None = None, operator=None, environment=None, *, t0: float = 0.0,
              progress: bool | None = None, velocity_factor: float = 3.0, torque_factor: float = 5.0,
              monitor: Callable[[int, float, np.ndarray], None] | None = None,
-             meta: dict | None = None, plant=None) -> Log:
+             meta: dict | None = None, plant=None, log_every: int = 1, max_log_bytes: int | None = None) -> Log:
     """Run ``controller`` (any object with ``reset(q0, v0, t0)`` and ``step(t, q, v)``)
     against the plant for ``duration`` seconds with the semi-implicit Euler step ``dt``.
 
     The plant evaluates ``operator`` / ``environment`` (``(t, q_i, v_i) -> F_i``); the
     controller never sees them. The run stops with a :class:`DivergenceError` on a
     non-finite state, a joint speed above ``velocity_factor`` x the velocity limit or a
-    torque above ``torque_factor`` x the effort limit; any RedteleopError raised during
-    the run (e.g. SingularityError) carries the log up to that step as ``err.log``.
+    torque above ``torque_factor`` x the effort limit, and with a :class:`ForceModelError`
+    when a force callable raises or returns NaN; any RedteleopError raised during the run
+    (e.g. SingularityError), and a KeyboardInterrupt, carries the log up to that step as
+    ``err.log`` (and ``err.step``, ``err.time``).
     ``monitor(k, t, q)`` is called after every step (a live viewer hooks in here).
     ``plant``: a plant of one's own (``redteleop.plants.PlantLike``, e.g. a MuJoCo plant
     with contact) that owns the forces; then ``operator`` and ``environment`` are its
     business and must not be given here.
+    ``log_every``: log every K-th step only (rows at t0, t0 + K dt, ...; the run itself
+    still steps every dt). ``max_log_bytes``: refuse a log larger than this up front
+    (default :func:`redteleop.sim.logfile.max_log_bytes`, 2 GiB).
+    ``progress``: a progress bar (default: runs of 5000 steps or more, on a terminal).
     """
     if dt is None:
         dt = getattr(controller, "dt", None)
@@ -183,6 +203,9 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
         raise RedteleopError(f"simulate: dt must be > 0, got {dt}")
     if not np.isfinite(duration) or duration <= 0:
         raise RedteleopError(f"simulate: duration must be > 0, got {duration}")
+    if isinstance(log_every, bool) or not isinstance(log_every, (int, np.integer)) or log_every < 1:
+        raise RedteleopError(f"simulate: log_every must be an integer >= 1, got {log_every!r}")
+    every = int(log_every)
     cdt = getattr(controller, "dt", None)
     if cdt is not None and abs(cdt - dt) > 1e-15:
         raise RedteleopError(f"simulate: dt = {dt:g} differs from the controller's dt = {cdt:g}; "
@@ -198,14 +221,24 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
         raise RedteleopError(f"simulate: plant {plant!r} has no force_into(t, q, v, out) and advance(...) "
                              "(redteleop.plants.PlantLike)")
     steps = int(round(duration / dt))
+    n_rows = -(-steps // every)  # rows at steps 0, K, 2K, ...
+    flat = _flat_signals(controller)
+    bound = logfile.max_log_bytes() if max_log_bytes is None else max_log_bytes
+    need = _log_bytes(n_rows, tele, controller, flat)
+    if need > bound:
+        k_min = -(-need * every // bound)
+        raise RedteleopError(
+            f"simulate: the log of {n_rows:,} rows would take {need / 1e9:.2f} GB, over the {bound / 1e9:.2f} GB "
+            f"bound; log every K-th step (log_every={k_min} or more; redteleop run --log-every {k_min}), "
+            "or raise the bound (max_log_bytes, REDTELEOP_MAX_LOG_BYTES)")
     controller.reset(q.copy(), v.copy(), t0)
     signals = getattr(controller, "signals", None)
 
     nv = tele.nv
     vmax = velocity_factor * tele.velocity_limit
     tmax = torque_factor * tele.effort_limit
-    if progress is None:
-        progress = steps >= 5000
+    if progress is None:  # a bar only where someone watches it
+        progress = steps >= 5000 and sys.stderr.isatty()
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -213,25 +246,43 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
         bar = tqdm(total=steps, unit="step", desc="simulate", leave=False)
     chunk = max(steps // 100, 1)
 
-    # The log: one row per step (row k: the state at t_k and what was computed from it).
-    # The plant writes each new state straight into the next row, the force models write
-    # into the force row, and the paper's controller writes its torque and all its
-    # signals straight into its row (step_into).
-    Qs, Vs = np.empty((steps + 1, nv)), np.empty((steps + 1, nv))
-    Qs[0], Vs[0] = q, v
-    T, FF = np.empty(steps), np.zeros((steps, nv))
-    rows: dict[str, np.ndarray] = {"t": T, "q": Qs[:steps], "v": Vs[:steps]}
-    flat = _flat_signals(controller)
-    TAU = None
-    if flat:
-        SIG = np.empty((steps, controller.output_size))
-        rows["tau"] = SIG[:, :nv]
-        rows["F"] = FF
-        for key, where in controller._layout:
-            rows[key] = SIG[:, where]
+    # The log: one row per logged step (row j: the state at t_{jK} and what was computed
+    # from it); steps between logged ones write into scratch rows. With K = 1 the plant
+    # writes each new state straight into the next row; with K > 1 into two alternating
+    # buffers, copied into the row of each logged step. The force models write into the
+    # force row, and the paper's controller writes its torque and all its signals into a
+    # row of a small buffer (step_into), copied into the per-signal arrays every _CHUNK
+    # rows: each signal is one contiguous array and the log is never copied whole.
+    scratch = n_rows  # the extra last row of T/FF/TAU: where unlogged steps write
+    if every == 1:
+        Qs, Vs = np.empty((steps + 1, nv)), np.empty((steps + 1, nv))
+        state = None
     else:
-        rows["tau"] = TAU = np.empty((steps, nv))
-        rows["F"] = FF
+        Qs, Vs = np.empty((n_rows, nv)), np.empty((n_rows, nv))
+        state = (np.empty((2, nv)), np.empty((2, nv)))
+        state[0][0], state[1][0] = q, v
+    Qs[0], Vs[0] = q, v
+    T, FF = np.empty(n_rows), np.zeros((n_rows + 1, nv))
+    rows: dict[str, np.ndarray] = {"t": T, "q": Qs[:n_rows], "v": Vs[:n_rows], "F": FF}
+    TAU = SIG = None
+    columns: tuple = ()
+    if flat:
+        SIG = np.empty((min(_CHUNK, n_rows) + 1, controller.output_size))
+        sig_scratch = len(SIG) - 1
+        columns = (("tau", slice(0, nv)), *controller._layout)
+        for key, where in columns:
+            rows[key] = np.empty((n_rows,) + SIG[0, where].shape)
+    else:
+        rows["tau"] = TAU = np.empty((n_rows + 1, nv))
+    flushed = 0  # flat: rows [0, flushed) copied out of SIG
+
+    def flush(upto: int) -> None:
+        nonlocal flushed
+        if flat and upto > flushed:
+            for key, where in columns:
+                rows[key][flushed:upto] = SIG[:upto - flushed, where]
+            flushed = upto
+
     sig_keys: tuple = ()
     need_x = not flat
     arm_data = tuple(a.create_data() for a in tele.arms) if need_x else ()
@@ -239,10 +290,13 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
     step_into = controller.step_into if flat else None  # flat: the log's rows are its output
 
     def log_so_far(k: int) -> Log:
-        return Log({key: arr[:k].copy() for key, arr in rows.items()}, _meta(), tele)
+        """The rows of the steps before step k (views: no copy)."""
+        done = -(-k // every)
+        flush(done)
+        return Log({key: arr[:done] for key, arr in rows.items()}, _meta(), tele)
 
     def _meta() -> dict:
-        out = {"dt": dt, "duration": duration, "t0": t0, "steps": steps,
+        out = {"dt": dt, "duration": duration, "t0": t0, "steps": steps, "log_every": every,
                "controller": type(controller).__name__, "versions": versions(),
                "teleoperator": {"master": str(tele.master.spec.file), "slave": str(tele.slave.spec.file),
                                 "task": tele.task,
@@ -262,69 +316,85 @@ def simulate(tele: Teleoperator, controller, q0, v0=None, duration: float = 5.0,
     try:
         for k in range(steps):
             t = t0 + k * dt
-            T[k] = t
+            logged = k % every == 0
+            if logged:
+                j = k // every
+                T[j] = t
+                if every > 1:
+                    Qs[j], Vs[j] = q, v
+            else:
+                j = scratch
             if flat:
-                tau = step_into(t, q, v, SIG[k])  # tau and the signals, into the log
+                tau = step_into(t, q, v, SIG[j - flushed if logged else sig_scratch])  # into the log
             else:
                 tau = step(t, q, v)
                 if not (type(tau) is np.ndarray and tau.dtype == np.float64 and tau.shape == (nv,)):
                     tau = np.asarray(tau, dtype=float)
                     if tau.shape != (nv,):
                         raise ShapeError(f"controller.step returned shape {tau.shape}, expected ({nv},)")
-            F = force_into(t, q, v, FF[k])
+            F = force_into(t, q, v, FF[j])
             if not flat:
                 if k == 0:
                     sig0 = signals() if signals is not None else {}
                     for key, val in sig0.items():
-                        rows[key] = np.empty((steps,) + np.shape(val))
+                        rows[key] = np.empty((n_rows + 1,) + np.shape(val))
                     if "x" not in rows:
-                        rows["x"] = np.empty((steps, 2 * tele.m))
+                        rows["x"] = np.empty((n_rows + 1, 2 * tele.m))
                     sig_keys = tuple(sig0)
                     need_x = "x" not in sig_keys
-                TAU[k] = tau
-                if sig_keys:
-                    sig = signals()
-                    for key in sig_keys:
-                        rows[key][k] = sig[key]
-            if need_x:
-                rows["x"][k] = np.concatenate([tele.arm_terms(i, arm_data[i], q[s], v[s]).x
-                                               for i, s in enumerate(tele.slices)])
-            q_next, v_next = Qs[k + 1], Vs[k + 1]
+                if logged:
+                    TAU[j] = tau
+                    if sig_keys:
+                        sig = signals()
+                        for key in sig_keys:
+                            rows[key][j] = sig[key]
+                    if need_x:
+                        rows["x"][j] = np.concatenate([tele.arm_terms(i, arm_data[i], q[s], v[s]).x
+                                                       for i, s in enumerate(tele.slices)])
+            if state is None:
+                q_next, v_next = Qs[k + 1], Vs[k + 1]
+            else:
+                q_next, v_next = state[0][(k + 1) & 1], state[1][(k + 1) & 1]
             status = advance(q, v, tau, F, dt, vmax, tmax, q_next, v_next)
             if status == 1:
                 if not np.isfinite(tau).all():
                     raise DivergenceError(f"t = {t:.4f} s (step {k}): non-finite torque", step=k, time=t,
                                           quantity="tau")
-                j = int(np.flatnonzero(np.abs(tau) > tmax)[0])
+                i = int(np.flatnonzero(np.abs(tau) > tmax)[0])
                 raise DivergenceError(
-                    f"t = {t:.4f} s (step {k}): |tau[{j}]| = {abs(tau[j]):.3g} N m exceeds {torque_factor:g} x "
-                    f"the effort limit {tele.effort_limit[j]:.3g}", step=k, time=t, quantity=f"tau[{j}]")
+                    f"t = {t:.4f} s (step {k}): |tau[{i}]| = {abs(tau[i]):.3g} N m exceeds {torque_factor:g} x "
+                    f"the effort limit {tele.effort_limit[i]:.3g}", step=k, time=t, quantity=f"tau[{i}]")
             q, v = q_next, v_next
             if status:
                 if not (np.isfinite(q).all() and np.isfinite(v).all()):
                     raise DivergenceError(f"t = {t + dt:.4f} s (step {k + 1}): non-finite state", step=k + 1,
                                           time=t + dt, quantity="q/v")
-                j = int(np.flatnonzero(np.abs(v) > vmax)[0])
+                i = int(np.flatnonzero(np.abs(v) > vmax)[0])
                 raise DivergenceError(
-                    f"t = {t + dt:.4f} s (step {k + 1}): |v[{j}]| = {abs(v[j]):.3g} rad/s exceeds "
-                    f"{velocity_factor:g} x the velocity limit {tele.velocity_limit[j]:.3g}",
-                    step=k + 1, time=t + dt, quantity=f"v[{j}]")
+                    f"t = {t + dt:.4f} s (step {k + 1}): |v[{i}]| = {abs(v[i]):.3g} rad/s exceeds "
+                    f"{velocity_factor:g} x the velocity limit {tele.velocity_limit[i]:.3g}",
+                    step=k + 1, time=t + dt, quantity=f"v[{i}]")
+            if flat and logged and j + 1 - flushed == sig_scratch:
+                flush(j + 1)
             if monitor is not None:
                 monitor(k, t + dt, q)
             if bar is not None and (k + 1) % chunk == 0:
                 bar.update(chunk)
-    except RedteleopError as err:
+    except (RedteleopError, KeyboardInterrupt) as err:
         # keep every complete row (rows before the failing step, plus that step's row if
-        # it was written: the state at the failure is what a user wants to see)
+        # it was written: the state at the failure is what a user wants to see); an
+        # interrupt can land anywhere in a step, so its row is dropped
         done = k + 1 if isinstance(err, DivergenceError) and err.quantity.startswith(("tau", "q", "v")) else k
         err.log = log_so_far(done)
-        if not hasattr(err, "step") or getattr(err, "step", -1) < 0:
+        if getattr(err, "step", -1) < 0:
             err.step = k
             err.time = t
         raise
     finally:
         if bar is not None:
             bar.close()
-    if flat:  # the signals as arrays of their own, not views of SIG
-        rows.update({key: np.ascontiguousarray(rows[key]) for key in ("tau", *dict(controller._layout))})
+    flush(n_rows)
+    rows["F"] = FF[:n_rows]
+    for key in ("tau", *sig_keys, "x") if not flat else ():
+        rows[key] = rows[key][:n_rows]
     return Log(rows, _meta(), tele)
