@@ -79,6 +79,13 @@ CASES = {
     "scenario and --from": (lambda p: ["run", "free-motion", "--from", str(p / "a.npz")], "RedteleopError",
                             ["'free-motion'", "--from", "not both"]),
     "view a missing log": (lambda p: ["view", str(p / "gone.npz")], "LogError", ["log file not found"]),
+    "view a truncated log": (lambda p: ["view", _write(p, "cut.npz", "PK\x03\x04 cut")], "LogError",
+                             ["cut.npz", "not a zip archive, or truncated"]),
+    "a log too large to preallocate": (lambda p: ["run", "--duration", "1e5"], "RedteleopError",
+                                       ["105.60 GB", "--log-every 50"]),
+    "log-every zero": (lambda p: ["run", "--log-every", "0"], "RedteleopError", ["--log-every", ">= 1"]),
+    "figure of an unknown format": (lambda p: ["run", "--plot", str(p / "f.xyz")], "RedteleopError",
+                                    ["f.xyz", ".png"]),
 }
 
 
