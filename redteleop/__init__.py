@@ -2,7 +2,7 @@
 redundant arms (RISE force observers, task-space control with a target system and user
 assist, null-space and sub-task control), on Pinocchio models."""
 
-from .errors import (DivergenceError, ForceModelError, FrameError, GainError, LogError, NonFiniteError,
+from .errors import (CacheWarning, DivergenceError, ForceModelError, FrameError, GainError, LogError, NonFiniteError,
                      RedteleopError, ReproducibilityWarning, RobotConfigError, ScenarioError, ShapeError,
                      SingularityError)
 from .model import Snapshot, Teleoperator
@@ -18,7 +18,7 @@ from .controllers import baselines
 
 __version__ = "0.1.0"
 
-__all__ = ["Arm", "Controller", "DivergenceError", "ForceModelError", "FrameError", "GainError", "Gains", "Log",
+__all__ = ["Arm", "CacheWarning", "Controller", "DivergenceError", "ForceModelError", "FrameError", "GainError", "Gains", "Log",
            "LogError", "NonFiniteError",
            "RedteleopError", "RedundantTeleopController", "ReproducibilityWarning", "RobotConfigError",
            "ScenarioError", "ShapeError", "SingularityError", "Snapshot", "Teleoperator", "available_robots",

@@ -20,10 +20,14 @@ from __future__ import annotations
 
 import hashlib
 import os
+import sys
+import warnings
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
+
+from .errors import CacheWarning
 
 try:  # numba is optional (extra "fast")
     import numba
@@ -530,6 +534,52 @@ def compile_law(func: Callable, sources: tuple[str, ...] = _LAW_SOURCES) -> Call
     old = numba.config.CACHE_DIR
     numba.config.CACHE_DIR = _cache_dir(sources)
     try:
-        return numba.njit(cache=True, fastmath=False, nogil=True)(func)
+        dispatcher = numba.njit(cache=True, fastmath=False, nogil=True)(func)
     finally:
         numba.config.CACHE_DIR = old
+    _self_healing(dispatcher)
+    return dispatcher
+
+
+def _cache_entries(cache_file) -> list[Path]:
+    """The files of one function's entry in numba's cache: its index
+    (``name-line.pyXY.nbi``) and its data files (``name-line.pyXY.N.nbc``)."""
+    index = Path(cache_file._index_path)
+    stem = index.name[: -len(".nbi")]
+    return [index, *Path(cache_file._cache_path).glob(f"{stem}.*.nbc")]
+
+
+def _self_healing(dispatcher) -> None:
+    """Make ``dispatcher``'s on-disk cache repair itself: an entry that fails to load
+    (a truncated or empty ``.nbi``/``.nbc``: UnpicklingError, EOFError, ...) is deleted,
+    with one warning line, and the function is compiled and cached afresh. numba itself
+    writes each file to a temporary name and renames it (``_open_for_write``), so
+    concurrent writers leave complete files; what it cannot survive is a file damaged
+    afterwards (a full disk, a killed copy), which it would otherwise fail on in every
+    later process. Also prints one line on a terminal when a cache miss starts a compile.
+
+    Hooks numba's ``Cache.load_overload`` (numba 0.5x/0.6x layout); without that layout
+    the dispatcher is left as numba made it."""
+    cache = getattr(dispatcher, "_cache", None)
+    cache_file = getattr(cache, "_cache_file", None)
+    if cache_file is None or not hasattr(cache_file, "_index_path"):  # pragma: no cover - another numba
+        return
+    load = cache.load_overload
+    name = dispatcher.py_func.__name__
+
+    def load_overload(sig, target_context):
+        try:
+            data = load(sig, target_context)
+        except Exception as err:  # any failure to read back our own cache: discard it
+            for path in _cache_entries(cache_file):
+                path.unlink(missing_ok=True)
+            warnings.warn(f"the compiled-code cache of {name} in {cache_file._cache_path} was damaged "
+                          f"({type(err).__name__}: {str(err)[:80]}); discarded, recompiling", CacheWarning,
+                          stacklevel=2)
+            data = None
+        if data is None and sys.stderr is not None and sys.stderr.isatty():
+            print(f"redteleop: compiling {name} with numba (once; cached in {cache_file._cache_path})...",
+                  file=sys.stderr, flush=True)
+        return data
+
+    cache.load_overload = load_overload

@@ -14,7 +14,7 @@ import threading
 import warnings
 from pathlib import Path
 
-from .errors import RedteleopError, ReproducibilityWarning
+from .errors import CacheWarning, RedteleopError, ReproducibilityWarning
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -178,8 +178,9 @@ def _list(args) -> int:
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
-    """Our own warnings (a rerun that may not reproduce its log) as one stderr line."""
-    if issubclass(category, ReproducibilityWarning):
+    """Our own warnings (a rerun that may not reproduce its log, a repaired compiled
+    cache) as one stderr line."""
+    if issubclass(category, (ReproducibilityWarning, CacheWarning)):
         print(f"redteleop: warning: {message}", file=sys.stderr)
     else:
         _show_warning(message, category, filename, lineno, file, line)

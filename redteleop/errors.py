@@ -95,3 +95,7 @@ class DivergenceError(RedteleopError):
 class ReproducibilityWarning(UserWarning):
     """A rerun (``redteleop run --from``) whose robot files or package versions differ
     from the ones the log records: the new log may not be bit-identical."""
+
+
+class CacheWarning(UserWarning):
+    """A damaged entry of the compiled-code cache was discarded and is being recompiled."""

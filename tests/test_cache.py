@@ -1,0 +1,55 @@
+"""The compiled-code cache repairs itself: an entry damaged on disk (truncated or empty
+``.nbi``/``.nbc``) is discarded with one warning line and recompiled, and the next
+process loads the repaired entry. Real processes on a private XDG_CACHE_HOME, on the
+plant's small compiled update (seconds to compile, unlike the control law)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+pytest.importorskip("numba")
+
+# compile (or load) the plant's update, call it, report where it came from
+CALL = """
+import warnings
+import numpy as np
+from redteleop.plants.euler import _euler_update as f
+warnings.simplefilter("always")
+n = 3
+out = np.zeros(n), np.zeros(n)
+status = f(np.ones(n), np.ones(n), np.ones(n), np.zeros(n), np.full(n, 9.0), 0.5, np.full(n, 9.0), *out)
+assert status == 0 and np.allclose(out[1], 1.5) and np.allclose(out[0], 1.75), (status, out)
+print("hits", sum(f.stats.cache_hits.values()), "misses", sum(f.stats.cache_misses.values()))
+"""
+
+
+def _call(cache_home) -> subprocess.CompletedProcess:
+    env = {**os.environ, "XDG_CACHE_HOME": str(cache_home), "REDTELEOP_NUMBA": "1"}
+    proc = subprocess.run([sys.executable, "-c", CALL], capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def _entries(cache_home, suffix):
+    return sorted(p for p in cache_home.rglob(f"*euler_update-*{suffix}"))
+
+
+@pytest.mark.parametrize("damage", ["truncate index", "empty data"])
+def test_damaged_cache_entry_is_discarded_and_recompiled(tmp_path, damage):
+    first = _call(tmp_path)
+    assert first.stdout.split() == ["hits", "0", "misses", "1"] and "damaged" not in first.stderr
+    which = _entries(tmp_path, ".nbi" if "index" in damage else ".nbc")
+    assert which, "the first process must have written the cache entry"
+    for path in which:
+        data = path.read_bytes()
+        path.write_bytes(data[: len(data) // 3] if damage.startswith("truncate") else b"")
+    healed = _call(tmp_path)  # would raise UnpicklingError / EOFError without the repair
+    warnings = [line for line in healed.stderr.splitlines() if "CacheWarning" in line]
+    assert len(warnings) == 1 and "euler_update" in warnings[0] and "recompiling" in warnings[0], healed.stderr
+    assert healed.stdout.split() == ["hits", "0", "misses", "1"]
+    again = _call(tmp_path)  # the repaired entry loads
+    assert again.stdout.split() == ["hits", "1", "misses", "0"] and "CacheWarning" not in again.stderr
