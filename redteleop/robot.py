@@ -222,6 +222,10 @@ class Arm:
             raise FrameError(f"{spec.name}: unknown frame {self.frame!r}; "
                              f"end-effector candidates: {[f.name for f in model.frames][-6:]}")
         self.frame_id = model.getFrameId(self.frame)
+        if model.frames[self.frame_id].parentJoint == 0:
+            moving = [f.name for f in model.frames if f.parentJoint == model.njoints - 1][-3:]
+            raise RobotConfigError(f"{spec.file}: frame {self.frame!r} is attached to the base (universe): no joint "
+                                   f"moves it, so it cannot be the end effector; e.g. {moving}")
         if len(spec.armature):
             if len(spec.armature) != self.n:
                 raise RobotConfigError(f"{spec.file}: armature has {len(spec.armature)} values, the arm has n = {self.n}")
@@ -243,6 +247,31 @@ class Arm:
         self.effort_limit = model.effortLimit.copy()
         self.velocity_limit = model.velocityLimit.copy()
         self._check_limits()
+        self._check_inertia()
+
+    def _check_inertia(self) -> None:
+        """The inertia matrix M(q) (1) must be positive definite: every link mass >= 0,
+        every joint moving some mass or rotor inertia. Checked at the home pose, where
+        the controller starts (M^-1 enters every equation)."""
+        file, model = self.spec.file, self.model
+        names = list(model.names)
+        for j in range(1, model.njoints):
+            mass = model.inertias[j].mass
+            if not (np.isfinite(mass) and mass >= 0):
+                raise RobotConfigError(f"{file}: the link moved by joint {names[j]} has mass {mass:g}: link masses "
+                                       "must be >= 0 (check the URDF's <inertial>)")
+        M = pin.crba(model, model.createData(), self.q_home)
+        M = np.triu(M) + np.triu(M, 1).T  # crba fills the upper triangle
+        diag = np.diag(M)
+        scale = max(float(np.max(np.abs(diag))), 1e-300)
+        dead = [names[1 + int(i)] for i in np.flatnonzero(np.abs(diag) <= 1e-12 * scale)]
+        if dead:
+            raise RobotConfigError(f"{file}: joint(s) {dead} move no mass (zero-mass links or no <inertial> in the "
+                                   "URDF) and have no rotor inertia: M is singular; set [model] armature > 0")
+        eig = np.linalg.eigvalsh(M) if np.isfinite(M).all() else np.array([np.nan])
+        if not eig[0] > 1e-12 * scale:
+            raise RobotConfigError(f"{file}: the inertia matrix M is not positive definite at the home pose "
+                                   f"(smallest eigenvalue {eig[0]:.3g}): check the URDF's <inertial> tensors")
 
     def _check_limits(self) -> None:
         """Limits the run checks against (joint range, divergence envelope) must make sense."""
