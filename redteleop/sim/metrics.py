@@ -44,9 +44,10 @@ def summary(log, tele: Teleoperator, late: float = 0.25) -> dict[str, float]:
             _rms(np.linalg.norm(F[k0:], axis=1)), 1e-12)
         out["F_hat_err_late_rms"] = _rms(np.linalg.norm(log["F_hat"][k0:] - F[k0:], axis=1))
     if "F_T_hat" in log:
-        FTb = log["F_T_bar"]
-        out["F_T_hat_rel_err_late"] = _rms(np.linalg.norm(log["F_T_hat"][k0:] - FTb[k0:], axis=1)) / max(
-            _rms(np.linalg.norm(FTb[k0:], axis=1)), 1e-12)
+        # the truth of the late rows only: F_T_bar is derived per row, the costly part
+        FTb = log.tail("F_T_bar", k0) if hasattr(log, "tail") else log["F_T_bar"][k0:]
+        out["F_T_hat_rel_err_late"] = _rms(np.linalg.norm(log["F_T_hat"][k0:] - FTb, axis=1)) / max(
+            _rms(np.linalg.norm(FTb, axis=1)), 1e-12)
     if "e_N_dot" in log:
         eN = np.linalg.norm(log["e_N_dot"], axis=1)
         out["e_N_dot_final"] = float(eN[-1])

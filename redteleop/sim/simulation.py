@@ -11,18 +11,27 @@ from pathlib import Path
 from typing import Any, Callable, Iterator
 
 import numpy as np
+import pinocchio as pin
 
 from ..controllers.paper import RedundantTeleopController
 from ..errors import DivergenceError, RedteleopError, ShapeError
 from ..plants.euler import Plant
-from ..model import Teleoperator
+from ..model import PREFIXES, Teleoperator
+from ..law.coordinates import task_coordinates
+from .._jit import compile_law
 from ..law.task_space import apply_S
 from . import logfile
 
 #: Keys every log holds.
 BASE_KEYS = ("t", "q", "v", "tau", "F", "x")
-#: Keys computed from the logged state on first access (and stored by ``save``).
+#: Keys computed from the logged state on first access (``x`` is logged by every run).
 DERIVED_KEYS = ("F_T", "F_T_bar", "x", "xdot")
+#: The keys ``Log._derive`` computes from (q, v, F).
+_DERIVED = ("F_T", "F_T_bar", "xdot")
+
+
+# the task Jacobian per logged row (Log._derive): the law's own function, compiled
+_task_coordinates = compile_law(task_coordinates)
 
 
 def versions() -> dict[str, str]:
@@ -60,20 +69,20 @@ class Log(Mapping):
 
     # Mapping
     def __getitem__(self, key: str) -> np.ndarray:
-        if key not in self._arrays and key in ("F_T", "F_T_bar", "xdot") and "q" in self._arrays:
+        if key not in self._arrays and key in _DERIVED and "q" in self._arrays:
             self._derive()
         return self._arrays[key]
 
     def __iter__(self) -> Iterator[str]:
         keys = list(self._arrays)
-        keys += [k for k in ("F_T", "F_T_bar", "xdot") if k not in self._arrays and "F" in self._arrays]
+        keys += [k for k in _DERIVED if k not in self._arrays and "F" in self._arrays]
         return iter(keys)
 
     def __len__(self) -> int:
         return len(list(iter(self)))
 
     def __contains__(self, key) -> bool:
-        return key in self._arrays or (key in ("F_T", "F_T_bar", "xdot") and "F" in self._arrays)
+        return key in self._arrays or (key in _DERIVED and "F" in self._arrays)
 
     @property
     def steps(self) -> int:
@@ -87,31 +96,59 @@ class Log(Mapping):
             self.tele = Teleoperator(t["master"], t["slave"], task=t["task"], bases=t["bases"], delta=0.0)
         return self.tele
 
-    def _derive(self) -> None:
-        """F_T = J_f F and F_T_bar = S F_T (56), x_dot = J v, from the logged (q, v, F)."""
+    def _derive(self, start: int = 0) -> dict[str, np.ndarray]:
+        """F_T = J_f F = J M^-1 F and F_T_bar = S F_T (56), x_dot = J v, from the logged
+        (q, v, F), for the rows from ``start`` on (stored in the log when that is all of
+        them). Per row, Pinocchio on the combined model (both arms in one call) gives M
+        and the frame Jacobians; the solves and products then run batched over blocks of
+        rows (bounded memory, numpy's loops instead of Python's)."""
         tele = self._teleoperator()
-        q, v, F = self._arrays["q"], self._arrays["v"], self._arrays["F"]
-        K = len(q)
-        m = tele.m
-        F_T = np.empty((K, 2 * m))
-        xdot = np.empty((K, 2 * m))
-        data = tuple(a.create_data() for a in tele.arms)
-        for k in range(K):
-            for i, (s, ts) in enumerate(zip(tele.slices, tele.task_slices)):
-                terms = tele.arm_terms(i, data[i], q[k, s], v[k, s])
-                F_T[k, ts] = terms.J @ np.linalg.solve(terms.M, F[k, s])
-                xdot[k, ts] = terms.J @ v[k, s]
-        self._arrays["F_T"] = F_T
-        self._arrays["F_T_bar"] = np.array([apply_S(row) for row in F_T])
-        self._arrays["xdot"] = xdot
+        q, v, F = (self._arrays[k][start:] for k in ("q", "v", "F"))
+        K, nv, m = len(q), tele.nv, tele.m
+        model = tele.model
+        data = model.createData()
+        fids = [model.getFrameId(prefix + arm.frame) for prefix, arm in zip(PREFIXES, tele.arms)]
+        zeros6 = np.zeros((6, nv))
+        pose = tele.task == "pose"
+        F_T, xdot = np.empty((K, 2 * m)), np.empty((K, 2 * m))
+        block = 4096
+        M = np.empty((block, nv, nv))
+        J = np.zeros((block, 2 * m, nv))
+        for k0 in range(0, K, block):
+            rows = range(k0, min(k0 + block, K))
+            for b, k in enumerate(rows):
+                qk = q[k]
+                pin.computeJointJacobians(model, data, qk)  # also the placements (forward kinematics)
+                M[b] = pin.crba(model, data, qk)
+                for i, (fid, s, ts) in enumerate(zip(fids, tele.slices, tele.task_slices)):
+                    oMf = pin.updateFramePlacement(model, data, fid)
+                    J6 = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+                    J[b, ts, s] = _task_coordinates(pose, oMf.translation, oMf.rotation, J6[:, s], zeros6[:, s],
+                                                    v[k, s], tele._home_p[i], tele._home_R[i])[1]
+            n = len(rows)
+            Mb = np.triu(M[:n]) + np.swapaxes(np.triu(M[:n], 1), 1, 2)  # crba fills the upper triangle
+            Minv_F = np.linalg.solve(Mb, F[k0:k0 + n, :, None])
+            F_T[k0:k0 + n] = (J[:n] @ Minv_F)[..., 0]
+            xdot[k0:k0 + n] = (J[:n] @ v[k0:k0 + n, :, None])[..., 0]
+        out = {"F_T": F_T, "F_T_bar": np.ascontiguousarray(apply_S(F_T.T).T),  # S acts row-wise: all rows at once
+               "xdot": xdot}
+        if start == 0:
+            self._arrays.update(out)
+        return out
+
+    def tail(self, key: str, start: int) -> np.ndarray:
+        """``log[key][start:]``; a derived key not yet computed is derived for those rows
+        only (the summary's late window costs a quarter of deriving the whole run)."""
+        if key in _DERIVED and key not in self._arrays and "F" in self._arrays:
+            return self._derive(start)[key]
+        return self[key][start:]
 
     # Files
     def save(self, path: str | Path, compress: bool = False) -> Path:
-        """Write an npz with every array (derived ones included) and the metadata,
+        """Write an npz with every array (derived ones when already computed: a loaded
+        log derives them again from its teleoperator metadata) and the metadata,
         atomically (``redteleop.sim.logfile.write``); ``compress``: deflate the members
         (smaller, slower to write and read)."""
-        if "F" in self._arrays and "F_T_bar" not in self._arrays and self.steps:
-            self._derive()
         arrays = {k: np.asarray(v) for k, v in self._arrays.items()}
         # the layout goes into the metadata: load checks each member's header against it
         layout = {k: [list(a.shape), a.dtype.str] for k, a in arrays.items()}
