@@ -1,4 +1,4 @@
-"""Command line: ``redteleop run``, ``redteleop view``, ``redteleop list``.
+"""Command line: ``redteleop run``, ``summary``, ``plot``, ``view``, ``list``.
 
 Bad input (any RedteleopError) gets one line on stderr and exit status 2; a bug (any
 other exception) keeps its traceback.
@@ -48,6 +48,11 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--speed", type=float, default=1.0)
     v.add_argument("--meshes", choices=["visual", "collision"], default="visual",
                    help="visual meshes (~30 MB HTML for 8 s of two Pandas) or the lighter collision ones")
+    su = sub.add_parser("summary", help="print the summary table of a saved log (no rerun)")
+    su.add_argument("log", type=Path, help="a log written by run --out")
+    pl = sub.add_parser("plot", help="write the multi-panel figure of a saved log (no rerun)")
+    pl.add_argument("log", type=Path, help="a log written by run --out")
+    pl.add_argument("--out", type=Path, required=True, help="the figure file (png, pdf, svg)")
     sub.add_parser("list", help="list the shipped scenarios and robots")
     return p
 
@@ -120,16 +125,52 @@ def _run(args) -> int:
     if args.plot is not None:
         _write_figure(log, setup.tele, args.plot, setup.scene)
     s = summary(log, setup.tele)
-    sc = setup.scenario
-    eps = setup.controller.gains.sign_epsilon
-    title = (f"scenario {sc.get('name')}: {setup.tele.master.name}/{setup.tele.slave.name}, task={setup.tele.task}, "
-             f"dt={setup.dt:g} s, {setup.duration:g} s, sgn={'tanh eps=' + str(eps) if eps else 'exact'}, "
-             f"backend={setup.controller.backend}")
+    title = _title(setup.scenario.get("name"), setup.tele, setup.dt, setup.duration,
+                   setup.controller.gains.sign_epsilon, setup.controller.backend)
     print(format_summary(s, title))
     if args.out is not None:
         print(f"log saved to {args.out}")
     if args.plot is not None:
         print(f"figure saved to {args.plot}")
+    return 0
+
+
+def _title(name, tele, dt: float, duration: float, eps, backend) -> str:
+    """The summary table's title line."""
+    return (f"scenario {name}: {tele.master.name}/{tele.slave.name}, task={tele.task}, "
+            f"dt={dt:g} s, {duration:g} s, sgn={'tanh eps=' + str(eps) if eps else 'exact'}, backend={backend}")
+
+
+def _load_with_tele(path: Path):
+    """A saved log and the teleoperator its metadata records (LogError without one)."""
+    from .errors import LogError
+    from .sim.simulation import Log
+
+    log = Log.load(path)
+    if "teleoperator" not in log.meta:
+        raise LogError(f"{path}: records no teleoperator (master, slave, task) to evaluate it on")
+    return log, log.teleoperator()
+
+
+def _summary(args) -> int:
+    from .sim.metrics import format_summary, summary
+
+    log, tele = _load_with_tele(args.log)
+    meta = log.meta
+    eps = (meta.get("gains") or {}).get("sign_epsilon")
+    every = meta.get("log_every", 1)
+    title = _title((meta.get("scenario") or {}).get("name", args.log.stem), tele, meta.get("dt", float("nan")),
+                   meta.get("duration", float("nan")), eps, meta.get("backend", "?"))
+    if every > 1:
+        title += f", logged every {every} steps"
+    print(format_summary(summary(log, tele), title))
+    return 0
+
+
+def _plot(args) -> int:
+    log, tele = _load_with_tele(args.log)
+    _write_figure(log, tele, args.out)
+    print(f"figure saved to {args.out}")
     return 0
 
 
@@ -225,7 +266,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.showwarning = _one_line_warning
-            status = {"run": _run, "view": _view, "list": _list}[args.command](args)
+            status = {"run": _run, "view": _view, "list": _list, "summary": _summary,
+                      "plot": _plot}[args.command](args)
             sys.stdout.flush()  # a closed stdout shows here, not in the interpreter's exit
             return status
     except RedteleopError as err:

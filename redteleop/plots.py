@@ -16,6 +16,7 @@ from typing import Mapping
 import numpy as np
 
 from .sim.metrics import joint_margins, error_norms
+from .errors import RedteleopError
 from .model import Teleoperator
 
 #: Panel key -> title; ``plot_run`` draws them in this order (two columns).
@@ -147,6 +148,21 @@ def _joint_colors(n: int):
     return [cmap(j % 10) for j in range(n)]
 
 
+def _running_mean(y: np.ndarray, width: int) -> np.ndarray:
+    """Trailing mean over ``width`` rows along axis 0 (the first rows: over what there is)."""
+    if width <= 1 or len(y) < 2:
+        return y
+    c = np.cumsum(np.concatenate([np.zeros((1,) + y.shape[1:]), y]), axis=0)
+    k = np.arange(1, len(y) + 1)
+    lo = np.maximum(k - width, 0)
+    return (c[k] - c[lo]) / (k - lo).reshape((-1,) + (1,) * (y.ndim - 1))
+
+
+#: Window of the running mean drawn over the chattering F_hat (pitfall 3), s: many sgn
+#: periods, short against the forces' own variation.
+FORCE_MEAN_WINDOW = 0.05
+
+
 def panel_forces(ax, log: Mapping, tele: Teleoperator, arm: int) -> None:
     t = np.asarray(log["t"])
     s = tele.slices[arm]
@@ -154,17 +170,28 @@ def panel_forces(ax, log: Mapping, tele: Teleoperator, arm: int) -> None:
     colors = _joint_colors(F.shape[1])
     has_hat = "F_hat" in log
     if has_hat:
-        Fh = np.asarray(log["F_hat"])[:, s]
+        # the estimate chatters (sgn terms, pitfall 3): the raw trace faint, and its 50 ms
+        # running mean, taken over every step before thinning, on top
+        full = getattr(log, "full", log)
+        rows = getattr(log, "rows", slice(None))
+        t_all = np.asarray(full["t"])
+        dt = float(t_all[1] - t_all[0]) if len(t_all) > 1 else 1.0
+        Fh_all = np.asarray(full["F_hat"])[:, s]
+        mean = _running_mean(Fh_all, max(int(round(FORCE_MEAN_WINDOW / dt)), 1))[rows]
+        Fh = Fh_all[rows]
         for j in range(F.shape[1]):
-            # the estimate chatters (sgn terms, pitfall 3): thin and light, under the truth
-            ax.plot(t, Fh[:, j], color=colors[j], lw=0.6, alpha=0.55)
+            ax.plot(t, Fh[:, j], color=colors[j], lw=0.5, alpha=0.2)
+            ax.plot(t, mean[:, j], color=colors[j], lw=1.0)
     for j in range(F.shape[1]):
         ax.plot(t, F[:, j], color=colors[j], lw=1.6, ls="--", label=f"joint {j + 1}")
     from matplotlib.lines import Line2D
 
     handles, labels = ax.get_legend_handles_labels()
-    handles += [Line2D([], [], color="k", ls="--", lw=1.6), Line2D([], [], color="k", lw=0.6, alpha=0.55)]
-    labels += ["F (true, hidden from the controller)", "F_hat (observer)" if has_hat else "F_hat: not in this log"]
+    handles += [Line2D([], [], color="k", ls="--", lw=1.6), Line2D([], [], color="k", lw=1.0),
+                Line2D([], [], color="k", lw=0.5, alpha=0.2)]
+    labels += ["F (true, hidden from the controller)",
+               f"F_hat, {FORCE_MEAN_WINDOW * 1e3:.0f} ms mean" if has_hat else "F_hat: not in this log",
+               "F_hat (observer), every step"]
     ax.legend(handles, labels, loc="best", fontsize=7, ncol=3)
     ax.set_xlabel("time t (s)")
     ax.set_ylabel("joint force (N m)")
@@ -321,10 +348,11 @@ def panel_paths(ax, log: Mapping, tele: Teleoperator, plane: str = "xy", scene: 
     ax.text(0.01, 0.01, "o start, s end", transform=ax.transAxes, fontsize=7, color="0.4")
 
 
-def plot_run(log: Mapping, tele: Teleoperator, path: str | Path | None = None, scene: Mapping | None = None,
+def plot_run(log: Mapping, tele: Teleoperator | None, path: str | Path | None = None, scene: Mapping | None = None,
              title: str | None = None):
     """The multi-panel figure of a run (``redteleop run ... --plot run.png``).
 
+    ``tele``: None for a :class:`~redteleop.Log` that records its teleoperator (a saved one).
     ``scene``: the Setup's scene or ``log.meta["scene"]`` (wall, contour, obstacles, hand),
     drawn in the path panels. Returns the ``matplotlib.figure.Figure``; with ``path`` it is
     also written (PNG, PDF, SVG: by the suffix) through the Agg canvas.
@@ -332,6 +360,10 @@ def plot_run(log: Mapping, tele: Teleoperator, path: str | Path | None = None, s
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
+    if tele is None:  # a saved log knows its teleoperator
+        if not callable(getattr(log, "teleoperator", None)):
+            raise RedteleopError("plot_run: give tele (this log is not a redteleop Log)")
+        tele = log.teleoperator()
     if scene is None:
         scene = (getattr(log, "meta", {}) or {}).get("scene")
     full, log = log, _Thinned(log)

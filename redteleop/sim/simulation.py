@@ -88,6 +88,11 @@ class Log(Mapping):
     def steps(self) -> int:
         return len(self._arrays["t"])
 
+    def teleoperator(self) -> Teleoperator:
+        """The run's teleoperator: the one it ran on, or for a loaded log the one its
+        metadata records (robot files, task, bases)."""
+        return self._teleoperator()
+
     def _teleoperator(self) -> Teleoperator:
         if self.tele is None:
             t = self.meta.get("teleoperator")
