@@ -50,9 +50,14 @@ def test_panels_plot_the_logged_signals(run):
     e2_line = next(ln for lab, ln in lines.items() if lab.startswith("||e2||"))
     assert e1_line.get_ydata()[-1] == pytest.approx(e1[k])
     assert e2_line.get_ydata()[-1] == pytest.approx(e2[k])
-    # one F and one F_hat line per joint of each arm
+    # per joint of each arm: F, the raw F_hat and its 50 ms running mean
     for key, n in (("F_master", tele.n[0]), ("F_slave", tele.n[1])):
-        assert len(axes[key].get_lines()) == 2 * n
+        assert len(axes[key].get_lines()) == 3 * n
+    # the slave's mean lines end on the mean of F_hat over the last 50 ms of steps
+    width = int(round(plots.FORCE_MEAN_WINDOW / setup.dt))
+    means = [ln for ln in axes["F_slave"].get_lines() if ln.get_linestyle() == "-" and ln.get_alpha() is None]
+    np.testing.assert_allclose([ln.get_ydata()[-1] for ln in means],
+                               log["F_hat"][-width:, tele.slices[1]].mean(axis=0), rtol=1e-9, atol=1e-12)
     # the master's F lines (dashed) end on the logged F
     dashed = [ln for ln in axes["F_master"].get_lines() if ln.get_linestyle() == "--"]
     np.testing.assert_allclose([ln.get_ydata()[-1] for ln in dashed], log["F"][-1, :tele.n[0]])
