@@ -87,7 +87,7 @@ SCENARIO_CASES = {
     "[initial] near-limit fraction": ("[initial]\nslave_near_limit = [[1, 1.5]]", ScenarioError,
                                       ["[initial] slave_near_limit", "-1 < fraction < 1", "1.5"]),
     "[initial] near-limit joint index": ("[initial]\nslave_near_limit = [[9, 0.1]]", ScenarioError,
-                                         ["[initial] slave_near_limit", "joint index 9", "0..6"]),
+                                         ["[initial] slave_near_limit", "joint index 9", "-7..6"]),
     "[initial] start outside joint limits": ("[initial]\nmaster_offset = [3.0, 0, 0, 0, 0, 0, 0]", ScenarioError,
                                              ["[initial] master_offset", "joint 0", "3.0000",
                                               "outside its joint limits", "-2.8973, 2.8973"]),

@@ -42,7 +42,7 @@ SCHEMA: dict[str, dict[str, Any]] = {
          "duration": "pos", "dt": "pos", "seed": int,
          "initial": dict, "operator": dict, "environment": dict, "subtask": dict,
          "assist": dict, "gains": dict, "limits": dict},
-    "initial": {"master_offset": "vec_or_num", "slave_offset": "vec_or_num",
+    "initial": {"master_offset": "offset", "slave_offset": "offset", "master_offset_scale": "num",
                 "master_near_limit": "pairs", "slave_near_limit": "pairs", "xi_d0": "vec_or_current"},
     "operator": {"type": ("spring", "none"), "stiffness": "pos", "damping": "nonneg",
                  "offset": "vec3", "amplitude": "vec3", "frequency": "vec3", "phase": "vec3",
@@ -68,7 +68,9 @@ _EXPECT = {"pos": "a positive number", "nonneg": "a number >= 0", "num": "a numb
            "pairs": "a list of [joint_index, fraction] pairs with -1 < fraction < 1",
            "bool": "true or false", "pos_or_vec": "a positive number or a list of positive numbers",
            "pos_pair": "a list of 2 positive numbers",
-           "vec_or_current": "a list of 2m numbers or \"current\""}
+           "vec_or_current": "a list of 2m numbers or \"current\"",
+           "offset": "a number or a list of numbers (one per joint), or a table of them by robot name "
+                     "(e.g. {panda = [...], ur5 = [...], default = 0.0})"}
 
 
 def available_scenarios() -> list[str]:
@@ -114,6 +116,9 @@ def _ok(value, kind) -> bool:
         return _numbers(value)
     if kind == "vec_or_num":
         return _number(value) or _numbers(value)
+    if kind == "offset":  # per-robot tables: a scenario that runs on arms of any n
+        values = value.values() if isinstance(value, dict) else [value]
+        return bool(values) and all(_number(v) or _numbers(v) for v in values)
     if kind == "vec_or_current":
         return value == "current" or _numbers(value)
     if kind == "pos_or_vec":
@@ -257,6 +262,12 @@ class Setup:
 
 
 def _offset(value, arm, key) -> np.ndarray:
+    if isinstance(value, dict):  # per robot: this arm's entry, else the default one
+        name = arm.spec.name if arm.spec.name in value else "default"
+        if name not in value:
+            raise ScenarioError(f"scenario key [initial] {key}: no entry for {arm.name!r} and no default; "
+                                f"entries: {sorted(value)}")
+        value = value[name]
     if isinstance(value, _NUM):
         return np.full(arm.n, float(value))
     arr = np.asarray(value, dtype=float)
@@ -272,10 +283,13 @@ def initial_configuration(tele: Teleoperator, initial: dict) -> np.ndarray:
     for i, role in enumerate(("master", "slave")):
         arm, s = tele.arms[i], tele.slices[i]
         q = q0[s]
-        q += _offset(initial.get(f"{role}_offset", 0.0), arm, f"{role}_offset")
+        scale = initial.get("master_offset_scale", 1.0) if role == "master" else 1.0
+        q += scale * _offset(initial.get(f"{role}_offset", 0.0), arm, f"{role}_offset")
         for j, frac in initial.get(f"{role}_near_limit", []):
-            if not 0 <= j < arm.n:
-                raise ScenarioError(f"scenario key [initial] {role}_near_limit: joint index {j} out of range 0..{arm.n - 1}")
+            if not -arm.n <= j < arm.n:
+                raise ScenarioError(f"scenario key [initial] {role}_near_limit: joint index {j} out of range "
+                                    f"{-arm.n}..{arm.n - 1} (negative: from the last joint)")
+            j %= arm.n  # -1: the last joint, whatever the arm's n
             span = arm.upper[j] - arm.lower[j]
             q[j] = arm.lower[j] + frac * span if frac >= 0 else arm.upper[j] + frac * span
         outside = np.flatnonzero((q < arm.lower) | (q > arm.upper))
