@@ -18,7 +18,7 @@ from .errors import CacheWarning, RedteleopError, ReproducibilityWarning
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="redteleop", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="redteleop", description=__doc__.splitlines()[0].replace("``", ""))
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run a scenario and print its summary table")
     r.add_argument("scenario", nargs="?", help="scenario name or FILE.toml (default free-motion)")
@@ -43,9 +43,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="rerun the scenario a log records (its overrides and backend included)")
     r.add_argument("--live", action="store_true", help="show the run in a meshcat viewer while it runs")
     v = sub.add_parser("view", help="replay a log in meshcat, or write a self-contained HTML replay")
-    v.add_argument("log", type=Path)
-    v.add_argument("--html", type=Path, help="write a standalone HTML animation instead of opening a viewer")
-    v.add_argument("--speed", type=float, default=1.0)
+    v.add_argument("log", type=Path, help="a log written by run --out")
+    v.add_argument("--html", type=Path, metavar="FILE.html",
+                   help="write a standalone HTML animation (works offline) instead of opening a viewer")
+    v.add_argument("--speed", type=float, default=1.0,
+                   help="playback speed, x real time (default 1; 0.5 = half speed)")
     v.add_argument("--meshes", choices=["visual", "collision"], default="visual",
                    help="visual meshes (~30 MB HTML for 8 s of two Pandas) or the lighter collision ones")
     su = sub.add_parser("summary", help="print the summary table of a saved log (no rerun)")
@@ -198,9 +200,17 @@ def _view(args) -> int:
     from .sim.simulation import Log
     from . import viz
 
+    if args.html is not None and args.html.is_dir():
+        raise RedteleopError(f"cannot write the replay to {args.html}: a folder; give a file, e.g. "
+                             f"{args.html / 'replay.html'}")
+    if not (args.speed > 0 and args.speed < float("inf")):
+        raise RedteleopError(f"--speed must be a positive number, got {args.speed}")
     log = Log.load(args.log)
     if args.html is not None:
-        viz.write_html_replay(log, args.html, meshes=args.meshes)
+        try:
+            viz.write_html_replay(log, args.html, meshes=args.meshes)
+        except OSError as err:
+            raise RedteleopError(f"cannot write the replay to {args.html}: {err.strerror or err}") from err
         print(f"replay written to {args.html}")
         return 0
     viz.replay(log, speed=args.speed)
@@ -211,9 +221,13 @@ def _list(args) -> int:
     from .robot import available_robots
     from .sim.scenario import available_scenarios, load_scenario
 
+    import textwrap
+
     print("scenarios:")
     for name in available_scenarios():
-        print(f"  {name:16s} {load_scenario(name).get('description', '')[:90]}")
+        # whole words only: the first sentence, shortened at a word boundary
+        text = load_scenario(name).get("description", "").split(". ")[0]
+        print(f"  {name:16s} {textwrap.shorten(text, width=90, placeholder=' ...')}")
     print("robots:", ", ".join(available_robots()))
     return 0
 

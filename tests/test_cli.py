@@ -83,6 +83,8 @@ CASES = {
                              ["cut.npz", "not a zip archive, or truncated"]),
     "a log too large to preallocate": (lambda p: ["run", "--duration", "1e5"], "RedteleopError",
                                        ["105.60 GB", "--log-every 50"]),
+    "view --html a folder": (lambda p: ["view", str(p / "gone.npz"), "--html", str(p)], "RedteleopError",
+                             ["a folder", "replay.html"]),
     "log-every zero": (lambda p: ["run", "--log-every", "0"], "RedteleopError", ["--log-every", ">= 1"]),
     "figure of an unknown format": (lambda p: ["run", "--plot", str(p / "f.xyz")], "RedteleopError",
                                     ["f.xyz", ".png"]),

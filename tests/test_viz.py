@@ -134,9 +134,11 @@ def test_live_view_shows_the_final_state(viewer, run):
     assert {"/meshcat/scene/traces/master", "/meshcat/scene/traces/slave"} <= traces
 
 
-def test_html_replay_is_self_contained_with_an_animation(run, tmp_path):
+def test_html_replay_is_self_contained_with_an_animation(run, tmp_path, capfd):
     setup, log = run
     path = viz.write_html_replay(log, tmp_path / "replay.html", fps=30)
+    # it writes a file: no "open the visualizer at http://..." line from its helper server
+    assert "http" not in capfd.readouterr().out
     html = path.read_text(encoding="utf-8")
     assert html.lstrip().lower().startswith("<!doctype html>")
     # self-contained: no script, stylesheet or image fetched from anywhere

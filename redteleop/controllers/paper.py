@@ -17,6 +17,8 @@ Tuning notes:
 
 from __future__ import annotations
 
+import numbers
+
 from dataclasses import asdict, dataclass, fields
 from typing import Sequence
 
@@ -56,6 +58,26 @@ class Gains:
     observers: bool = True        # False: ablation with F_hat = F_T_hat = 0
     jphi_term: bool = True        # False: ablation without -J_phi (g - theta_f) in (75)
 
+    def __post_init__(self) -> None:
+        # types here (a gain given as "8" or True is a mistake, numpy scalars are numbers);
+        # ranges, which depend on dt and m, in check_gains
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.type in ("bool",):
+                if not isinstance(value, (bool, np.bool_)):
+                    raise GainError(f"gain {f.name} must be True or False, got {value!r}")
+                setattr(self, f.name, bool(value))
+            elif f.name in ("B_T", "C_T", "k"):
+                items = [value] if _real(value) and f.name != "k" else value
+                if isinstance(value, (str, bytes)) or not (isinstance(items, (list, tuple, np.ndarray))
+                                                           and all(_real(x) for x in np.ravel(items))):
+                    what = "two numbers (k_1, k_2)" if f.name == "k" else "a number or a list of numbers"
+                    raise GainError(f"gain {f.name} must be {what}, got {value!r}")
+            elif not _real(value):
+                raise GainError(f"gain {f.name} must be a number, got {value!r}")
+            elif not isinstance(value, (int, float)):  # a numpy scalar: the plain float
+                setattr(self, f.name, float(value))
+
     def to_dict(self) -> dict:
         d = asdict(self)
         for key in ("B_T", "C_T", "k"):
@@ -93,6 +115,11 @@ class Gains:
                    self.subtask_ramp, 1.0 if self.jphi_term else 0.0]
         assert len(scalars) == N_SCALAR_GAINS
         return np.concatenate([scalars, self.diagonal("B_T", m), self.diagonal("C_T", m)])
+
+
+def _real(value) -> bool:
+    """A real number (numpy scalars included), not a bool."""
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
 
 
 def check_gains(gains: Gains, dt: float, m: int) -> None:

@@ -28,13 +28,15 @@ def joint_margins(q: np.ndarray, tele: Teleoperator) -> np.ndarray:
 
 
 def summary(log, tele: Teleoperator, late: float = 0.25) -> dict[str, float]:
-    """The numbers of the summary table. ``late``: the final fraction of the run used for
-    the late RMS figures."""
+    """The numbers of the summary table. ``late``: the final fraction of the run's rows
+    (default the last 25 %) used for the "late" figures."""
     m = tele.m
     K = log.steps
     k0 = min(int((1.0 - late) * K), K - 1)
     e1, e2 = error_norms(log, m)
     out: dict[str, float] = {
+        "m": float(m),  # the task dimension: the table's unit (m, or m and rad)
+        "late": float(late),
         "e1_initial": float(e1[0]), "e1_final": float(e1[-1]), "e1_late_rms": _rms(e1[k0:]),
         "e2_initial": float(e2[0]), "e2_final": float(e2[-1]), "e2_late_rms": _rms(e2[k0:]),
     }
@@ -69,33 +71,41 @@ def summary(log, tele: Teleoperator, late: float = 0.25) -> dict[str, float]:
 
 
 _ROWS = [
-    ("||e1|| tracking (m)", "e1_initial", "e1_final", "e1_late_rms"),
-    ("||e2|| coordination (m)", "e2_initial", "e2_final", "e2_late_rms"),
+    ("||e1|| tracking ({unit})", "e1_initial", "e1_final", "e1_late_rms"),
+    ("||e2|| coordination ({unit})", "e2_initial", "e2_final", "e2_late_rms"),
 ]
+#: Width of the label column and of each value column of the table.
+LABEL_WIDTH, VALUE_WIDTH = 40, 14
 
 
 def format_summary(s: dict[str, float], title: str = "") -> str:
-    """The summary as a plain-text table."""
+    """The summary as a plain-text table. "late": the last 25 % of the run's rows
+    (``summary(late=0.25)``); the errors are in m (position task) or in m and rad mixed
+    (pose task: position and rotation-vector rows)."""
+    L, W = LABEL_WIDTH, VALUE_WIDTH
+    unit = "m, rad" if s.get("m", 3) == 6 else "m"
     lines = []
     if title:
         lines.append(title)
-    lines.append(f"{'quantity':34s} {'initial':>11s} {'final':>11s} {'late RMS':>11s}")
+    lines.append(f"{'quantity':{L}s} {'initial':>{W}s} {'final':>{W}s} {'late RMS':>{W}s}")
     for label, a, b, c in _ROWS:
-        lines.append(f"{label:34s} {s[a]:11.3e} {s[b]:11.3e} {s[c]:11.3e}")
-    def row(label, value, fmt="{:11.3e}"):
-        lines.append(f"{label:34s} {'':11s} {'':11s} {fmt.format(value)}")
+        lines.append(f"{label.format(unit=unit):{L}s} {s[a]:{W}.3e} {s[b]:{W}.3e} {s[c]:{W}.3e}")
+    def row(label, value, fmt=f"{{:{W}.3e}}"):
+        lines.append(f"{label:{L}s} {'':{W}s} {'':{W}s} {fmt.format(value)}")
     if "F_hat_rel_err_late" in s:
         row("||F_hat - F|| / ||F|| (late)", s["F_hat_rel_err_late"])
     if "F_T_hat_rel_err_late" in s:
         row("||F_T_hat - F_T_bar|| / ||F_T_bar||", s["F_T_hat_rel_err_late"])
     if "e_N_dot_final" in s:
-        lines.append(f"{'||e_N_dot|| (max / final / late)':34s} {s['e_N_dot_max']:11.3e} {s['e_N_dot_final']:11.3e} "
-                     f"{s['e_N_dot_late_rms']:11.3e}")
+        lines.append(f"{'||e_N_dot|| (max / final / late)':{L}s} {s['e_N_dot_max']:{W}.3e} "
+                     f"{s['e_N_dot_final']:{W}.3e} {s['e_N_dot_late_rms']:{W}.3e}")
     if "y_a_min" in s:
-        lines.append(f"{'y_a (initial / final / range)':34s} {s['y_a_initial']:11.4f} {s['y_a_final']:11.4f} "
-                     f"{s['y_a_min']:.4f}..{s['y_a_max']:.4f}")
-    lines.append(f"{'joint-limit margin (initial/final/min)':34s} {s['joint_margin_initial']:11.4f} "
-                 f"{s['joint_margin_final']:11.4f} {s['joint_margin_min']:11.4f}")
-    row("max |tau| / effort limit", s["tau_over_limit_max"], "{:11.3f}")
-    row("max |v| / velocity limit", s["v_over_limit_max"], "{:11.3f}")
+        span = f"{s['y_a_min']:.4f}..{s['y_a_max']:.4f}"
+        lines.append(f"{'y_a (initial / final / range)':{L}s} {s['y_a_initial']:{W}.4f} {s['y_a_final']:{W}.4f} "
+                     f"{span:>{W}s}")
+    lines.append(f"{'joint-limit margin (initial/final/min)':{L}s} {s['joint_margin_initial']:{W}.4f} "
+                 f"{s['joint_margin_final']:{W}.4f} {s['joint_margin_min']:{W}.4f}")
+    row("max |tau| / effort limit", s["tau_over_limit_max"], f"{{:{W}.3f}}")
+    row("max |v| / velocity limit", s["v_over_limit_max"], f"{{:{W}.3f}}")
+    lines.append(f"(late: the last {100 * s.get('late', 0.25):g} % of the run's rows)")
     return "\n".join(lines)

@@ -20,6 +20,9 @@ no ``meshcat.Visualizer`` is given, and stopped by ``close()``.
 
 from __future__ import annotations
 
+import contextlib
+import io
+
 import threading
 import time
 from pathlib import Path
@@ -576,7 +579,10 @@ def write_html_replay(log, path: str | Path, fps: float = 30.0, tele: Teleoperat
         tele, found = setup_from_log(log)
         scene = found if scene is None else scene
     path = Path(path)
-    with Viewer(tele, scene=scene, meshes=meshes) as view:
+    # the server only assembles the file: its "open the visualizer at URL" line is noise
+    with contextlib.redirect_stdout(io.StringIO()):
+        view = Viewer(tele, scene=scene, meshes=meshes)
+    with view:
         view.display(np.asarray(log["q"])[0], float(log["t"][0]),
                      np.asarray(log["xi_d"])[0] if "xi_d" in log else None)
         if "x" in log:
