@@ -44,13 +44,16 @@ def _json_value(value):
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--duration", type=float, default=None, help="simulated seconds per run (default: the scenario's)")
-    p.add_argument("--scenarios", nargs="+", default=scn.available_scenarios(), choices=scn.available_scenarios())
-    p.add_argument("--pairs", nargs="+", type=_pair, default=list(baselines.PAIRS), metavar="MASTER/SLAVE")
+    p.add_argument("--scenarios", nargs="+", default=scn.available_scenarios(), choices=scn.available_scenarios(),
+                   help="scenarios to run (default: all shipped)")
+    p.add_argument("--pairs", nargs="+", type=_pair, default=list(baselines.PAIRS), metavar="MASTER/SLAVE",
+                   help="robot pairs (default: the shipped pairs)")
     p.add_argument("--controllers", nargs="+", default=list(baselines.CONTROLLERS),
-                   choices=list(baselines.CONTROLLERS))
-    p.add_argument("--out", type=Path, default=Path(__file__).parent / "results")
+                   choices=list(baselines.CONTROLLERS), help="controllers to compare (default: all)")
+    p.add_argument("--out", type=Path, default=Path(__file__).parent / "results",
+                   help="folder for compare.json and the figure (default benchmarks/results)")
     p.add_argument("--markdown", action="store_true", help="print the table as Markdown")
-    p.add_argument("--no-plot", action="store_true")
+    p.add_argument("--no-plot", action="store_true", help="write no figure")
     args = p.parse_args(argv)
 
     n_runs = len(args.scenarios) * len(args.pairs) * len(args.controllers)

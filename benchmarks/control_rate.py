@@ -1,6 +1,6 @@
 """How fast is the control loop? (``make bench``)
 
-    python benchmarks/control_rate.py [--repeat R] [--steps K] [--quick] [--out DIR] [--simulate-only]
+    python benchmarks/control_rate.py [--repeat R] [--steps K] [--quick] [--out DIR|FILE.json] [--simulate-only]
 
 For each configuration (robot pair, task, gamma) a closed-loop trajectory of K steps is
 simulated first; then, in R interleaved rounds over that trajectory (so that the load of
@@ -236,7 +236,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeat", type=int, default=15, help="interleaved rounds per configuration")
     p.add_argument("--steps", type=int, default=400, help="trajectory steps per round")
     p.add_argument("--quick", action="store_true", help="fewer rounds and steps, 2 s of simulate")
-    p.add_argument("--out", type=Path, default=HERE / "results")
+    p.add_argument("--out", type=Path, default=HERE / "results",
+                   help="a folder (writes control_rate.json in it) or a FILE.json (default benchmarks/results)")
     p.add_argument("--simulate-only", action="store_true",
                    help="only the simulate throughput (10 s of free-motion, 5 runs); prints, writes nothing")
     args = p.parse_args(argv)
@@ -288,13 +289,13 @@ def main(argv: list[str] | None = None) -> int:
           "step, numpy backend; (c) literal reference; (d) plant (forces + Euler step); (e) closed-loop step "
           "of simulate")
 
-    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out if args.out.suffix == ".json" else args.out / "control_rate.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
     result = {"command": " ".join([Path(sys.executable).name, *sys.argv]), "rows": rows,
               "simulate": thr, "fresh_process": fresh, "tolerance": TOL, "versions": versions(),
               "machine": {"processor": platform.processor(), "machine": platform.machine(),
                           "cpus": __import__("os").cpu_count()},
               "redteleop": redteleop.__version__}
-    path = args.out / "control_rate.json"
     path.write_text(json.dumps(result, indent=1))
     print(f"wrote {path}")
     return 0 if ok else 1

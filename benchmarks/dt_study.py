@@ -18,11 +18,14 @@ from redteleop.sim.metrics import summary
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--scenario", default="free-motion")
-    p.add_argument("--duration", type=float, default=6.0)
-    p.add_argument("--dts", type=float, nargs="+", default=[2e-3, 1e-3, 5e-4, 2.5e-4, 1e-4])
-    p.add_argument("--eps", type=float, nargs="+", default=[0.0, 0.01])
-    p.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "dt_study.json")
+    p.add_argument("--scenario", default="free-motion", help="scenario name (default free-motion)")
+    p.add_argument("--duration", type=float, default=6.0, help="simulated time per run, s (default 6)")
+    p.add_argument("--dts", type=float, nargs="+", default=[2e-3, 1e-3, 5e-4, 2.5e-4, 1e-4],
+                   help="control steps dt to compare, s")
+    p.add_argument("--eps", type=float, nargs="+", default=[0.0, 0.01],
+                   help="sign_epsilon values (0: exact sgn)")
+    p.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "dt_study.json",
+                   help="the JSON file written")
     args = p.parse_args()
     rows = []
     print(f"{'eps':>6s} {'dt':>8s} {'RMS|F^-F|':>10s} {'rel':>7s} {'rel F_T':>8s} "

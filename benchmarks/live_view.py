@@ -3,18 +3,21 @@ call on the control loop's side.
 
     python benchmarks/live_view.py [--browser]   # --browser: a headless chromium connected
 """
+import argparse
 import subprocess
 import time
-import sys
 import numpy as np
 from redteleop import viz
 from redteleop.sim import scenario as scn
 
+_p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+_p.add_argument("--browser", action="store_true", help="connect a headless chromium to the viewer")
+args = _p.parse_args()  # before any work: --help only prints
 setup = scn.build(scn.load_scenario("wall-contact"), duration=3.0)
 tele = setup.tele
 view = viz.Viewer(tele, scene=setup.scene)
 browser = None
-if "--browser" in sys.argv:
+if args.browser:
     browser = subprocess.Popen(["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--use-gl=swiftshader",
                                 "--enable-unsafe-swiftshader", "--remote-debugging-port=0",
                                 "--disable-background-networking", view.url()],

@@ -44,6 +44,7 @@ def main() -> None:
     t0 = time.perf_counter()
     summary(log, setup.tele)
     t_summary = time.perf_counter() - t0
+    rss_run = _rss_mb()  # the run and its summary; the save/load below hold a second log
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "run.npz"
         t0 = time.perf_counter()
@@ -62,7 +63,8 @@ def main() -> None:
            "steps_per_s": round(steps / t_run), "summary_s": round(t_summary, 3),
            "summary_over_run": round(t_summary / t_run, 4), "save_s": round(t_save, 2), "log_MB": round(size / 1e6, 1),
            "load_s": round(t_load, 2), "summary_loaded_s": round(t_summary_loaded, 3),
-           "peak_rss_MB": round(_rss_mb(), 1), "rss_before_run_MB": round(rss0, 1)}
+           "peak_rss_run_MB": round(rss_run, 1), "peak_rss_with_reload_MB": round(_rss_mb(), 1),
+           "rss_before_run_MB": round(rss0, 1)}
     print(json.dumps(out, indent=1))
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)

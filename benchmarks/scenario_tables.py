@@ -20,13 +20,14 @@ from redteleop.sim.metrics import format_summary, summary
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--dt", type=float, nargs="+", default=[1e-3, 1e-4])
-    p.add_argument("--pairs", nargs="+", default=["panda/panda", "panda/xarm7"])
-    p.add_argument("--tasks", nargs="+", default=["position", "pose"])
-    p.add_argument("--scenarios", nargs="+", default=scn.available_scenarios())
-    p.add_argument("--sign-epsilon", type=float, default=None)
-    p.add_argument("--duration", type=float, default=None)
-    p.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "scenario_tables.md")
+    p.add_argument("--dt", type=float, nargs="+", default=[1e-3, 1e-4], help="control steps dt, s")
+    p.add_argument("--pairs", nargs="+", default=["panda/panda", "panda/xarm7"], help="MASTER/SLAVE pairs")
+    p.add_argument("--tasks", nargs="+", default=["position", "pose"], help="task coordinates")
+    p.add_argument("--scenarios", nargs="+", default=scn.available_scenarios(), help="scenarios (default: all)")
+    p.add_argument("--sign-epsilon", type=float, default=None, help="smooth sgn tanh(e/eps) (default: exact)")
+    p.add_argument("--duration", type=float, default=None, help="simulated time, s (default: the scenario's)")
+    p.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "scenario_tables.md",
+                   help="the Markdown file written")
     args = p.parse_args()
     blocks, rows = [], []
     for name in args.scenarios:

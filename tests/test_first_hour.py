@@ -84,3 +84,15 @@ def test_no_progress_bar_off_a_terminal(capfd):
     setup = scn.build(scn.load_scenario("free-motion"), duration=5.0)
     redteleop.simulate(setup.tele, setup.controller, setup.q0, duration=5.0, operator=setup.operator)
     assert capfd.readouterr().err == ""
+
+
+def test_benchmark_help_runs_nothing():
+    """``live_view.py --help`` prints its usage and exits, without starting a viewer."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parent.parent / "benchmarks" / "live_view.py"
+    proc = subprocess.run([sys.executable, str(script), "--help"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0 and proc.stdout.startswith("usage:") and "--browser" in proc.stdout
+    assert "display of both arms" not in proc.stdout and "http" not in proc.stdout
