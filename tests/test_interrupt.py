@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -101,3 +102,49 @@ def test_interrupt_in_process_keeps_log(monkeypatch):
     assert np.array_equal(e.log["q"], full["q"][:42]) and np.array_equal(e.log["F_hat"], full["F_hat"][:42])
 
 
+
+
+def _children(pid: int) -> list[int]:
+    """Processes whose parent is ``pid`` (from /proc)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def test_sigterm_on_view_stops_its_meshcat_server(tmp_path):
+    """SIGTERM while ``redteleop view`` waits for a browser: exit 143, one line, and the
+    meshcat server it started is gone (no orphan)."""
+    from redteleop.sim import scenario as scn
+
+    log = tmp_path / "run.npz"
+    scn.run(scn.build(scn.load_scenario("free-motion"), duration=0.05), progress=False).save(log)
+    proc = subprocess.Popen([sys.executable, "-m", "redteleop.cli", "view", str(log)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env={**os.environ, "BROWSER": "true"})
+    lines = []
+    while not any("waiting for a browser" in line for line in lines):  # meshcat's URL lines come first
+        lines.append(proc.stdout.readline())
+        assert lines[-1] and len(lines) < 10, (lines, proc.stderr.read() if proc.poll() is not None else "")
+    servers = _children(proc.pid)
+    assert servers, "view must have started its meshcat server"
+    os.kill(proc.pid, signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 143, stderr
+    assert stderr.strip() == "redteleop: interrupted"
+    deadline = time.monotonic() + 10
+    while any(_alive(p) for p in servers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(p) for p in servers)
