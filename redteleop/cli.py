@@ -35,8 +35,9 @@ def _parser() -> argparse.ArgumentParser:
                         "(repeatable; validated like the TOML)")
     r.add_argument("--out", type=Path, help="write the log (npz; atomically, and the partial log if the run "
                                             "stops or is interrupted)")
-    r.add_argument("--log-every", type=int, default=1, metavar="K",
-                   help="log every K-th step only (long runs: the log's memory and size divided by K)")
+    r.add_argument("--log-every", type=int, metavar="K",
+                   help="log every K-th step only (long runs: the log's memory and size divided by K; "
+                        "default 1, with --from the log's)")
     r.add_argument("--compress", action="store_true", help="write the log compressed (smaller, slower)")
     r.add_argument("--plot", type=Path, help="write a multi-panel figure (png)")
     r.add_argument("--from", dest="from_log", type=Path,
@@ -93,16 +94,18 @@ def _run(args) -> int:
     overrides = dict(master=args.master, slave=args.slave, task=args.task, dt=args.dt,
                      duration=args.duration, gains=gains)
     settings = [scn.parse_setting(text) for text in args.settings]
-    if args.log_every < 1:
+    if args.log_every is not None and args.log_every < 1:
         raise RedteleopError(f"--log-every must be an integer >= 1, got {args.log_every}")
+    log_every = args.log_every or 1
     if args.plot is not None:
         _check_figure_path(args.plot)
     if args.from_log is not None:
         if args.scenario is not None:
             raise RedteleopError(f"give a scenario ({args.scenario!r}) or --from LOG, not both")
         # the metadata alone: the recorded arrays are not needed to rerun
-        setup = scn.from_log(Log({}, Log.load_meta(args.from_log)), backend=args.backend, settings=settings,
-                             **overrides)
+        meta = Log.load_meta(args.from_log)
+        setup = scn.from_log(Log({}, meta), backend=args.backend, settings=settings, **overrides)
+        log_every = args.log_every or meta.get("log_every", 1)
     else:
         scenario = scn.apply_settings(scn.load_scenario(args.scenario or "free-motion"), settings)
         setup = scn.build(scenario, backend=args.backend or "auto", **overrides)
@@ -114,7 +117,7 @@ def _run(args) -> int:
     try:
         # a progress bar only on a terminal: piped stderr stays one line per error
         log = scn.run(setup, progress=None if sys.stderr.isatty() else False, monitor=monitor,
-                      log_every=args.log_every)
+                      log_every=log_every)
     except (RedteleopError, KeyboardInterrupt) as err:
         _save_partial(err, args)
         raise

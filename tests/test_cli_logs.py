@@ -66,3 +66,14 @@ def test_log_every_thins_the_saved_log(tmp_path, capsys):
     assert b.steps == 20 and b.meta["log_every"] == 10
     for key in ("t", "q", "v", "tau", "F", "F_hat", "x", "xi_d", "y_a"):
         assert np.array_equal(b[key], a[key][::10]), key
+
+
+def test_rerun_from_a_thinned_log_keeps_its_thinning(tmp_path):
+    """run --from reads the metadata only, and reruns with the log_every it records: the
+    same rows again."""
+    thin, again = tmp_path / "thin.npz", tmp_path / "again.npz"
+    assert cli.main(["run", "free-motion", "--duration", "0.1", "--out", str(thin), "--log-every", "5"]) == 0
+    assert cli.main(["run", "--from", str(thin), "--out", str(again)]) == 0
+    a, b = Log.load(thin), Log.load(again)
+    assert b.meta["log_every"] == 5 and b.steps == a.steps == 20
+    assert np.array_equal(a["q"], b["q"]) and np.array_equal(a["F_hat"], b["F_hat"])
