@@ -83,6 +83,8 @@ def _toml_value(value) -> str:
         return '"' + value + '"'  # the alphabet below needs no escapes
     if isinstance(value, list):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):  # an inline table (per-robot offsets); bare-word keys
+        return "{" + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + "}"
     raise TypeError(type(value))
 
 
@@ -115,6 +117,9 @@ def valid_value(kind, m: int):
         "vector": st.lists(FINITE, min_size=2 * m, max_size=2 * m),  # xi_d0: 2m values
         "vec_or_current": st.one_of(st.just("current"), st.lists(FINITE, min_size=2 * m, max_size=2 * m)),
         "vec_or_num": st.one_of(FINITE, st.lists(FINITE, max_size=8)),
+        "offset": st.one_of(FINITE, st.lists(FINITE, max_size=8),
+                            st.dictionaries(st.sampled_from(["panda", "ur5", "default"]),
+                                            st.one_of(FINITE, st.lists(FINITE, max_size=8)), min_size=1)),
         "pairs": st.lists(st.tuples(st.integers(0, 6), st.floats(-0.99, 0.99)).map(list), max_size=3),
         "bool": st.booleans(),
         "pos_or_vec": st.one_of(POS, st.lists(st.floats(1e-3, 1e3), min_size=2 * m, max_size=2 * m)),
@@ -135,6 +140,7 @@ INVALID = {
     "vector": BAD([1.0, "x", [1.0, "a"], [math.inf], [0.0]]),  # [0.0]: the wrong length for 2m
     "vec_or_current": BAD([1.0, "x", "Current", [1.0, "a"], [math.inf], [0.0]]),
     "vec_or_num": BAD(["x", [1.0, "a"], math.nan, [math.inf], True]),
+    "offset": BAD(["x", [1.0, "a"], math.nan, [math.inf], True, {}, {"panda": "x"}, {"ur5": [1.0, math.nan]}]),
     "pairs": BAD([[[1, 1.0]], [[1, -1.0]], [[1.5, 0.1]], [[True, 0.1]], [1, 2], "x", [[1]], [[1, math.nan]]]),
     "bool": BAD([1, 0, "true", 1.0]),
     "pos_or_vec": BAD([0, -1.0, math.nan, "x", [], [1.0, -1.0, 1.0, 1.0, 1.0, 1.0], [1.0, 2.0]]),
