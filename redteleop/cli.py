@@ -168,6 +168,8 @@ def _summary(args) -> int:
                    meta.get("duration", float("nan")), eps, meta.get("backend", "?"))
     if every > 1:
         title += f", logged every {every} steps"
+    if log.steps * every < meta.get("steps", 0):  # a run that stopped: say how far it got
+        title += f", partial: up to t = {log['t'][-1]:.4f} s"
     print(format_summary(summary(log, tele), title))
     return 0
 

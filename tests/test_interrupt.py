@@ -67,6 +67,9 @@ def test_signal_saves_the_partial_log(tmp_path, sig, status):
     assert np.allclose(np.diff(log["t"]), 1e-3)
     assert all(np.isfinite(log[k]).all() for k in ("q", "v", "tau", "F", "F_hat", "x"))
     assert [p.name for p in tmp_path.iterdir() if p.name.endswith(".part")] == []
+    summary = subprocess.run([sys.executable, "-m", "redteleop.cli", "summary", str(out)], capture_output=True,
+                             text=True, timeout=300)
+    assert summary.returncode == 0 and f"partial: up to t = {log['t'][-1]:.4f} s" in summary.stdout.splitlines()[0]
 
 
 def test_closed_stdout_still_writes_the_log(tmp_path):
