@@ -1,7 +1,7 @@
 """Cost of the log: a long run's wall time, peak RSS and log size, and the summary's time
 against the run's, measured side by side in one process.
 
-    python benchmarks/long_run.py [--duration 3600] [--log-every 10] [--task position] [--out FILE.json]
+    python benchmarks/long_run.py [--duration 3600] [--log-every 10] [--task position] [--dt DT] [--out FILE.json]
 
 The summary is timed twice: on the log the run returns and on the same log saved and
 loaded again (``redteleop summary LOG``), where the derived F_T_bar is recomputed for the
@@ -31,13 +31,14 @@ def main() -> None:
     p.add_argument("--log-every", type=int, default=10, help="log every K-th step (default 10)")
     p.add_argument("--task", choices=["position", "pose"], default="position", help="task coordinates")
     p.add_argument("--scenario", default="wall-contact", help="scenario name (default wall-contact)")
+    p.add_argument("--dt", type=float, help="control step, s (default: the scenario's)")
     p.add_argument("--out", type=Path, help="write the numbers as JSON to this file")
     args = p.parse_args()
 
-    warm = scn.build(scn.load_scenario(args.scenario), duration=0.05, task=args.task)
+    warm = scn.build(scn.load_scenario(args.scenario), duration=0.05, task=args.task, dt=args.dt)
     summary(scn.run(warm, progress=False), warm.tele)  # compile and load everything first
     rss0 = _rss_mb()
-    setup = scn.build(scn.load_scenario(args.scenario), duration=args.duration, task=args.task)
+    setup = scn.build(scn.load_scenario(args.scenario), duration=args.duration, task=args.task, dt=args.dt)
     t0 = time.perf_counter()
     log = scn.run(setup, progress=False, log_every=args.log_every)
     t_run = time.perf_counter() - t0
