@@ -88,6 +88,21 @@ def test_scene_holds_both_arms(viewer, run):
     np.testing.assert_allclose(first, roots, atol=1e-9)
 
 
+def test_live_view_paced_to_real_time(viewer, run):
+    """speed=1: the 0.3 s run takes at least 0.3 s of wall time, so the 30 fps drawing
+    thread gets several frames (flat out, the run is over in a few of its periods)."""
+    import time
+
+    setup, _ = run
+    live = viz.LiveView(setup.tele, viewer=viewer, fps=30, speed=1.0)
+    t0 = time.perf_counter()
+    scn.run(setup, monitor=live)
+    wall = time.perf_counter() - t0
+    live.close()
+    assert wall >= 0.3 - 2e-3
+    assert live.frames >= 4  # 0.3 s x 30 fps = 9 at best; a loaded machine draws fewer
+
+
 def test_display_uses_its_own_data(viewer, run, rng):
     setup, _ = run
     tele = setup.tele

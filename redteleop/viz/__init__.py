@@ -409,12 +409,18 @@ class LiveView:
     target xi_1 when a ``controller`` with ``signals()`` is given). ``close()`` draws the
     final state and stops the thread (and the server, if this LiveView started it).
     ``wait=True`` blocks until a browser is connected before returning from ``__init__``.
+    ``speed``: pace the run to ``speed`` x real time (1.0: one simulated second per wall
+    second), so a short fast run is seen moving; None (default) lets it run flat out.
     """
 
     def __init__(self, tele: Teleoperator, scene: Mapping | None = None, viewer=None, fps: float = 30.0,
-                 controller=None, open: bool = False, wait: bool = False):
+                 controller=None, open: bool = False, wait: bool = False, speed: float | None = None):
         if fps <= 0:
             raise RedteleopError(f"LiveView: fps must be > 0, got {fps}")
+        if speed is not None and not (isinstance(speed, (int, float)) and 0 < speed < float("inf")):
+            raise RedteleopError(f"LiveView: speed must be a positive number or None, got {speed!r}")
+        self.speed = speed
+        self._start: tuple[float, float] | None = None  # (wall, simulated) time of the first call
         self._owns_viewer = not isinstance(viewer, Viewer)
         self.viewer = viewer if isinstance(viewer, Viewer) else Viewer(tele, viewer=viewer, open=open, scene=scene)
         if wait:
@@ -435,6 +441,13 @@ class LiveView:
     def __call__(self, k: int, t: float, q: np.ndarray) -> None:
         # the control loop's side: one copy and one assignment (atomic under the GIL)
         self._latest = (t, np.array(q, dtype=float))
+        if self.speed is not None:  # hold the loop back to speed x real time
+            now = time.perf_counter()
+            if self._start is None:
+                self._start = (now, t)
+            ahead = (t - self._start[1]) / self.speed - (now - self._start[0])
+            if ahead > 1e-3:
+                time.sleep(ahead)
         if self.controller is not None:
             now = time.perf_counter()
             if now >= self._next_xi:
