@@ -2,9 +2,9 @@
 redundant arms (RISE force observers, task-space control with a target system and user
 assist, null-space and sub-task control), on Pinocchio models."""
 
-from .errors import (ChannelError, DivergenceError, FastPathWarning, FrameError, GainError, NonFiniteError,
-                     RedteleopError, ReproducibilityWarning, RobotConfigError, ScenarioError, ShapeError,
-                     SingularityError, SweepError)
+from .errors import (CacheWarning, ChannelError, DivergenceError, FastPathWarning, ForceModelError, FrameError,
+                     GainError, LogError, NonFiniteError, RedteleopError, ReproducibilityWarning, RobotConfigError,
+                     ScenarioError, ShapeError, SingularityError, SweepError)
 from ._jit import jitable
 from .model import Snapshot, Teleoperator
 from .robot import Arm, available_robots, load_robot_spec
@@ -24,9 +24,9 @@ from .controllers import baselines
 
 __version__ = "0.1.0"
 
-__all__ = ["Arm", "Channel", "ChannelError", "Controller", "DivergenceError", "FastPathWarning", "FrameError",
-           "GainError", "Gains", "Log", "NonFiniteError", "RedteleopError", "RedundantTeleopController",
-           "ReproducibilityWarning", "RobotConfigError", "SafetyLimits", "ScenarioError", "ShapeError",
-           "SingularityError", "Snapshot", "SweepError", "Teleoperator", "TwoSites", "available_robots", "baselines",
-           "condition_report", "forces", "jitable", "load_robot_spec", "scenario", "simulate", "sweep", "tune",
-           "__version__"]
+__all__ = ["Arm", "CacheWarning", "Channel", "ChannelError", "Controller", "DivergenceError", "FastPathWarning",
+           "ForceModelError", "FrameError", "GainError", "Gains", "Log", "LogError", "NonFiniteError",
+           "RedteleopError", "RedundantTeleopController", "ReproducibilityWarning", "RobotConfigError",
+           "SafetyLimits", "ScenarioError", "ShapeError", "SingularityError", "Snapshot", "SweepError",
+           "Teleoperator", "TwoSites", "available_robots", "baselines", "condition_report", "forces", "jitable",
+           "load_robot_spec", "scenario", "simulate", "sweep", "tune", "__version__"]

@@ -1,4 +1,4 @@
-"""Command line: ``redteleop run``, ``redteleop tune``, ``redteleop view``, ``redteleop list``, ``redteleop sweep``.
+"""Command line: ``redteleop run``, ``summary``, ``plot``, ``tune``, ``sweep``, ``view``, ``list``.
 
 Bad input (any RedteleopError) gets one line on stderr and exit status 2; a bug (any
 other exception) keeps its traceback.
@@ -7,15 +7,18 @@ other exception) keeps its traceback.
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
+import threading
 import warnings
 from pathlib import Path
 
-from .errors import RedteleopError, ReproducibilityWarning
+from .errors import CacheWarning, RedteleopError, ReproducibilityWarning
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="redteleop", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="redteleop", description=__doc__.splitlines()[0].replace("``", ""))
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run a scenario and print its summary table")
     r.add_argument("scenario", nargs="?", help="scenario name or FILE.toml (default free-motion)")
@@ -36,7 +39,12 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--loss", type=float, metavar="P", help="packet loss probability in [0, 1) (hold last value)")
     r.add_argument("--passivity", action="store_true",
                    help="time-domain passivity controller at both sites ([channel] passivity)")
-    r.add_argument("--out", type=Path, help="write the log (npz)")
+    r.add_argument("--out", type=Path, help="write the log (npz; atomically, and the partial log if the run "
+                                            "stops or is interrupted)")
+    r.add_argument("--log-every", type=int, metavar="K",
+                   help="log every K-th step only (long runs: the log's memory and size divided by K; "
+                        "default 1, with --from the log's)")
+    r.add_argument("--compress", action="store_true", help="write the log compressed (smaller, slower)")
     r.add_argument("--plot", type=Path, help="write a multi-panel figure (png)")
     r.add_argument("--from", dest="from_log", type=Path,
                    help="rerun the scenario a log records (its overrides and backend included)")
@@ -53,11 +61,18 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
                    help="set a scenario key before tuning (as for run)")
     v = sub.add_parser("view", help="replay a log in meshcat, or write a self-contained HTML replay")
-    v.add_argument("log", type=Path)
-    v.add_argument("--html", type=Path, help="write a standalone HTML animation instead of opening a viewer")
-    v.add_argument("--speed", type=float, default=1.0)
+    v.add_argument("log", type=Path, help="a log written by run --out")
+    v.add_argument("--html", type=Path, metavar="FILE.html",
+                   help="write a standalone HTML animation (works offline) instead of opening a viewer")
+    v.add_argument("--speed", type=float, default=1.0,
+                   help="playback speed, x real time (default 1; 0.5 = half speed)")
     v.add_argument("--meshes", choices=["visual", "collision"], default="visual",
                    help="visual meshes (~30 MB HTML for 8 s of two Pandas) or the lighter collision ones")
+    su = sub.add_parser("summary", help="print the summary table of a saved log (no rerun)")
+    su.add_argument("log", type=Path, help="a log written by run --out")
+    pl = sub.add_parser("plot", help="write the multi-panel figure of a saved log (no rerun)")
+    pl.add_argument("log", type=Path, help="a log written by run --out")
+    pl.add_argument("--out", type=Path, required=True, help="the figure file (png, pdf, svg)")
     sub.add_parser("list", help="list the shipped scenarios and robots")
     w = sub.add_parser("sweep", help="run a sweep spec (grid x Monte-Carlo) on every core or on a Dask cluster")
     w.add_argument("spec", type=Path, help="sweep spec (TOML): scenario, overrides, [grid], [random]")
@@ -68,11 +83,29 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _save(log, path: Path) -> None:
+def _save(log, path: Path, compress: bool = False) -> None:
     try:
-        log.save(path)
+        log.save(path, compress=compress)
     except OSError as err:  # a path the user gave: bad input, not a bug
         raise RedteleopError(f"cannot write the log to {path}: {err.strerror or err}") from err
+
+
+def _save_partial(err: BaseException, args) -> None:
+    """Keep the run up to the step that stopped it (an error or an interrupt): never
+    thrown away when the user asked for the log. Sets ``err.saved`` for the message."""
+    partial = getattr(err, "log", None)
+    if args.out is None or partial is None or "t" not in partial or not partial.steps:
+        return
+    try:
+        _save(partial, args.out, args.compress)
+    except RedteleopError as save_err:  # report both, the run's error first
+        err.saved = f"the partial log was not saved: {save_err}"
+        return
+    if isinstance(err, KeyboardInterrupt):
+        err.saved = f"partial log saved to {args.out}"
+    else:
+        err.saved = (f"partial log ({partial.steps} steps, up to t = {partial['t'][-1]:.4f} s) "
+                     f"saved to {args.out}")
 
 
 def _run(args) -> int:
@@ -89,10 +122,18 @@ def _run(args) -> int:
                                                               ("loss", args.loss)) if value is not None]
     if args.passivity:
         settings.append(("channel.passivity", True))
+    if args.log_every is not None and args.log_every < 1:
+        raise RedteleopError(f"--log-every must be an integer >= 1, got {args.log_every}")
+    log_every = args.log_every or 1
+    if args.plot is not None:
+        _check_figure_path(args.plot)
     if args.from_log is not None:
         if args.scenario is not None:
             raise RedteleopError(f"give a scenario ({args.scenario!r}) or --from LOG, not both")
-        setup = scn.from_log(Log.load(args.from_log), backend=args.backend, settings=settings, **overrides)
+        # the metadata alone: the recorded arrays are not needed to rerun
+        meta = Log.load_meta(args.from_log)
+        setup = scn.from_log(Log({}, meta), backend=args.backend, settings=settings, **overrides)
+        log_every = args.log_every or meta.get("log_every", 1)
     else:
         scenario = scn.apply_settings(scn.load_scenario(args.scenario or "free-motion"), settings)
         setup = scn.build(scenario, backend=args.backend or "auto", **overrides)
@@ -103,26 +144,22 @@ def _run(args) -> int:
         monitor = LiveView(setup.tele, scene=setup.scene, controller=setup.controller, open=True, wait=True)
     try:
         # a progress bar only on a terminal: piped stderr stays one line per error
-        log = scn.run(setup, progress=None if sys.stderr.isatty() else False, monitor=monitor)
-    except RedteleopError as err:
-        partial = getattr(err, "log", None)
-        if args.out is not None and partial is not None and "t" in partial and partial.steps:
-            try:  # keep the run up to the failing step (never thrown away)
-                _save(partial, args.out)
-                err.saved = (f"partial log ({partial.steps} steps, up to t = {partial['t'][-1]:.4f} s) "
-                             f"saved to {args.out}")
-            except RedteleopError as save_err:  # report both, the run's error first
-                err.saved = f"the partial log was not saved: {save_err}"
+        log = scn.run(setup, progress=None if sys.stderr.isatty() else False, monitor=monitor,
+                      log_every=log_every)
+    except (RedteleopError, KeyboardInterrupt) as err:
+        _save_partial(err, args)
         raise
     finally:
         if monitor is not None:
             monitor.close()
+    # the files first: a closed stdout (``| head``) must not cost the log
+    if args.out is not None:
+        _save(log, args.out, args.compress)
+    if args.plot is not None:
+        _write_figure(log, setup.tele, args.plot, setup.scene)
     s = summary(log, setup.tele)
-    sc = setup.scenario
-    eps = setup.controller.gains.sign_epsilon
-    title = (f"scenario {sc.get('name')}: {setup.tele.master.name}/{setup.tele.slave.name}, task={setup.tele.task}, "
-             f"dt={setup.dt:g} s, {setup.duration:g} s, sgn={'tanh eps=' + str(eps) if eps else 'exact'}, "
-             f"backend={setup.controller.backend}")
+    title = _title(setup.scenario.get("name"), setup.tele, setup.dt, setup.duration,
+                   setup.controller.gains.sign_epsilon, setup.controller.backend)
     print(format_summary(s, title))
     print()
     try:
@@ -130,15 +167,8 @@ def _run(args) -> int:
     except RedteleopError as err:  # e.g. a run shorter than the derivative window: the log is still saved
         print(f"conditions: not evaluated: {err}")
     if args.out is not None:
-        _save(log, args.out)
         print(f"log saved to {args.out}")
     if args.plot is not None:
-        from .plots import plot_run
-
-        try:
-            plot_run(log, setup.tele, args.plot, scene=setup.scene)
-        except OSError as err:
-            raise RedteleopError(f"cannot write the figure to {args.plot}: {err.strerror or err}") from err
         print(f"figure saved to {args.plot}")
         if "E_channel" in log:   # split at two sites: the channel's own figure next to it
             from .plots import plot_network
@@ -170,13 +200,82 @@ def _tune(args) -> int:
     return 0
 
 
+def _title(name, tele, dt: float, duration: float, eps, backend) -> str:
+    """The summary table's title line."""
+    return (f"scenario {name}: {tele.master.name}/{tele.slave.name}, task={tele.task}, "
+            f"dt={dt:g} s, {duration:g} s, sgn={'tanh eps=' + str(eps) if eps else 'exact'}, backend={backend}")
+
+
+def _load_with_tele(path: Path):
+    """A saved log and the teleoperator its metadata records (LogError without one)."""
+    from .errors import LogError
+    from .sim.simulation import Log
+
+    log = Log.load(path)
+    if "teleoperator" not in log.meta:
+        raise LogError(f"{path}: records no teleoperator (master, slave, task) to evaluate it on")
+    return log, log.teleoperator()
+
+
+def _summary(args) -> int:
+    from .sim.metrics import format_summary, summary
+
+    log, tele = _load_with_tele(args.log)
+    meta = log.meta
+    eps = (meta.get("gains") or {}).get("sign_epsilon")
+    every = meta.get("log_every", 1)
+    title = _title((meta.get("scenario") or {}).get("name", args.log.stem), tele, meta.get("dt", float("nan")),
+                   meta.get("duration", float("nan")), eps, meta.get("backend", "?"))
+    if every > 1:
+        title += f", logged every {every} steps"
+    if log.steps * every < meta.get("steps", 0):  # a run that stopped: say how far it got
+        title += f", partial: up to t = {log['t'][-1]:.4f} s"
+    print(format_summary(summary(log, tele), title))
+    return 0
+
+
+def _plot(args) -> int:
+    log, tele = _load_with_tele(args.log)
+    _write_figure(log, tele, args.out)
+    print(f"figure saved to {args.out}")
+    return 0
+
+
+#: Figure formats matplotlib writes (``--plot``, ``plot --out``).
+_FIGURE_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
+
+
+def _check_figure_path(path: Path) -> None:
+    if path.suffix.lower() not in _FIGURE_SUFFIXES:
+        raise RedteleopError(f"cannot write a figure to {path}: give a file ending in "
+                             f"{', '.join(_FIGURE_SUFFIXES)}")
+
+
+def _write_figure(log, tele, path: Path, scene=None) -> None:
+    from .plots import plot_run
+
+    _check_figure_path(path)
+    try:
+        plot_run(log, tele, path, scene=scene)
+    except OSError as err:
+        raise RedteleopError(f"cannot write the figure to {path}: {err.strerror or err}") from err
+
+
 def _view(args) -> int:
     from .sim.simulation import Log
     from . import viz
 
+    if args.html is not None and args.html.is_dir():
+        raise RedteleopError(f"cannot write the replay to {args.html}: a folder; give a file, e.g. "
+                             f"{args.html / 'replay.html'}")
+    if not (args.speed > 0 and args.speed < float("inf")):
+        raise RedteleopError(f"--speed must be a positive number, got {args.speed}")
     log = Log.load(args.log)
     if args.html is not None:
-        viz.write_html_replay(log, args.html, meshes=args.meshes)
+        try:
+            viz.write_html_replay(log, args.html, meshes=args.meshes)
+        except OSError as err:
+            raise RedteleopError(f"cannot write the replay to {args.html}: {err.strerror or err}") from err
         print(f"replay written to {args.html}")
         return 0
     viz.replay(log, speed=args.speed)
@@ -187,9 +286,13 @@ def _list(args) -> int:
     from .robot import available_robots
     from .sim.scenario import available_scenarios, load_scenario
 
+    import textwrap
+
     print("scenarios:")
     for name in available_scenarios():
-        print(f"  {name:16s} {load_scenario(name).get('description', '')[:90]}")
+        # whole words only: the first sentence, shortened at a word boundary
+        text = load_scenario(name).get("description", "").split(". ")[0]
+        print(f"  {name:16s} {textwrap.shorten(text, width=90, placeholder=' ...')}")
     print("robots:", ", ".join(available_robots()))
     return 0
 
@@ -215,8 +318,9 @@ def _sweep(args) -> int:
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
-    """Our own warnings (a rerun that may not reproduce its log) as one stderr line."""
-    if issubclass(category, ReproducibilityWarning):
+    """Our own warnings (a rerun that may not reproduce its log, a repaired compiled
+    cache) as one stderr line."""
+    if issubclass(category, (ReproducibilityWarning, CacheWarning)):
         print(f"redteleop: warning: {message}", file=sys.stderr)
     else:
         _show_warning(message, category, filename, lineno, file, line)
@@ -225,19 +329,61 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
 _show_warning = warnings.showwarning
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread as Ctrl-C raises KeyboardInterrupt: the run
+    stops the same way (partial log saved), with exit status 143 instead of 130."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise Terminated()
+
+
+def _interrupted_line(err: KeyboardInterrupt) -> str:
+    line = "redteleop: interrupted"
+    if getattr(err, "step", -1) >= 0:
+        line += f" at t = {err.time:.4f} s (step {err.step})"
+    saved = getattr(err, "saved", None)
+    return f"{line}; {saved}" if saved else line
+
+
+def _silence_stdout() -> None:
+    """After a BrokenPipeError: point stdout at /dev/null so the interpreter's final
+    flush does not raise again (the Python docs' recipe for SIGPIPE)."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):  # no real stdout (an embedding, a test)
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; returns the exit status (2 for bad input)."""
+    """Run the command line; returns the exit status (2 for bad input, 130 for Ctrl-C,
+    143 for SIGTERM)."""
     args = _parser().parse_args(argv)
+    in_main = threading.current_thread() is threading.main_thread()
+    old_term = signal.signal(signal.SIGTERM, _on_sigterm) if in_main else None
     try:
         with warnings.catch_warnings():
             warnings.showwarning = _one_line_warning
-            return {"run": _run, "tune": _tune, "view": _view, "list": _list, "sweep": _sweep}[args.command](args)
+            status = {"run": _run, "tune": _tune, "sweep": _sweep, "view": _view, "list": _list,
+                      "summary": _summary, "plot": _plot}[args.command](args)
+            sys.stdout.flush()  # a closed stdout shows here, not in the interpreter's exit
+            return status
     except RedteleopError as err:
         line = f"redteleop: {type(err).__name__}: {err}".splitlines()[0]
         if getattr(err, "saved", None):
             line += f"; {err.saved}"
         print(line, file=sys.stderr)
         return 2
+    except KeyboardInterrupt as err:
+        print(_interrupted_line(err), file=sys.stderr)
+        return 143 if isinstance(err, Terminated) else 130
+    except BrokenPipeError:  # ``redteleop run ... | head``: the files are already written
+        _silence_stdout()
+        return 0
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -60,6 +60,20 @@ class SweepError(RedteleopError, ValueError):
     (``--out``) that records another sweep."""
 
 
+class LogError(RedteleopError, ValueError):
+    """A log file that cannot be read: missing, not an npz archive, truncated or damaged,
+    or whose arrays and metadata disagree. The message names the file and the fault."""
+
+
+class ForceModelError(RedteleopError):
+    """A force model (a user's callable ``(t, q_i, v_i) -> F_i``) raised or returned a
+    non-finite force during a run; ``simulate`` adds the time, the step and the log."""
+
+    def __init__(self, message: str, quantity: str = "F"):
+        super().__init__(message)
+        self.quantity = quantity
+
+
 class SingularityError(RedteleopError):
     """sigma_min(J_f) fell below the configured delta of Remark 2 (or the orientation
     coordinate reached its singularity)."""
@@ -95,3 +109,7 @@ class ChannelError(RedteleopError, ValueError):
 class FastPathWarning(UserWarning):
     """The compiled controller falls back to Python for part of its step (a sub-task or
     velocity field without a kernel function of its own): ``ctrl.fast_path`` is False."""
+
+
+class CacheWarning(UserWarning):
+    """A damaged entry of the compiled-code cache was discarded and is being recompiled."""

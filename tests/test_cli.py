@@ -72,13 +72,22 @@ CASES = {
     "start outside joint limits": (
         lambda p: ["run", _write(p, "s.toml", 'name = "s"\n[initial]\nslave_offset = [0, 0, 0, 0, 0, 0, 3]\n')],
         "ScenarioError", ["[initial] slave_offset", "joint 6", "outside its joint limits"]),
-    "missing log for --from": (lambda p: ["run", "--from", str(p / "gone.npz")], "RedteleopError",
+    "missing log for --from": (lambda p: ["run", "--from", str(p / "gone.npz")], "LogError",
                                ["log file not found", "gone.npz"]),
     "--from a file that is not a log": (lambda p: ["run", "--from", _write(p, "x.npz", "not a log")],
-                                        "RedteleopError", ["x.npz", "not a redteleop log"]),
+                                        "LogError", ["x.npz", "not a redteleop log"]),
     "scenario and --from": (lambda p: ["run", "free-motion", "--from", str(p / "a.npz")], "RedteleopError",
                             ["'free-motion'", "--from", "not both"]),
-    "view a missing log": (lambda p: ["view", str(p / "gone.npz")], "RedteleopError", ["log file not found"]),
+    "view a missing log": (lambda p: ["view", str(p / "gone.npz")], "LogError", ["log file not found"]),
+    "view a truncated log": (lambda p: ["view", _write(p, "cut.npz", "PK\x03\x04 cut")], "LogError",
+                             ["cut.npz", "not a zip archive, or truncated"]),
+    "a log too large to preallocate": (lambda p: ["run", "--duration", "1e5"], "RedteleopError",
+                                       ["105.60 GB", "--log-every 50"]),
+    "view --html a folder": (lambda p: ["view", str(p / "gone.npz"), "--html", str(p)], "RedteleopError",
+                             ["a folder", "replay.html"]),
+    "log-every zero": (lambda p: ["run", "--log-every", "0"], "RedteleopError", ["--log-every", ">= 1"]),
+    "figure of an unknown format": (lambda p: ["run", "--plot", str(p / "f.xyz")], "RedteleopError",
+                                    ["f.xyz", ".png"]),
 }
 
 

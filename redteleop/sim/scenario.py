@@ -49,7 +49,7 @@ SCHEMA: dict[str, dict[str, Any]] = {
          "initial": dict, "operator": dict, "environment": dict, "subtask": dict,
          "assist": dict, "gains": dict, "limits": dict, "teleop": dict, "clutch": dict, "safety": dict,
          "mujoco": dict, "channel": dict},
-    "initial": {"master_offset": "vec_or_num", "slave_offset": "vec_or_num",
+    "initial": {"master_offset": "offset", "slave_offset": "offset", "master_offset_scale": "num",
                 "master_near_limit": "pairs", "slave_near_limit": "pairs", "xi_d0": "vec_or_current"},
     "operator": {"type": ("spring", "none"), "stiffness": "pos", "damping": "nonneg",
                  "offset": "vec3", "amplitude": "vec3", "frequency": "vec3", "phase": "vec3",
@@ -102,7 +102,9 @@ _EXPECT = {"pos": "a positive number", "nonneg": "a number >= 0", "num": "a numb
            "solimp": "3 to 5 numbers (d0, d_width, width, midpoint, power) with 0 < d0, d_width, midpoint < 1, "
                      "width > 0, power >= 1",
            "tables": "an array of tables ([[key]] or [{...}, ...])",
-           "nonneg_or_pair": "a number >= 0 or a list of 2 numbers >= 0", "fraction": "a number in [0, 1)"}
+           "nonneg_or_pair": "a number >= 0 or a list of 2 numbers >= 0", "fraction": "a number in [0, 1)",
+           "offset": "a number or a list of numbers (one per joint), or a table of them by robot name "
+                     "(e.g. {panda = [...], ur5 = [...], default = 0.0})"}
 
 
 def available_scenarios() -> list[str]:
@@ -148,6 +150,9 @@ def _ok(value, kind) -> bool:
         return _numbers(value)
     if kind == "vec_or_num":
         return _number(value) or _numbers(value)
+    if kind == "offset":  # per-robot tables: a scenario that runs on arms of any n
+        values = value.values() if isinstance(value, dict) else [value]
+        return bool(values) and all(_number(v) or _numbers(v) for v in values)
     if kind == "vec_or_current":
         return value == "current" or _numbers(value)
     if kind == "pos_or_vec":
@@ -345,6 +350,12 @@ class Setup:
 
 
 def _offset(value, arm, key) -> np.ndarray:
+    if isinstance(value, dict):  # per robot: this arm's entry, else the default one
+        name = arm.spec.name if arm.spec.name in value else "default"
+        if name not in value:
+            raise ScenarioError(f"scenario key [initial] {key}: no entry for {arm.name!r} and no default; "
+                                f"entries: {sorted(value)}")
+        value = value[name]
     if isinstance(value, _NUM):
         return np.full(arm.n, float(value))
     arr = np.asarray(value, dtype=float)
@@ -360,10 +371,13 @@ def initial_configuration(tele: Teleoperator, initial: dict) -> np.ndarray:
     for i, role in enumerate(("master", "slave")):
         arm, s = tele.arms[i], tele.slices[i]
         q = q0[s]
-        q += _offset(initial.get(f"{role}_offset", 0.0), arm, f"{role}_offset")
+        scale = initial.get("master_offset_scale", 1.0) if role == "master" else 1.0
+        q += scale * _offset(initial.get(f"{role}_offset", 0.0), arm, f"{role}_offset")
         for j, frac in initial.get(f"{role}_near_limit", []):
-            if not 0 <= j < arm.n:
-                raise ScenarioError(f"scenario key [initial] {role}_near_limit: joint index {j} out of range 0..{arm.n - 1}")
+            if not -arm.n <= j < arm.n:
+                raise ScenarioError(f"scenario key [initial] {role}_near_limit: joint index {j} out of range "
+                                    f"{-arm.n}..{arm.n - 1} (negative: from the last joint)")
+            j %= arm.n  # -1: the last joint, whatever the arm's n
             span = arm.upper[j] - arm.lower[j]
             q[j] = arm.lower[j] + frac * span if frac >= 0 else arm.upper[j] + frac * span
         outside = np.flatnonzero((q < arm.lower) | (q > arm.upper))
@@ -537,9 +551,10 @@ class ClutchSchedule:
             self.then.close()
 
 
-def run(setup: Setup, progress: bool | None = None, monitor=None):
+def run(setup: Setup, progress: bool | None = None, monitor=None, log_every: int = 1):
     """Simulate a built scenario; the log's meta records the scenario (overrides applied)
-    and its seed. Running the same setup again gives the same log."""
+    and its seed. Running the same setup again gives the same log. ``log_every``: log
+    every K-th step (``simulate``)."""
     from .simulation import simulate
 
     xi0 = setup.scenario.get("initial", {}).get("xi_d0")
@@ -558,7 +573,7 @@ def run(setup: Setup, progress: bool | None = None, monitor=None):
         return simulate(setup.tele, ctrl, setup.q0, None, setup.duration, setup.dt, **setup.plant_args(),
                         progress=progress, monitor=monitor,
                         velocity_factor=setup.velocity_factor, torque_factor=setup.torque_factor,
-                        meta={"scenario": setup.scenario, "scene": scene_meta,
+                        log_every=log_every, meta={"scenario": setup.scenario, "scene": scene_meta,
                               "seed": setup.scenario.get("seed", 0)})
     finally:
         if xi0 is not None:
