@@ -57,8 +57,9 @@ ENVIRONMENTS = {
     "free": ("free-motion", {}),
     "soft 400 N/m": ("wall-contact", {"environment.stiffness": 400.0, "environment.point_offset": [0.02, 0.0, 0.0]}),
     "stiff 2e4 N/m": ("wall-contact", {"environment.stiffness": 2e4, "environment.point_offset": [0.02, 0.0, 0.0]}),
-    # MuJoCo's rigid box 4 cm in front of the slave (the plant owns the contact)
-    "rigid (MuJoCo)": ("wall-contact-rigid", {}),
+    # MuJoCo's rigid box 2 cm in front of the slave, like the walls (the plant owns the contact)
+    "rigid (MuJoCo)": ("wall-contact-rigid", {"objects": [{"type": "box", "offset": [0.075, 0.0, 0.0],
+                                                           "size": [0.1, 0.4, 0.4], "friction": 0.5}]}),
 }
 CHANNELS = {"clean": lambda d: rt.Channel(delay=d),
             "jitter + 5% loss": lambda d: rt.Channel(delay=d, jitter=d / 4.0, loss=0.05, seed=1)}
@@ -113,20 +114,23 @@ def measure(setup, env: str, make, channel) -> dict:
     f_h = _endpoint_forces(tele, 0, log["q"], log["F"], stride)
     f_e = _endpoint_forces(tele, 1, log["q"], log["F"], stride)
     contact = env != "free"
+    touching = contact and _late_mean(f_e) > 0.5   # N: a ratio means nothing without contact
     row.update(e2_late_rms=float(np.sqrt(np.mean(e2[k0:] ** 2))), slave_speed_late_rms=speed,
                contact_force_max=float(f_e.max()) if contact else None,
-               force_ratio=_late_mean(f_h) / max(_late_mean(f_e), 1e-9) if contact else None,
+               force_ratio=_late_mean(f_h) / _late_mean(f_e) if touching else None,
                operator_force_late=_late_mean(f_h), contact_force_late=_late_mean(f_e) if contact else None,
                E_channel_final=float(log["E_channel"][-1]), E_channel_max=float(np.max(log["E_channel"])),
                E_pc=float(log["E_pc"][-1].sum()), packets_lost=int(log["lost"][-1].sum()))
     return row
 
 
-def study(delays_ms, duration: float, progress=print) -> tuple[list[dict], list[str]]:
+def study(delays_ms, duration: float, progress=print, environments=None) -> tuple[list[dict], list[str]]:
     rows, notes = [], []
     if not has_reflection():
         notes.append("paper k_f = 1 skipped: RedundantTeleopController has no reflection= keyword yet")
     for env, (name, settings) in ENVIRONMENTS.items():
+        if environments and env not in environments:
+            continue
         setup = scn.build(scn.apply_settings(scn.load_scenario(name), {**GRIP, **settings}), duration=duration)
         makers = controllers(setup)
         for cname, make in makers.items():
@@ -231,8 +235,10 @@ def markdown(rows, channel: str = "clean", delays=(0, 20, 100, 200)) -> str:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--duration", type=float, default=3.0)
-    p.add_argument("--delays-ms", type=float, nargs="+", default=list(DELAYS_MS))
+    p.add_argument("--duration", type=float, default=3.0, help="simulated seconds per run")
+    p.add_argument("--delays-ms", type=float, nargs="+", default=list(DELAYS_MS), help="one-way delays, ms")
+    p.add_argument("--environments", nargs="+", choices=list(ENVIRONMENTS), metavar="ENV",
+                   help=f"a subset of {list(ENVIRONMENTS)} (default: all)")
     p.add_argument("--out", type=Path, default=Path(__file__).parent / "results")
     p.add_argument("--from-json", type=Path, help="no runs: redraw the figure and print the tables of a JSON")
     args = p.parse_args(argv)
@@ -243,7 +249,7 @@ def main(argv=None) -> int:
             print(markdown(doc["rows"], channel))
         return 0
     start = time.perf_counter()
-    rows, notes = study(args.delays_ms, args.duration)
+    rows, notes = study(args.delays_ms, args.duration, environments=args.environments)
     for note in notes:
         print("note:", note)
     best = tolerated(rows)

@@ -110,8 +110,6 @@ def _save_partial(err: BaseException, args) -> None:
 
 def _run(args) -> int:
     from .sim import scenario as scn
-    from .sim.conditions import condition_report, format_conditions
-    from .sim.metrics import format_summary, summary
     from .sim.simulation import Log
 
     gains = {"sign_epsilon": args.sign_epsilon} if args.sign_epsilon is not None else None
@@ -157,15 +155,9 @@ def _run(args) -> int:
         _save(log, args.out, args.compress)
     if args.plot is not None:
         _write_figure(log, setup.tele, args.plot, setup.scene)
-    s = summary(log, setup.tele)
     title = _title(setup.scenario.get("name"), setup.tele, setup.dt, setup.duration,
                    setup.controller.gains.sign_epsilon, setup.controller.backend)
-    print(format_summary(s, title))
-    print()
-    try:
-        print(format_conditions(condition_report(log, setup.tele, setup.controller.gains)))
-    except RedteleopError as err:  # e.g. a run shorter than the derivative window: the log is still saved
-        print(f"conditions: not evaluated: {err}")
+    _print_summary(log, setup.tele, title, setup.controller.gains)
     if args.out is not None:
         print(f"log saved to {args.out}")
     if args.plot is not None:
@@ -218,7 +210,6 @@ def _load_with_tele(path: Path):
 
 
 def _summary(args) -> int:
-    from .sim.metrics import format_summary, summary
 
     log, tele = _load_with_tele(args.log)
     meta = log.meta
@@ -230,8 +221,23 @@ def _summary(args) -> int:
         title += f", logged every {every} steps"
     if log.steps * every < meta.get("steps", 0):  # a run that stopped: say how far it got
         title += f", partial: up to t = {log['t'][-1]:.4f} s"
-    print(format_summary(summary(log, tele), title))
+    _print_summary(log, tele, title)
     return 0
+
+
+def _print_summary(log, tele, title: str, gains=None) -> None:
+    """The summary table and the condition report (offline: from the plant's logged
+    forces), as ``run`` and ``summary`` print them; ``gains`` None: the log's own."""
+    from .sim.conditions import condition_report, format_conditions
+    from .sim.metrics import format_summary, summary
+
+    print(format_summary(summary(log, tele), title))
+    print()
+    try:
+        # a saved log (gains None): its own gains and Remark 2's delta from its metadata
+        print(format_conditions(condition_report(log, tele if gains is not None else None, gains)))
+    except RedteleopError as err:  # e.g. a run shorter than the derivative window: the log is still saved
+        print(f"conditions: not evaluated: {err}")
 
 
 def _plot(args) -> int:

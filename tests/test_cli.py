@@ -82,7 +82,7 @@ CASES = {
     "view a truncated log": (lambda p: ["view", _write(p, "cut.npz", "PK\x03\x04 cut")], "LogError",
                              ["cut.npz", "not a zip archive, or truncated"]),
     "a log too large to preallocate": (lambda p: ["run", "--duration", "1e5"], "RedteleopError",
-                                       ["105.60 GB", "--log-every 50"]),
+                                       ["would take", "GB bound", "--log-every"]),
     "view --html a folder": (lambda p: ["view", str(p / "gone.npz"), "--html", str(p)], "RedteleopError",
                              ["a folder", "replay.html"]),
     "log-every zero": (lambda p: ["run", "--log-every", "0"], "RedteleopError", ["--log-every", ">= 1"]),

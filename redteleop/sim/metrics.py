@@ -143,12 +143,12 @@ def format_summary(s: dict[str, float], title: str = "") -> str:
             row("||e2|| in contact (late RMS)", s["e2_contact_late"])
         row("energy into the environment, J", s["contact_energy"], f"{{:{W}.4f}}")
     if "delay_master_to_slave" in s:
-        lines.append(f"{'channel delay m->s / s->m, ms':{L}s} {1e3 * s['delay_master_to_slave']:{W}.3g} "
+        lines.append(f"{'channel delay m->s / s->m (ms)':{L}s} {1e3 * s['delay_master_to_slave']:{W}.3g} "
                      f"{1e3 * s['delay_slave_to_master']:{W}.3g} jitter {1e3 * s['jitter']:.3g} ms, "
                      f"loss {100 * s['loss']:.3g} %")
         lines.append(f"{'packets lost / sent':{L}s} {s['packets_lost']:{W}.0f} {s['packets_sent']:{W}.0f}")
     if "E_channel_final" in s:
-        lines.append(f"{'channel energy generated, J (final/max)':{L}s} {s['E_channel_final']:{W}.3e} "
+        lines.append(f"{'channel energy generated (J) final/max':{L}s} {s['E_channel_final']:{W}.3e} "
                      f"{s['E_channel_max']:{W}.3e}")
     row("max |tau| / effort limit", s["tau_over_limit_max"], f"{{:{W}.3f}}")
     row("max |v| / velocity limit", s["v_over_limit_max"], f"{{:{W}.3f}}")

@@ -429,8 +429,11 @@ def local_cluster(workers: int | None = None):
 
     n = _workers(workers)
     with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
+        # CRITICAL: a run's failure is its row, a dead worker's task is retried; what dask
+        # would log besides is shutdown noise (a worker's heartbeat to a scheduler that an
+        # interrupt has just closed), printed as tracebacks
         return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=":0",
-                            silence_logs=logging.ERROR)
+                            silence_logs=logging.CRITICAL)
 
 
 def sweep(spec, client=None, out: str | Path | None = None, *, workers: int | None = None,
