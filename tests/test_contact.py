@@ -22,6 +22,7 @@ from redteleop.controllers.safety import effort_force
 from redteleop.forces import SoftWall, SpringOperator
 from redteleop.sim import scenario as scn
 from redteleop.sim.contact import tool_forces
+from redteleop.sim.metrics import summary
 
 ROOT = Path(__file__).resolve().parent.parent
 #: The last commit before force reflection, limits, scaling and the clutch: k_f = 0 must
@@ -201,11 +202,18 @@ def _scaled_run(kp=1.0, events=(), ramp=1.0, duration=7.0):
 
 def test_motion_scaling():
     """k_p = 0.5: the slave's displacement from its home is half the master's (the slope
-    of slave against master position over the last 3 s, per axis, within 1e-3)."""
-    _, log = _scaled_run(kp=0.5, duration=6.0)
+    of slave against master position over the last 3 s, per axis, within 1e-3); the task
+    observer (64) estimates F_bar_T with the scaled S, [F_T,1; k_p F_T,1 - F_T,2], which
+    the log derives (late relative error < 10 %, as in the unscaled law), not the paper's
+    S (the same estimate is then more than 20 % off)."""
+    tele, log = _scaled_run(kp=0.5, duration=6.0)
     x = log["x"][3000:]
     for axis in (1, 2):
         assert abs(np.polyfit(x[:, axis], x[:, 3 + axis], 1)[0] - 0.5) < 1e-3
+    assert summary(log, tele)["F_T_hat_rel_err_late"] < 0.1
+    unscaled = rt.Log({k: log[k] for k in ("t", "q", "v", "F", "tau", "x", "F_T_hat", "kappa")},
+                      {**log.meta, "motion_scale": 1.0}, tele)
+    assert summary(unscaled, tele)["F_T_hat_rel_err_late"] > 0.2
 
 
 def test_clutch_holds_then_resumes_without_a_torque_step():

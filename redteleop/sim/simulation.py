@@ -19,7 +19,6 @@ from ..plants.euler import Plant
 from ..model import PREFIXES, Teleoperator
 from ..law.coordinates import task_coordinates
 from .._jit import compile_law
-from ..law.task_space import apply_S
 from . import logfile
 
 #: Keys every log holds.
@@ -135,8 +134,13 @@ class Log(Mapping):
             Minv_F = np.linalg.solve(Mb, F[k0:k0 + n, :, None])
             F_T[k0:k0 + n] = (J[:n] @ Minv_F)[..., 0]
             xdot[k0:k0 + n] = (J[:n] @ v[k0:k0 + n, :, None])[..., 0]
-        out = {"F_T": F_T, "F_T_bar": np.ascontiguousarray(apply_S(F_T.T).T),  # S acts row-wise: all rows at once
-               "xdot": xdot}
+        # S with motion scaling and the clutch (redteleop.law.feedback): the lower half is
+        # kappa K_p F_T,1 - F_T,2; K_p = I and kappa = 1 give the paper's S F_T exactly
+        kp = np.ones(m)
+        kp[:3] = float(self.meta.get("motion_scale", 1.0))
+        kappa = self._arrays["kappa"][start:] if "kappa" in self._arrays else np.ones(K)
+        F_T_bar = np.concatenate([F_T[:, :m], (kappa[:, None] * kp[None, :]) * F_T[:, :m] - F_T[:, m:]], axis=1)
+        out = {"F_T": F_T, "F_T_bar": F_T_bar, "xdot": xdot}
         if start == 0:
             self._arrays.update(out)
         return out
