@@ -6,8 +6,10 @@ For each scenario (default: rigid-contact and wall-contact-rigid) the run's cont
 at the slave's tool (``log["contact_force"]``, N) at 2, 4, 8, 12, 16 and 20 s, the
 operator's force at the master's tool (the logged F_H read back through the master's tool
 Jacobian, N), the coordination error e2 = x_s - x_m, the deepest penetration, and the
-largest |tau_j| / effort limit_j up to each time. Writes a table and
-``DIR/rigid_contact.json``.
+largest |tau_j| / effort limit_j up to each time. The paper's law as written: no safety
+limit and no feedback unless ``--set`` says otherwise (``--set safety.torque=effort --set
+safety.task_force=effort`` for the default limits, ``--set teleop.reflection=1``). Writes a
+table and ``DIR/rigid_contact.json``.
 """
 
 from __future__ import annotations
@@ -24,9 +26,12 @@ from redteleop.sim import scenario as scn
 
 HERE = Path(__file__).resolve().parent
 TIMES = (2.0, 4.0, 8.0, 12.0, 16.0, 20.0)
+#: The paper's law as written: the safety limits off (``--set`` can turn them on again).
+AS_WRITTEN = ("safety.torque=none", "safety.task_force=none")
 
 
 def study(name: str, settings) -> dict:
+    settings = [*AS_WRITTEN, *settings]
     setup = scn.build(scn.apply_settings(scn.load_scenario(name), [scn.parse_setting(s) for s in settings]))
     try:
         log, stopped = scn.run(setup, progress=False), None
