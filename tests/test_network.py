@@ -224,3 +224,19 @@ def test_two_sites_refuse_bad_input(contact):
     # **controller_kwargs reach both copies
     paper = TwoSites.paper(s.tele, DT, gains=rt.Gains(Ks=40.0), subtask=s.controller.subtasks)
     assert [c.gains.Ks for c in paper.sites] == [40.0, 40.0] and paper.sites[0] is not paper.sites[1]
+
+
+def test_clutch_crosses_the_channel():
+    """The operator's clutch is pressed at the master site and reaches the slave site with
+    the master's packet: with an ideal channel a scenario with [clutch] intervals gives the
+    centralised torques (1e-9 N m); with 20 ms of delay the slave site releases 20 ms
+    later (its coupling kappa, logged from the slave's copy, starts falling 20 steps after
+    the centralised run's)."""
+    sc = scn.apply_settings(scn.load_scenario("free-motion"), {"duration": 0.4, "clutch.declutched": [[0.1, 0.3]]})
+    central = scn.run(scn.build(sc))
+    split = scn.run(scn.build(scn.apply_settings(sc, {"channel.delay": 0.0})))
+    assert np.max(np.abs(split["tau"] - central["tau"])) < 1e-9
+    assert central["kappa"].min() < 0.5     # the clutch was released in the run
+    delayed = scn.run(scn.build(scn.apply_settings(sc, {"channel.delay": 0.02})))
+    first = (np.argmax(central["kappa"] < 1.0), np.argmax(delayed["kappa"] < 1.0))
+    assert first[1] - first[0] == 20

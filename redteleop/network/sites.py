@@ -6,8 +6,9 @@ What crosses the channel, and why
 Each site runs its own copy of the controller on its own arm's fresh state and the other
 arm's state as last received, and applies its own arm's rows of that copy's torque:
 
-- master -> slave: θ_1 = q_m and θ̇_1 = v_m (the master's joint state), and E_in,m, the
-  energy the master has put into the network so far (for the passivity controller);
+- master -> slave: θ_1 = q_m and θ̇_1 = v_m (the master's joint state), E_in,m, the
+  energy the master has put into the network so far (for the passivity controller), and
+  the operator's clutch (engaged or not), which the slave site applies on arrival;
 - slave -> master: θ_2 = q_s, θ̇_2 = v_s, E_in,s, and f̂_e, the slave site's own estimate
   of the environment force at its tool point (``redteleop.law.feedback``): a master site
   with force reflection (k_f > 0) reflects that one, not its own copy's (below). The slave
@@ -199,6 +200,21 @@ class TwoSites:
         self._cap = None
         self._signals: dict = {}
         self._ready = False
+        self._clutchable = all(callable(getattr(c, "clutch", None)) for c in self.sites)
+        self._engaged = True
+
+    def clutch(self, engaged: bool) -> None:
+        """The operator's clutch, pressed at the master site: the master's copy applies it
+        at once, the slave's when the master's packet that carries it arrives (delay, loss
+        and all)."""
+        if not self._clutchable:
+            raise RedteleopError(f"TwoSites: the site controller {type(self.sites[0]).__name__} has no clutch")
+        self.sites[0].clutch(engaged)
+        self._engaged = bool(engaged)
+
+    @property
+    def engaged(self) -> bool:
+        return self._engaged
 
     @classmethod
     def around(cls, tele: Teleoperator, controller, channel: Channel | None = None, passivity: bool = False,
@@ -244,7 +260,7 @@ class TwoSites:
         # master -> slave: (theta_m, theta_m_dot, E_in,m); slave -> master: (theta_s,
         # theta_s_dot, E_in,s, f_e_hat), the slave site's own estimate of the environment
         # force, which a master site with force reflection feeds back
-        self.channel.reset(t0, self.dt, np.concatenate([q0[s1], v0[s1], [0.0]]),
+        self.channel.reset(t0, self.dt, np.concatenate([q0[s1], v0[s1], [0.0], [float(self._engaged)]]),
                            np.concatenate([q0[s2], v0[s2], [0.0], np.zeros(self._m)]))
         self._reflects = callable(getattr(self.sites[0], "reflect_force", None)) and \
             getattr(self.sites[0], "reflection", 0.0) > 0.0
@@ -281,13 +297,17 @@ class TwoSites:
         # reads what has arrived: with no delay, the packet of this very step
         # (the slave site steps first, so its packet carries this step's estimate of the
         # environment force)
-        ch.send(MASTER_TO_SLAVE, t, np.concatenate([q[s1], v[s1], [self._E_in[0]]]))
+        ch.send(MASTER_TO_SLAVE, t, np.concatenate([q[s1], v[s1], [self._E_in[0]], [float(self._engaged)]]))
         at_slave = ch.receive(MASTER_TO_SLAVE, t)
+        n1, n2 = self._n
+        if self._clutchable:  # the operator's clutch reaches the slave site with the master's packet
+            engaged = bool(at_slave.payload[2 * n1 + 1])
+            if engaged != self.sites[1].engaged:
+                self.sites[1].clutch(engaged)
         tau_s, qs_site, vs_site = self._site_step(1, t, q, v, at_slave)
         f_e = self._slave_force()
         ch.send(SLAVE_TO_MASTER, t, np.concatenate([q[s2], v[s2], [self._E_in[1]], f_e]))
         at_master = ch.receive(SLAVE_TO_MASTER, t)
-        n1, n2 = self._n
         if self._reflects:
             self.sites[0].reflect_force(at_master.payload[2 * n2 + 1:])
         tau_m, qm_site, vm_site = self._site_step(0, t, q, v, at_master)
