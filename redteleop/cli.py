@@ -295,10 +295,12 @@ def _list(args) -> int:
     import textwrap
 
     print("scenarios:")
-    for name in available_scenarios():
+    names = available_scenarios()
+    width = max(map(len, names), default=0)
+    for name in names:
         # whole words only: the first sentence, shortened at a word boundary
         text = load_scenario(name).get("description", "").split(". ")[0]
-        print(f"  {name:16s} {textwrap.shorten(text, width=90, placeholder=' ...')}")
+        print(f"  {name:{width}s} {textwrap.shorten(text, width=90, placeholder=' ...')}")
     print("robots:", ", ".join(available_robots()))
     return 0
 
