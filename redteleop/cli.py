@@ -112,10 +112,13 @@ def _run(args) -> int:
     from .sim import scenario as scn
     from .sim.simulation import Log
 
-    gains = {"sign_epsilon": args.sign_epsilon} if args.sign_epsilon is not None else None
-    overrides = dict(master=args.master, slave=args.slave, task=args.task, dt=args.dt,
-                     duration=args.duration, gains=gains)
-    settings = [scn.parse_setting(text) for text in args.settings]
+    # the flags first, as settings: a --set that depends on them (2m gains for --task pose)
+    # is then validated against them
+    settings = [(key, value) for key, value in (("master", args.master), ("slave", args.slave),
+                                                 ("task", args.task), ("dt", args.dt), ("duration", args.duration),
+                                                 ("gains.sign_epsilon", args.sign_epsilon)) if value is not None]
+    overrides: dict = {}
+    settings += [scn.parse_setting(text) for text in args.settings]
     settings += [(f"channel.{key}", value) for key, value in (("delay", args.delay), ("jitter", args.jitter),
                                                               ("loss", args.loss)) if value is not None]
     if args.passivity:
