@@ -268,6 +268,7 @@ def test_cluster_of_separate_processes(one_worker):
         with Client(address, timeout="60s") as client:
             client.wait_for_workers(1, timeout=120)
         df = rt.sweep(GRID, client=address, progress=False)
+        assert len(df) == len(one_worker) and set(df["status"]) == {"ok"}
         same_rows(df, one_worker)
     finally:
         for proc in (worker, sched):
