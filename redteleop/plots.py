@@ -367,14 +367,12 @@ def panel_contact(ax, log: Mapping, tele: Teleoperator) -> None:
     if "f_hat" in full:
         m = tele.m
         t = np.asarray(full["t"])
-        width = max(int(round(0.05 / max(float(np.median(np.diff(t))), 1e-9))), 1) if len(t) > 1 else 1
-        est = np.linalg.norm(np.asarray(full["f_hat"])[:, m:m + 3], axis=1)
-        c = np.concatenate([[0.0], np.cumsum(est)])
-        k = np.arange(1, len(est) + 1)
-        lo = np.maximum(k - width, 0)
-        mean = (c[k] - c[lo]) / (k - lo)  # trailing mean: no edge effect at the end
+        dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+        # the mean of the vector, then its norm: the norm of zero-mean sgn chatter is not zero
+        est = _running_mean(np.asarray(full["f_hat"])[:, m:m + 3], max(int(round(FORCE_MEAN_WINDOW / dt)), 1))
+        mean = np.linalg.norm(est, axis=1)
         ax.plot(t[::stride], mean[::stride], color=ROLE_COLORS["slave"], lw=0.8, ls="--",
-                label="|f_e_hat| estimate (50 ms mean)")
+                label=f"|f_e_hat| estimate ({FORCE_MEAN_WINDOW * 1e3:.0f} ms mean)")
     kf = (getattr(log, "meta", {}) or {}).get("reflection")
     if kf:
         ax.text(0.01, 0.97, f"reflection k_f = {kf:g}", transform=ax.transAxes, fontsize=8, va="top")
