@@ -300,6 +300,61 @@ def fresh_process() -> dict:
             "backend": out.stdout.split()[4]}
 
 
+ALLOCATIONS = """
+import numpy as np, redteleop as rt
+from numba.core.runtime import rtsys
+from redteleop.fields import CircleField
+for task in ("position", "pose"):
+    for gamma in (0, 1):
+        tele = rt.Teleoperator("panda", "panda", task=task)
+        c = rt.RedundantTeleopController(tele, 1e-3, assist=CircleField(m=tele.m) if gamma else None)
+        c.reset(tele.q_home)
+        q, v, out = tele.q_home.copy(), np.linspace(0.01, 0.03, tele.nv), np.empty(c.output_size)
+        c.step_into(0.0, q, v, out)
+        a = rtsys.get_allocation_stats()
+        for k in range(100):
+            c._law(0.001 * k, q, v, c._flags, out, c._kargs)
+        b = rtsys.get_allocation_stats()
+        print(task, gamma, (b.alloc - a.alloc) / 100)
+"""
+
+
+def allocations() -> list[dict]:
+    """numba's allocations per compiled step (NUMBA_NRT_STATS), panda/panda, in a new
+    process (the statistics must be on before numba starts)."""
+    import os
+
+    env = {**os.environ, "NUMBA_NRT_STATS": "1"}
+    out = subprocess.run([sys.executable, "-c", ALLOCATIONS], capture_output=True, text=True, check=True, env=env)
+    rows = []
+    for line in out.stdout.split("\n"):
+        if line.strip():
+            task, gamma, n = line.split()
+            rows.append({"task": task, "gamma": int(gamma), "allocations_per_step": float(n)})
+    return rows
+
+
+#: issue 13's targets: (b)/(a) and (e)/(a) per task, panda/panda (both gamma), and the
+#: no-change subclass over the shipped class
+TARGETS = {"b_over_a": {"position": 1.3, "pose": 1.8}, "e_over_a": {"position": 2.5, "pose": 3.3}, "subclass": 1.1}
+
+
+def targets(rows: list[dict], subclasses: list[dict]) -> list[dict]:
+    out = []
+    for r in rows:
+        if (r["master"], r["slave"]) != ("panda", "panda"):
+            continue
+        m = r["median_us"]
+        for key, value in (("b_over_a", m["b"] / m["a"]), ("e_over_a", m["e"] / m["a"])):
+            limit = TARGETS[key][r["task"]]
+            out.append({"what": f"({key[0]})/(a) {r['task']} gamma={r['gamma']}", "value": value, "target": limit,
+                        "met": value <= limit})
+    for r in subclasses:
+        out.append({"what": f"{r['class']} no-change subclass / shipped", "value": r["ratio_subclass"],
+                    "target": TARGETS["subclass"], "met": r["ratio_subclass"] <= TARGETS["subclass"]})
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeat", type=int, default=15, help="interleaved rounds per configuration")
@@ -336,6 +391,9 @@ def main(argv: list[str] | None = None) -> int:
     subclasses = subclass_ratios(steps, repeat)
     thr = simulate_throughput(2.0 if args.quick else 10.0)
     fresh = fresh_process()
+    allocs = allocations() if redteleop.RedundantTeleopController(
+        Teleoperator("panda", "panda"), DT).backend == "numba" else []
+    goals = targets(rows, subclasses)
 
     head = (f"{'pair':12s} {'task':8s} {'g':>1s} | {'(a)':>6s} {'(a3)':>6s} {'(b)':>6s} {'(b_np)':>7s} "
             f"{'(c)':>7s} {'(d)':>6s} {'(e)':>6s} | {'(b)/(a)':>7s} {'(b)/(a3)':>8s} {'(c)/(b)':>7s} | "
@@ -362,6 +420,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"fresh process: import {fresh['import_s']:.2f} s, construction {fresh['construct_s']:.2f} s, "
           f"first step {fresh['first_step_s']:.3f} s, second step {1e6 * fresh['second_step_s']:.0f} us "
           f"({fresh['backend']})")
+    print("\ntargets (issue 13), panda/panda:")
+    for g in goals:
+        print(f"  {g['what']:42s} {g['value']:5.2f}  target <= {g['target']:g}  {'met' if g['met'] else 'MISSED'}")
+    if allocs:
+        print("numba allocations per compiled step (NUMBA_NRT_STATS): "
+              + ", ".join(f"{a['task']} gamma={a['gamma']}: {a['allocations_per_step']:g}" for a in allocs))
     print("(a) Pinocchio floor, 5 calls per arm; (a3) the 3 calls (combined model) the step makes; (b) step; (b_np) "
           "step, numpy backend; (c) literal reference; (d) plant (forces + Euler step); (e) closed-loop step "
           "of simulate")
@@ -370,6 +434,7 @@ def main(argv: list[str] | None = None) -> int:
     path.parent.mkdir(parents=True, exist_ok=True)
     result = {"command": " ".join([Path(sys.executable).name, *sys.argv]), "rows": rows,
               "subclasses": subclasses, "simulate": thr, "fresh_process": fresh, "tolerance": TOL, "versions": versions(),
+              "targets": goals, "allocations": allocs,
               "machine": {"processor": platform.processor(), "machine": platform.machine(),
                           "cpus": __import__("os").cpu_count()},
               "redteleop": redteleop.__version__}

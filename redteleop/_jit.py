@@ -14,6 +14,11 @@ are numpy (one call each, numpy's per-call overhead is the cost); inside compile
 ``numba.extending.overload`` swaps in plain loops, because numba's own ``@`` and
 ``np.linalg`` go through BLAS/LAPACK wrappers whose set-up costs more than the 7 x 7
 arithmetic itself. Same formulas, results equal to rounding (the tests check 1e-9).
+
+Each has a destination-passing twin (``matmul_into(out, A, B)``, ...) that the kernel
+uses: from Python it is the functional form with the result copied into ``out`` (so the
+numpy path computes the same numbers bit for bit), in compiled code a loop that allocates
+nothing.
 """
 
 from __future__ import annotations
@@ -136,6 +141,77 @@ def shift_jacobians(J, J_dot, support, p, v):
     lin = Js[:3] + np.cross(ang, p, axis=0)         # -[p]x w = w x p
     lin_dot = Jds[:3] + np.cross(ang_dot, p, axis=0) + np.cross(ang, lin @ v, axis=0)
     return np.vstack((lin, ang)), np.vstack((lin_dot, ang_dot))
+
+
+
+# -- the same primitives writing into a given array (the kernel's work buffer) ---------
+# From Python each is its functional twin above with the result copied into ``out``
+# (the numpy path computes the same numbers, bit for bit); in compiled code, loops that
+# allocate nothing. ``out`` must not share memory with an input.
+def matmul_into(out, A, B):
+    """out = A @ B."""
+    out[...] = A @ B
+
+
+def sub_matmul_into(out, X, A, B):
+    """out = X - A @ B."""
+    out[...] = X - A @ B
+
+
+def add_matmul_into(out, X, A, B):
+    """out = X + A @ B."""
+    out[...] = X + A @ B
+
+
+def eye_sub_matmul_into(out, A, B):
+    """out = I - A @ B (square)."""
+    out[...] = np.eye(out.shape[0]) - A @ B
+
+
+def sym_into(out, X):
+    """out = X + X^T."""
+    out[...] = X + X.T
+
+
+def matvec_into(out, A, x):
+    """out = A @ x."""
+    out[...] = A @ x
+
+
+def sub_matvec_into(out, x, A, y):
+    """out = x - A @ y."""
+    out[...] = x - A @ y
+
+
+def bmv_into(out, A1, A2, x):
+    """out = blkdiag(A1, A2) @ x."""
+    out[...] = bmv(A1, A2, x)
+
+
+def spd_inverse_into(out, A):
+    """out = A^-1 for a symmetric positive definite A (all NaN when it is not)."""
+    out[...] = spd_inverse(A)
+
+
+def eigvalsh_min_ws(A, ws):
+    """Smallest eigenvalue of a symmetric n x n A; ``ws`` is an (n + 4) x n scratch array
+    for the compiled QL iteration (unused from Python)."""
+    return eigvalsh_min(A)
+
+
+def shift_jacobians_into(J6, J6_dot, J, J_dot, support, p, v):
+    """(J6, J6_dot) = :func:`shift_jacobians` (J, J_dot, support, p, v)."""
+    J6[...], J6_dot[...] = shift_jacobians(J, J_dot, support, p, v)
+
+
+def tanh_into(out, e, eps):
+    """out = tanh(e / eps)."""
+    out[...] = np.tanh(e / eps)
+
+
+def sign_into(out, e):
+    """out = sgn(e)."""
+    out[...] = np.sign(e)
 
 
 if HAVE_NUMBA:
@@ -346,17 +422,25 @@ if HAVE_NUMBA:
 
     @_register_jitable
     def _eigvalsh_min_ql(A):
-        # Householder tridiagonalisation, then implicit QL on the tridiagonal matrix
-        # (eigenvalues only, as LAPACK's sterf): accurate to rounding of |A|.
         n = A.shape[0]
-        a = np.empty((n, n))
+        return _eigvalsh_min_ql_ws(A, np.empty((n + 4, n)))
+
+    @_register_jitable
+    def _eigvalsh_min_ql_ws(A, ws):
+        # Householder tridiagonalisation, then implicit QL on the tridiagonal matrix
+        # (eigenvalues only, as LAPACK's sterf): accurate to rounding of |A|. ws: the
+        # (n + 4) x n scratch (a copy of A, then d, e, w, p).
+        n = A.shape[0]
+        a = ws[:n]
         for i in range(n):
             for j in range(n):
                 a[i, j] = A[i, j]
-        d = np.empty(n)
-        e = np.zeros(n)
-        w = np.empty(n)
-        p = np.empty(n)
+        d = ws[n]
+        e = ws[n + 1]
+        for i in range(n):
+            e[i] = 0.0
+        w = ws[n + 2]
+        p = ws[n + 3]
         for k in range(n - 2):                  # zero a[k+2:, k] with H = I - beta w w^T
             sc = 0.0
             for i in range(k + 1, n):
@@ -436,7 +520,7 @@ if HAVE_NUMBA:
         return lo
 
     @_register_jitable
-    def _eigvalsh_min_3(A):
+    def _eigvalsh_min_3(A, ws):
         # Closed form (trigonometric) for the smallest root, then the Rayleigh quotient
         # of the null vector of A - lam I (a cross product of two of its rows): exact to
         # rounding unless lam is (nearly) a double eigenvalue, where QL takes over.
@@ -468,7 +552,7 @@ if HAVE_NUMBA:
         scale = (r0[0] * r0[0] + r0[1] * r0[1] + r0[2] * r0[2] + r1[0] * r1[0] + r1[1] * r1[1]
                  + r1[2] * r1[2] + r2[0] * r2[0] + r2[1] * r2[1] + r2[2] * r2[2])
         if not best > 1e-12 * scale * scale:
-            return _eigvalsh_min_ql(A)
+            return _eigvalsh_min_ql_ws(A, ws)
         Ax0 = a00 * x0 + a01 * x1 + a02 * x2
         Ax1 = a01 * x0 + a11 * x1 + a12 * x2
         Ax2 = a02 * x0 + a12 * x1 + a22 * x2
@@ -478,8 +562,215 @@ if HAVE_NUMBA:
     def _eigvalsh_min_loops(A):
         def impl(A):
             if A.shape[0] == 3:
-                return _eigvalsh_min_3(A)
+                return _eigvalsh_min_3(A, np.empty((7, 3)))
             return _eigvalsh_min_ql(A)
+        return impl
+
+    @_overload(eigvalsh_min_ws, jit_options={"fastmath": False})
+    def _eigvalsh_min_ws_loops(A, ws):
+        def impl(A, ws):
+            if A.shape[0] == 3:
+                return _eigvalsh_min_3(A, ws)
+            return _eigvalsh_min_ql_ws(A, ws)
+        return impl
+
+
+    # -- the *_into primitives in compiled code: no allocation --------------------------
+    @_register_jitable
+    def _gemm_into(out, X, c, A, B):
+        # out = X + c A B (X None: A B), four independent sums per pass (as _gemm)
+        n, p = A.shape
+        m = B.shape[1]
+        for i in range(n):
+            j = 0
+            while j + 4 <= m:
+                s0 = 0.0
+                s1 = 0.0
+                s2 = 0.0
+                s3 = 0.0
+                for k in range(p):
+                    a = A[i, k]
+                    s0 += a * B[k, j]
+                    s1 += a * B[k, j + 1]
+                    s2 += a * B[k, j + 2]
+                    s3 += a * B[k, j + 3]
+                if X is None:
+                    out[i, j] = s0
+                    out[i, j + 1] = s1
+                    out[i, j + 2] = s2
+                    out[i, j + 3] = s3
+                else:
+                    out[i, j] = X[i, j] + c * s0
+                    out[i, j + 1] = X[i, j + 1] + c * s1
+                    out[i, j + 2] = X[i, j + 2] + c * s2
+                    out[i, j + 3] = X[i, j + 3] + c * s3
+                j += 4
+            while j < m:
+                s = 0.0
+                for k in range(p):
+                    s += A[i, k] * B[k, j]
+                if X is None:
+                    out[i, j] = s
+                else:
+                    out[i, j] = X[i, j] + c * s
+                j += 1
+
+    @_overload(matmul_into, jit_options={"fastmath": False})
+    def _matmul_into_loops(out, A, B):
+        return lambda out, A, B: _gemm_into(out, None, 1.0, A, B)
+
+    @_overload(sub_matmul_into, jit_options={"fastmath": False})
+    def _sub_matmul_into_loops(out, X, A, B):
+        return lambda out, X, A, B: _gemm_into(out, X, -1.0, A, B)
+
+    @_overload(add_matmul_into, jit_options={"fastmath": False})
+    def _add_matmul_into_loops(out, X, A, B):
+        return lambda out, X, A, B: _gemm_into(out, X, 1.0, A, B)
+
+    @_overload(eye_sub_matmul_into, jit_options={"fastmath": False})
+    def _eye_sub_matmul_into_loops(out, A, B):
+        def impl(out, A, B):
+            _gemm_into(out, None, 1.0, A, B)
+            n = out.shape[0]
+            for i in range(n):
+                for j in range(n):
+                    out[i, j] = (1.0 if i == j else 0.0) - out[i, j]
+        return impl
+
+    @_overload(sym_into, jit_options={"fastmath": False})
+    def _sym_into_loops(out, X):
+        def impl(out, X):
+            n = X.shape[0]
+            for i in range(n):
+                for j in range(n):
+                    out[i, j] = X[i, j] + X[j, i]
+        return impl
+
+    @_register_jitable
+    def _gemv_into(out, X, c, A, y):
+        n, p = A.shape
+        for i in range(n):
+            s = 0.0
+            for k in range(p):
+                s += A[i, k] * y[k]
+            if X is None:
+                out[i] = s
+            else:
+                out[i] = X[i] + c * s
+
+    @_overload(matvec_into, jit_options={"fastmath": False})
+    def _matvec_into_loops(out, A, x):
+        return lambda out, A, x: _gemv_into(out, None, 1.0, A, x)
+
+    @_overload(sub_matvec_into, jit_options={"fastmath": False})
+    def _sub_matvec_into_loops(out, x, A, y):
+        return lambda out, x, A, y: _gemv_into(out, x, -1.0, A, y)
+
+    @_overload(bmv_into, jit_options={"fastmath": False})
+    def _bmv_into_loops(out, A1, A2, x):
+        def impl(out, A1, A2, x):
+            n1, k1 = A1.shape
+            n2, k2 = A2.shape
+            for i in range(n1):
+                s = 0.0
+                for k in range(k1):
+                    s += A1[i, k] * x[k]
+                out[i] = s
+            for i in range(n2):
+                s = 0.0
+                for k in range(k2):
+                    s += A2[i, k] * x[k1 + k]
+                out[n1 + i] = s
+        return impl
+
+    @_overload(spd_inverse_into, jit_options={"fastmath": False})
+    def _spd_inverse_into_loops(out, A):
+        # As _spd_inverse_loops, in out alone: the Cholesky phase never reads the
+        # diagonal of L it writes, so the diagonal holds the pivots' reciprocals instead
+        # (the inverse's diagonal of L^-1), and no second buffer is needed.
+        def impl(out, A):
+            n = A.shape[0]
+            X = out
+            for j in range(n):
+                s = A[j, j]
+                for k in range(j):
+                    s -= X[j, k] * X[j, k]
+                if not s > 0.0:
+                    for a in range(n):
+                        for b in range(n):
+                            X[a, b] = np.nan
+                    return
+                rj = 1.0 / np.sqrt(s)
+                X[j, j] = rj
+                for i in range(j + 1, n):
+                    s = A[i, j]
+                    for k in range(j):
+                        s -= X[i, k] * X[j, k]
+                    X[i, j] = s * rj
+            for j in range(n):                     # L^-1, column by column
+                for i in range(j + 1, n):
+                    s = 0.0
+                    for k in range(j, i):
+                        s += X[i, k] * X[k, j]
+                    X[i, j] = -s * X[i, i]
+            for i in range(n):                     # L^-T L^-1
+                for j in range(i + 1, n):
+                    s = 0.0
+                    for k in range(j, n):
+                        s += X[k, i] * X[k, j]
+                    X[i, j] = s
+                s = 0.0
+                for k in range(i, n):
+                    s += X[k, i] * X[k, i]
+                X[i, i] = s
+                for j in range(i + 1, n):
+                    X[j, i] = X[i, j]
+        return impl
+
+    @_overload(shift_jacobians_into, jit_options={"fastmath": False})
+    def _shift_jacobians_into_loops(J6, J6d, J, J_dot, support, p, v):
+        def impl(J6, J6d, J, J_dot, support, p, v):
+            n = J.shape[1]
+            for j in range(n):
+                s = support[j]
+                for r in range(6):
+                    J6[r, j] = J[r, j] * s
+                    J6d[r, j] = J_dot[r, j] * s
+                wx, wy, wz = J6[3, j], J6[4, j], J6[5, j]
+                J6[0, j] += wy * p[2] - wz * p[1]
+                J6[1, j] += wz * p[0] - wx * p[2]
+                J6[2, j] += wx * p[1] - wy * p[0]
+                ax, ay, az = J6d[3, j], J6d[4, j], J6d[5, j]
+                J6d[0, j] += ay * p[2] - az * p[1]
+                J6d[1, j] += az * p[0] - ax * p[2]
+                J6d[2, j] += ax * p[1] - ay * p[0]
+            px = 0.0
+            py = 0.0
+            pz = 0.0
+            for j in range(n):
+                px += J6[0, j] * v[j]
+                py += J6[1, j] * v[j]
+                pz += J6[2, j] * v[j]
+            for j in range(n):
+                wx, wy, wz = J6[3, j], J6[4, j], J6[5, j]
+                J6d[0, j] += wy * pz - wz * py
+                J6d[1, j] += wz * px - wx * pz
+                J6d[2, j] += wx * py - wy * px
+        return impl
+
+    @_overload(tanh_into, jit_options={"fastmath": False})
+    def _tanh_into_loop(out, e, eps):
+        def impl(out, e, eps):
+            for i in range(e.shape[0]):
+                out[i] = np.tanh(e[i] / eps)
+        return impl
+
+    @_overload(sign_into, jit_options={"fastmath": False})
+    def _sign_into_loop(out, e):
+        def impl(out, e):
+            for i in range(e.shape[0]):
+                x = e[i]
+                out[i] = 1.0 if x > 0.0 else (-1.0 if x < 0.0 else x)
         return impl
 
 

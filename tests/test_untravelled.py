@@ -297,7 +297,7 @@ def test_pickle_roundtrip_or_clear_error():
 def test_kernel_inputs_are_checked_by_name():
     """The arrays read in place are checked against the named spec: a wrong shape or
     memory order is a ShapeError naming the input, not a kernel reading past its end."""
-    from redteleop.law.kernel import INPUTS
+    from redteleop.law.kernel import CONSTANTS, INPUTS, STATE, WORK
 
     tele = Teleoperator("panda", "ur5")
     data = tele.model.createData()
@@ -305,12 +305,16 @@ def test_kernel_inputs_are_checked_by_name():
     arrays = {"M": data.M, "C": data.C, "g": data.g, "J": data.J, "dJ": data.dJ,
               "R_joint1": np.eye(3, order="F"), "p_joint1": np.zeros(3), "sub1": np.zeros(2 * n1 + 1),
               "R_joint2": np.eye(3, order="F"), "p_joint2": np.zeros(3), "sub2": np.zeros(2 * n2 + 1),
-              "phi": np.zeros(3), "dphi": np.zeros((3, 3))}
-    assert len(INPUTS.check(arrays, n1, n2, 3)) == len(INPUTS.names)
+              "phi": np.zeros(3), "dphi": np.zeros((3, 3)), "work": WORK.zeros(n1, n2, 3),
+              "state": STATE.zeros(n1, n2, 3), "consts": CONSTANTS.zeros(n1, n2, 3, 4, 0, 0)}
+    dims = (n1, n2, 3, 4, 0, 0)
+    assert len(INPUTS.check(arrays, *dims)) == len(INPUTS.names)
     with pytest.raises(rt.ShapeError, match="kernel input sub2"):
-        INPUTS.check({**arrays, "sub2": np.zeros(2 * n1 + 1)}, n1, n2, 3)
+        INPUTS.check({**arrays, "sub2": np.zeros(2 * n1 + 1)}, *dims)
     with pytest.raises(rt.ShapeError, match="kernel input R_joint1: expected a column-major"):
-        INPUTS.check({**arrays, "R_joint1": np.eye(3)[:, [0, 2, 1]].copy()}, n1, n2, 3)
+        INPUTS.check({**arrays, "R_joint1": np.eye(3)[:, [0, 2, 1]].copy()}, *dims)
+    with pytest.raises(rt.ShapeError, match="kernel input consts"):  # sized by the parameter lengths
+        INPUTS.check(arrays, n1, n2, 3, 5, 0, 0)
 
 
 def test_bad_kernel_parameters_are_refused():

@@ -36,7 +36,7 @@ from ..law import kernel as _kernel
 from ..law.coordinates import ROTATION_ANGLE_LIMIT, frame_jacobians
 from ..law.kernel import (ARM, BAD_INPUT, CONSTANTS, FIELD_CALLER, FIELD_KERNEL, FIELD_NONE, FLAGS, GAINS, INPUTS,
                           INTERNAL_OUTPUTS, OUTPUT, ROTATION, SINGULAR, STATE, SUB_CALLER, SUB_KERNEL, SUB_NONE,
-                          TELEOP)
+                          TELEOP, WORK)
 from ..model import Teleoperator
 from ..subtasks import JointLimits, NoSubTask
 from .safety import SafetyLimits
@@ -224,7 +224,7 @@ class ControllerState:
 
     def __init__(self, n1: int, n2: int, m: int):
         self.sizes = (n1, n2, m)
-        self.vector = STATE.zeros(n1, n2, m)
+        self._vector = STATE.zeros(n1, n2, m)
         self._slices = {name: where if isinstance(where, slice) else slice(where, where + 1)
                         for name, where in STATE.slices(n1, n2, m).items()}
 
@@ -233,6 +233,11 @@ class ControllerState:
         if name in slices:
             return self.vector[slices[name]]
         raise AttributeError(name)
+
+    @property
+    def vector(self) -> np.ndarray:
+        """The flat state (fixed memory: assign into it, ``vector[:] = ...``)."""
+        return self._vector
 
     def names(self) -> list[str]:
         return list(self._slices)
@@ -388,7 +393,7 @@ class RedundantTeleopController:
         self._backend_arg = backend
         use_numba = HAVE_NUMBA and backend != "numpy" and not numba_disabled()
         self.backend = "numba" if use_numba else "numpy"
-        self.state = ControllerState(tele.n[0], tele.n[1], tele.m)
+        self._state = ControllerState(tele.n[0], tele.n[1], tele.m)
         self._flat = None  # the last step's output vector (tau, then the signals)
         self._last: dict | None = {}
         self._ready = False
@@ -444,6 +449,7 @@ class RedundantTeleopController:
         self._subs = tuple((st, s, buf) for kind, st, s, buf in zip(plan.subtasks, self.subtasks, tele.slices, subs)
                            if kind == SUB_CALLER)
         self._phi = (np.zeros(m), np.zeros((m, m)))
+        self._work = WORK.zeros(n1, n2, m)  # every intermediate of a step (the kernel allocates nothing)
         self._out_size = OUTPUT.size(n1, n2, m)
         where = OUTPUT.slices(n1, n2, m)
         self._layout = tuple((name, where[name]) for name in SIGNALS)
@@ -456,7 +462,8 @@ class RedundantTeleopController:
         inputs = INPUTS.check({"M": data.M, "C": data.C, "g": data.g, "J": data.J, "dJ": data.dJ,
                                "R_joint1": rots[0][0], "p_joint1": rots[0][1], "sub1": subs[0],
                                "R_joint2": rots[1][0], "p_joint2": rots[1][1], "sub2": subs[1],
-                               "phi": self._phi[0], "dphi": self._phi[1]}, n1, n2, m)
+                               "phi": self._phi[0], "dphi": self._phi[1], "work": self._work,
+                               "state": self.state.vector, "consts": self._consts}, n1, n2, m, *lengths)
         M, C, g, J, dJ = inputs[:5]
         per_arm = tuple((M[s, s], C[s, s], g[s], J[:, s], dJ[:, s], *rots[i], subs[i])
                         for i, s in enumerate(tele.slices))
@@ -476,11 +483,17 @@ class RedundantTeleopController:
         kernel, kernel_at = _kernel.specialise(*self._hooks)
         if use_numba:  # the compiled kernel reads the inputs in place, at these addresses
             self._law = _compiled_law(self._hooks, kernel_at)
-            self._kargs = (INPUTS.addresses(inputs),)
+            self._kargs = INPUTS.addresses(inputs)
             self._keep = inputs  # the memory those addresses point to
         else:
-            self._law = kernel
-            self._kargs = (*per_arm[0], *per_arm[1], *self._phi)
+            self._law = _numpy_law(kernel)
+            self._kargs = (self._consts, self.state.vector, self._work, *per_arm[0], *per_arm[1], *self._phi)
+
+    @property
+    def state(self) -> ControllerState:
+        """The controller's integrals (write them in place, ``state.vector[:] = ...``: the
+        compiled step reads this memory)."""
+        return self._state
 
     @property
     def fast_path(self) -> bool:
@@ -607,7 +620,7 @@ class RedundantTeleopController:
             raise ShapeError(f"step_into: out must be a contiguous float64 vector of {self._out_size} values")
         t = float(t)
         self._inputs(q, v)
-        status = self._law(t, q, v, self._consts, self._flags, self.state.vector, out, *self._kargs)
+        status = self._law(t, q, v, self._flags, out, self._kargs)
         if status == BAD_INPUT:
             self.tele.check_state(q, v, "step: ")  # raises NonFiniteError naming the index
             raise NonFiniteError(f"t = {t:.4f} s: non-finite state")
@@ -682,6 +695,13 @@ def _rebuild(tele, dt, gains, subtasks, assist, backend, state, ready, options=N
     ctrl.state.vector[:] = state
     ctrl._ready = ready
     return ctrl
+
+
+def _numpy_law(kernel):
+    """The numpy step with the compiled step's call signature (t, q, v, flags, out, args)."""
+    def law(t, q, v, flags, out, args):
+        return kernel(t, q, v, args[0], flags, args[1], out, *args[2:])
+    return law
 
 
 _COMPILED: dict = {}

@@ -16,40 +16,70 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._jit import dot, jitable, matmul, matvec, shift_jacobians
+from .._jit import (add_matmul_into, dot, jitable, matmul_into, matvec_into, shift_jacobians_into,
+                    sub_matmul_into)
+from .layout import Layout
 
 #: Largest relative rotation angle (rad) the pose coordinate accepts; beyond it the
 #: coordinate is too close to its singularity at pi.
 ROTATION_ANGLE_LIMIT = np.pi - 0.2
 
+#: One arm's task coordinates and the kernel's scratch for them (the data
+#: :func:`frame_jacobians_into` and :func:`task_coordinates_into` write): the frame
+#: placement (p, R), its LOCAL_WORLD_ALIGNED Jacobian J6 and rate, the task coordinates x,
+#: J, J_dot, and the pose task's intermediate 3 x 3 and 3 x n terms.
+COORDINATES = Layout("coordinates", ("n", "m"), [
+    ("p", "3"), ("R", ("3", "3")), ("J6", ("6", "n"), "F"), ("J6_dot", ("6", "n"), "F"),
+    ("x", "m"), ("J", ("m", "n")), ("J_dot", ("m", "n")),
+    ("R_rel", ("3", "3")), ("w", "3"), ("omega", "3"), ("w_dot", "3"), ("S", ("3", "3")),
+    ("W", ("3", "3")), ("WW", ("3", "3")), ("Wd", ("3", "3")), ("WdW", ("3", "3")), ("WWd", ("3", "3")),
+    ("L", ("3", "3")), ("L_dot", ("3", "3")), ("J_loc", ("3", "n")), ("J_loc_dot", ("3", "n")),
+    ("T", ("3", "n"))])
+unpack_coordinates = COORDINATES.unpack
+
+
+@jitable
+def skew_into(out, w):
+    """out = [w]x, the cross-product matrix."""
+    out[0, 0] = 0.0
+    out[0, 1] = -w[2]
+    out[0, 2] = w[1]
+    out[1, 0] = w[2]
+    out[1, 1] = 0.0
+    out[1, 2] = -w[0]
+    out[2, 0] = -w[1]
+    out[2, 1] = w[0]
+    out[2, 2] = 0.0
+
 
 @jitable
 def skew(w):
     out = np.zeros((3, 3))
-    out[0, 1] = -w[2]
-    out[0, 2] = w[1]
-    out[1, 0] = w[2]
-    out[1, 2] = -w[0]
-    out[2, 0] = -w[1]
-    out[2, 1] = w[0]
+    skew_into(out, w)
     return out
+
+
+@jitable
+def log3_into(out, R):
+    """out = the rotation vector of R (valid away from angle pi)."""
+    c = (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) * 0.5
+    c = min(1.0, max(-1.0, c))
+    angle = np.arccos(c)
+    if angle < 1e-4:
+        factor = 0.5 * (1.0 + angle * angle / 6.0)
+    else:
+        factor = angle / (2.0 * np.sin(angle))
+    out[0] = factor * (R[2, 1] - R[1, 2])
+    out[1] = factor * (R[0, 2] - R[2, 0])
+    out[2] = factor * (R[1, 0] - R[0, 1])
 
 
 @jitable
 def log3(R):
     """Rotation vector of R (valid away from angle pi)."""
-    c = (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) * 0.5
-    c = min(1.0, max(-1.0, c))
-    angle = np.arccos(c)
-    w = np.empty(3)
-    w[0] = R[2, 1] - R[1, 2]
-    w[1] = R[0, 2] - R[2, 0]
-    w[2] = R[1, 0] - R[0, 1]
-    if angle < 1e-4:
-        factor = 0.5 * (1.0 + angle * angle / 6.0)
-    else:
-        factor = angle / (2.0 * np.sin(angle))
-    return factor * w
+    out = np.empty(3)
+    log3_into(out, R)
+    return out
 
 
 @jitable
@@ -66,73 +96,134 @@ def _jlog3_coefficient(t):
 
 
 @jitable
-def jlog3(w):
-    """Inverse right Jacobian of SO(3) at the rotation vector w (Pinocchio's Jlog3)."""
+def jlog3_into(out, w, W, WW):
+    """out = the inverse right Jacobian of SO(3) at the rotation vector w (Pinocchio's
+    Jlog3); W, WW receive [w]x and [w]x^2."""
     t = np.sqrt(dot(w, w))
     c, _ = _jlog3_coefficient(t)
-    W = skew(w)
-    return np.eye(3) + 0.5 * W + c * matmul(W, W)
+    skew_into(W, w)
+    matmul_into(WW, W, W)
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = (1.0 if i == j else 0.0) + 0.5 * W[i, j] + c * WW[i, j]
+
+
+@jitable
+def jlog3(w):
+    """Inverse right Jacobian of SO(3) at the rotation vector w (Pinocchio's Jlog3)."""
+    out = np.empty((3, 3))
+    jlog3_into(out, w, np.empty((3, 3)), np.empty((3, 3)))
+    return out
+
+
+@jitable
+def jlog3_dot_into(out, w, w_dot, W, WW, Wd, WdW, WWd):
+    """out = the time derivative of jlog3(w) along w_dot, with W = [w]x and WW = W W
+    given (:func:`jlog3_into`); Wd, WdW, WWd receive [w_dot]x, Wd W and W Wd."""
+    t = np.sqrt(dot(w, w))
+    c, dc = _jlog3_coefficient(t)
+    skew_into(Wd, w_dot)
+    t_dot = dot(w, w_dot) / t if t > 1e-12 else 0.0
+    matmul_into(WdW, Wd, W)
+    matmul_into(WWd, W, Wd)
+    k = dc * t_dot
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = 0.5 * Wd[i, j] + k * WW[i, j] + c * (WdW[i, j] + WWd[i, j])
 
 
 @jitable
 def jlog3_dot(w, w_dot):
     """Time derivative of jlog3(w) along w_dot."""
-    t = np.sqrt(dot(w, w))
-    c, dc = _jlog3_coefficient(t)
-    W = skew(w)
-    Wd = skew(w_dot)
-    t_dot = dot(w, w_dot) / t if t > 1e-12 else 0.0
-    return 0.5 * Wd + dc * t_dot * matmul(W, W) + c * (matmul(Wd, W) + matmul(W, Wd))
+    W = np.empty((3, 3))
+    WW = np.empty((3, 3))
+    skew_into(W, w)
+    matmul_into(WW, W, W)
+    out = np.empty((3, 3))
+    jlog3_dot_into(out, w, w_dot, W, WW, np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)))
+    return out
 
 
 @jitable
-def task_coordinates(pose, p, R, J6, J6_dot, v, p_home, R_home):
-    """x, J, J_dot of one arm from the frame placement (p, R) and its 6 x n Jacobian
-    J6 and time variation J6_dot in LOCAL_WORLD_ALIGNED (linear rows first).
-
-    Returns (x, J, J_dot, angle) with angle the relative rotation angle (0 for position).
-    """
-    n = J6.shape[1]
+def task_coordinates_into(c, pose, v, p_home, R_home):
+    """The task coordinates of one arm from the frame placement (c.p, c.R) and its 6 x n
+    Jacobian c.J6 and time variation c.J6_dot in LOCAL_WORLD_ALIGNED (linear rows first);
+    ``c`` is the arm's :data:`COORDINATES` data. Writes c.x and returns (J, J_dot, angle)
+    with angle the relative rotation angle: for position J, J_dot are the linear rows of
+    J6, J6_dot (views), angle 0; for pose c.J, c.J_dot."""
+    n = c.J6.shape[1]
+    for i in range(3):
+        c.x[i] = c.p[i] - p_home[i]
     if not pose:
-        return p - p_home, J6[:3], J6_dot[:3], 0.0
-    R_rel = matmul(R_home.T, R)
-    w = log3(R_rel)
-    angle = np.sqrt(dot(w, w))
+        return c.J6[:3], c.J6_dot[:3], 0.0
+    matmul_into(c.R_rel, R_home.T, c.R)
+    log3_into(c.w, c.R_rel)
+    angle = np.sqrt(dot(c.w, c.w))
     # omega_local = R^T omega_world; d/dt(R^T Jw) = R^T (Jw_dot - [omega]x Jw).
-    Jw = J6[3:]
-    omega = matvec(Jw, v)
-    J_loc = matmul(R.T, Jw)
-    J_loc_dot = matmul(R.T, J6_dot[3:] - matmul(skew(omega), Jw))
-    L = jlog3(w)
-    J_rot = matmul(L, J_loc)
-    w_dot = matvec(J_rot, v)
-    J_rot_dot = matmul(jlog3_dot(w, w_dot), J_loc) + matmul(L, J_loc_dot)
-    x = np.empty(6)
-    x[:3] = p - p_home
-    x[3:] = w
-    J = np.empty((6, n))
-    J[:3] = J6[:3]
-    J[3:] = J_rot
-    J_dot = np.empty((6, n))
-    J_dot[:3] = J6_dot[:3]
-    J_dot[3:] = J_rot_dot
-    return x, J, J_dot, angle
+    Jw = c.J6[3:]
+    matvec_into(c.omega, Jw, v)
+    matmul_into(c.J_loc, c.R.T, Jw)
+    skew_into(c.S, c.omega)
+    sub_matmul_into(c.T, c.J6_dot[3:], c.S, Jw)
+    matmul_into(c.J_loc_dot, c.R.T, c.T)
+    jlog3_into(c.L, c.w, c.W, c.WW)
+    J_rot = c.J[3:]
+    matmul_into(J_rot, c.L, c.J_loc)
+    matvec_into(c.w_dot, J_rot, v)
+    jlog3_dot_into(c.L_dot, c.w, c.w_dot, c.W, c.WW, c.Wd, c.WdW, c.WWd)
+    matmul_into(c.T, c.L, c.J_loc_dot)
+    add_matmul_into(c.J_dot[3:], c.T, c.L_dot, c.J_loc)
+    for i in range(3):
+        c.x[3 + i] = c.w[i]
+        for j in range(n):
+            c.J[i, j] = c.J6[i, j]
+            c.J_dot[i, j] = c.J6_dot[i, j]
+    return c.J, c.J_dot, angle
 
 
 @jitable
-def frame_jacobians(R_joint, p_joint, R_frame, p_frame, J_world, J_world_dot, support, v):
-    """Placement and LOCAL_WORLD_ALIGNED Jacobian (and its time variation) of a frame fixed
-    on a joint, from what ``pinocchio.computeCoriolisMatrix`` leaves in its data: the
-    joint's world placement (oMi) and the world-frame joint Jacobians data.J, data.dJ.
+def frame_jacobians_into(c, R_joint, p_joint, R_frame, p_frame, J_world, J_world_dot, support, v):
+    """c.p, c.R, c.J6, c.J6_dot of a frame fixed on a joint (``c``: the arm's
+    :data:`COORDINATES` data), from what ``pinocchio.computeCoriolisMatrix`` leaves in its
+    data: the joint's world placement (oMi) and the world-frame joint Jacobians data.J,
+    data.dJ.
 
     (R_frame, p_frame) is the frame's constant placement on the joint; ``support`` is 1 on
     the columns of the joints that move the frame, 0 elsewhere. A world-frame column is the
     spatial velocity at the world origin, so at the frame origin p the linear part is
     J_lin - [p]x J_ang, and its rate adds -[p_dot]x J_ang with p_dot the frame's linear
     velocity: the same numbers as ``getFrameJacobian`` / ``getFrameJacobianTimeVariation``
-    without two more Pinocchio calls. Returns (p, R, J6, J6_dot), linear rows first.
+    without two more Pinocchio calls.
     """
-    R = matmul(R_joint, R_frame)
-    p = p_joint + matvec(R_joint, p_frame)
-    J6, J6_dot = shift_jacobians(J_world, J_world_dot, support, p, v)
-    return p, R, J6, J6_dot
+    matmul_into(c.R, R_joint, R_frame)
+    matvec_into(c.p, R_joint, p_frame)
+    for i in range(3):
+        c.p[i] = p_joint[i] + c.p[i]
+    shift_jacobians_into(c.J6, c.J6_dot, J_world, J_world_dot, support, c.p, v)
+
+
+coordinates_size = COORDINATES.size_jit
+
+
+@jitable
+def task_coordinates(pose, p, R, J6, J6_dot, v, p_home, R_home):
+    """(x, J, J_dot, angle) of one arm: :func:`task_coordinates_into` on fresh arrays."""
+    n = J6.shape[1]
+    m = 6 if pose else 3
+    c = unpack_coordinates(np.zeros(coordinates_size(n, m)), n, m)
+    c.p[:] = p
+    c.R[:] = R
+    c.J6[:] = J6
+    c.J6_dot[:] = J6_dot
+    J, J_dot, angle = task_coordinates_into(c, pose, v, p_home, R_home)
+    # copies: in compiled code the views carry no reference to the buffer
+    return c.x.copy(), J.copy(), J_dot.copy(), angle
+
+
+@jitable
+def frame_jacobians(R_joint, p_joint, R_frame, p_frame, J_world, J_world_dot, support, v):
+    """(p, R, J6, J6_dot): :func:`frame_jacobians_into` on fresh arrays."""
+    n = J_world.shape[1]
+    c = unpack_coordinates(np.zeros(coordinates_size(n, 3)), n, 3)
+    frame_jacobians_into(c, R_joint, p_joint, R_frame, p_frame, J_world, J_world_dot, support, v)
+    return c.p.copy(), c.R.copy(), c.J6.copy(), c.J6_dot.copy()

@@ -56,7 +56,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._jit import jitable, matmul, matvec, spd_inverse
+from .._jit import jitable, matmul, matmul_into, matvec, matvec_into, spd_inverse, spd_inverse_into
 
 
 @jitable
@@ -163,3 +163,48 @@ def slave_reference(x_m, x_m_dot, hold, anchor, kp, kappa, kappa_dot, kappa_ddot
         r_dot[i] = kappa_dot * kp[i] * d + kappa * kp[i] * x_m_dot[i]
         a_ff[i] = kappa_ddot * kp[i] * d + 2.0 * kappa_dot * kp[i] * x_m_dot[i]
     return r, r_dot, a_ff
+
+
+@jitable
+def tool_force_into(A, Ainv, f, tmp, Jf, J, F_hat_arm):
+    """(A, f) = :func:`tool_force` (Jf, J, F_hat_arm) into A and f; Ainv (m x m) and tmp (m)
+    are scratch."""
+    matmul_into(A, Jf, J.T)
+    matvec_into(tmp, Jf, F_hat_arm)
+    spd_inverse_into(Ainv, A)
+    matvec_into(f, Ainv, tmp)
+
+
+@jitable
+def reflect_into(out, tmp, F_T_in, A1, f_e, k_f):
+    """out = :func:`reflect` (F_T_in, A1, f_e, k_f); tmp: scratch of m values."""
+    for i in range(F_T_in.shape[0]):
+        out[i] = F_T_in[i]
+    if k_f == 0.0:
+        return
+    matvec_into(tmp, A1, f_e)
+    for i in range(tmp.shape[0]):
+        out[i] += k_f * tmp[i]
+
+
+@jitable
+def saturate_into(tau, tau_cmd, tau_max):
+    """tau = tau_cmd clipped to +-tau_max (inf: no limit); returns whether any entry was."""
+    hit = False
+    for j in range(tau_cmd.shape[0]):
+        t = tau_cmd[j]
+        if abs(t) > tau_max[j]:
+            hit = True
+            t = tau_max[j] if t > 0.0 else -tau_max[j]
+        tau[j] = t
+    return hit
+
+
+@jitable
+def slave_reference_into(r, r_dot, a_ff, x_m, x_m_dot, hold, anchor, kp, kappa, kappa_dot, kappa_ddot):
+    """(r, r_dot, a_ff) = :func:`slave_reference` (...)."""
+    for i in range(x_m.shape[0]):
+        d = x_m[i] - anchor[i]
+        r[i] = hold[i] + kappa * kp[i] * d
+        r_dot[i] = kappa_dot * kp[i] * d + kappa * kp[i] * x_m_dot[i]
+        a_ff[i] = kappa_ddot * kp[i] * d + 2.0 * kappa_dot * kp[i] * x_m_dot[i]

@@ -22,14 +22,15 @@ class (``jit_terms``) and a parameter vector: ``subtask_terms_1``, ``subtask_ter
 builds the kernel for other functions (numba compiles, and caches, one kernel per
 combination).
 
-Where the time of a compiled step goes (benchmarks/control_rate.py): the three Pinocchio
-calls on the combined model, then about twice as much in the kernel, half of it in the
-J_f pseudo-inverse structure (20)-(28) of both arms. The kernel's cost is per operation,
-not arithmetic: ~140 small-array allocations and some 360 reference-count updates per
-step (numba's NRT_incref/NRT_decref alone are ~13 % of a kernel-only profile under
-``perf``); fastmath changes nothing, and forming P and J_phi is no dearer than applying
-them through their factors (measured: 4 % slower). Fewer, larger arrays (both arms
-batched in one padded kernel) is the way down from here.
+The step allocates nothing of its own: every intermediate has a named place in the work
+buffer (:data:`WORK`, with the per-arm :data:`ARM_WORK`, ``COORDINATES`` and ``PROJECTOR``
+data), the parts of the law write into it (the ``*_into`` functions, and the ``*_into``
+primitives of ``redteleop._jit``), and the compiled step reads the controller's buffers
+(work, state, constants) at fixed addresses, as views numba does not reference-count.
+What a compiled step costs (benchmarks/control_rate.py, and the closing note of issue
+13): the three Pinocchio calls on the combined model, then the kernel, whose loops run at
+sizes known only at run time; the shipped sub-task and field still allocate their small
+result arrays (their ``jit_terms`` protocol returns arrays).
 """
 
 from __future__ import annotations
@@ -39,17 +40,18 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import HAVE_NUMBA, all_finite, bmv, dot, jitable, matvec
+from .._jit import HAVE_NUMBA, all_finite, bmv_into, dot, jitable, matvec_into
 from ..fields import circle_jit
-from .coordinates import frame_jacobians, task_coordinates
-from .feedback import clutch_coupling, clutch_ramp, reflect, saturate, slave_reference, tool_force, windup_mask
+from .coordinates import COORDINATES, frame_jacobians_into, task_coordinates_into, unpack_coordinates
+from .feedback import (clutch_coupling, clutch_ramp, reflect_into, saturate_into, slave_reference_into,
+                       tool_force_into)
 from .layout import InputSpec, Layout
-from .nullspace import null_control, null_error_rate
-from .observers import rise_estimate, signum
-from .projector import arm_projector
-from .subtask_control import activation, joint_limit_terms, smoothstep, subtask_control
-from .target import target_acceleration, target_velocity
-from .task_space import task_control, task_errors
+from .nullspace import null_control_into
+from .observers import rise_estimate_into, rise_estimate_rows_into, signum_into
+from .projector import PROJECTOR, arm_projector_into, unpack_projector
+from .subtask_control import activation_into, joint_limit_terms, smoothstep, subtask_control_into
+from .target import target_acceleration_into, target_velocity_into
+from .task_space import task_control_into, task_errors_into
 
 # -- the layouts (one line per field) ----------------------------------------------------
 #: The controller's state (``redteleop.controllers.paper.ControllerState``): every integral.
@@ -102,21 +104,45 @@ CONSTANTS = Layout("constants", ("n1", "n2", "m", "p1", "p2", "pf"), [
 FLAGS = Layout("flags", (), [
     ("pose", ()), ("n1", ()), ("n2", ()), ("p1", ()), ("p2", ()), ("pf", ()),
     ("subtask1", ()), ("subtask2", ()), ("field", ())], dtype=np.int64)
+#: The kernel's scratch for one arm: its task coordinates (``redteleop.law.coordinates``),
+#: its J_f structure (``redteleop.law.projector``), the tool-point force's A and A^-1, and
+#: the sub-task's terms.
+ARM_WORK = Layout("arm_work", ("n", "m"), [
+    ("coordinates", "coordinates_size(n, m)"), ("projector", "projector_size(n, m)"),
+    ("A", ("m", "m")), ("Ainv", ("m", "m")), ("f_tmp", "m"),
+    ("dy", "n"), ("dy_rate", "n"), ("JsbT", "n"), ("JsbT_dot", "n"), ("tmp_n", "n")],
+    parts=(COORDINATES, PROJECTOR))
+#: Every intermediate of one step, preallocated once per controller: the kernel allocates
+#: nothing. Each entry is named for the quantity of the paper it holds.
+WORK = Layout("work", ("n1", "n2", "m"), [
+    ("arm1", "arm_work_size(n1, m)"), ("arm2", "arm_work_size(n2, m)"),
+    ("theta_f", "N"), ("tf_tilde", "N"), ("sgn_N", "N"), ("x_dot", "K"), ("r", "m"), ("r_dot", "m"),
+    ("a_ff", "m"), ("xi_dot", "K"), ("e_T_dot", "K"), ("F_T_in", "K"), ("eta_dot", "K"), ("lam", "K"),
+    ("phi_dot", "m"), ("y_T", "K"), ("Jfd_tf", "K"), ("u_T", "K"), ("kpk", "m"), ("g_dot", "N"),
+    ("w_N", "N"), ("u_N", "N"), ("tmp_N", "N"), ("u", "N"), ("tau_cmd", "N"), ("sgn_K", "K"), ("zeros", "N"),
+    # the compiled step's own copies of q, v and of the outputs (see step_kernel_at)
+    ("q", "N"), ("v", "N"), ("out", "output_size(n1, n2, m)")],
+    parts=(ARM_WORK, OUTPUT))
 #: The arrays :func:`step_kernel_at` reads in place (addresses in this order): the combined
 #: model's M, C, g, data.J, data.dJ (both arms, block diagonal), per arm the end-effector's
 #: parent joint rotation and translation and the caller-evaluated sub-task [rho, grad,
-#: hess_v]; then the caller-evaluated phi, dphi. True: column-major (Pinocchio's Eigen).
-INPUTS = InputSpec(("n1", "n2", "m"), [
+#: hess_v]; then the caller-evaluated phi, dphi, and the controller's own vectors: its
+#: work buffer (:data:`WORK`), state (:data:`STATE`) and constants (:data:`CONSTANTS`).
+#: True: column-major (Pinocchio's Eigen).
+INPUTS = InputSpec(("n1", "n2", "m", "p1", "p2", "pf"), [
     ("M", ("N", "N"), True), ("C", ("N", "N"), True), ("g", "N", False), ("J", ("6", "N"), True),
     ("dJ", ("6", "N"), True),
     ("R_joint1", ("3", "3"), True), ("p_joint1", "3", False), ("sub1", "2 * n1 + 1", False),
     ("R_joint2", ("3", "3"), True), ("p_joint2", "3", False), ("sub2", "2 * n2 + 1", False),
-    ("phi", "m", False), ("dphi", ("m", "m"), False)])
+    ("phi", "m", False), ("dphi", ("m", "m"), False), ("work", "work_size(n1, n2, m)", False),
+    ("state", "state_size(n1, n2, m)", False), ("consts", "constants_size(n1, n2, m, p1, p2, pf)", False)],
+    parts=(WORK, STATE, CONSTANTS))
 
 # The generated functions the kernel calls (compiled code reaches module globals only).
 unpack_state, unpack_gains, unpack_arm = STATE.unpack, GAINS.unpack, ARM.unpack
 unpack_constants, unpack_flags, write_output = CONSTANTS.unpack, FLAGS.unpack, OUTPUT.write
 unpack_joint_limits, inputs_at, unpack_teleop = JOINT_LIMITS.unpack, INPUTS.at, TELEOP.unpack
+unpack_work, unpack_arm_work, output_refs = WORK.unpack, ARM_WORK.unpack, OUTPUT.refs
 
 #: Where a sub-task is evaluated: by the caller (in Python, into ``sub_i``), in the kernel
 #: (its class's ``jit_terms``), or nowhere (rho = 0).
@@ -139,73 +165,80 @@ def output_size(n1, n2, m):
 
 class ArmTerms(NamedTuple):
     """One arm's inputs of :func:`control_step`: Pinocchio's M (armature included) and
-    Coriolis matrix C, the frame Jacobian J6 and its time variation (LOCAL_WORLD_ALIGNED),
-    the frame placement (p, R), the home placement (p_home, R_home), and the sub-task's
-    value rho, gradient grad and Hessian-times-velocity hess_v."""
+    Coriolis matrix C, the home placement (p_home, R_home), the sub-task's value rho,
+    gradient grad and Hessian-times-velocity hess_v, and the arm's data in the work buffer:
+    its :data:`~redteleop.law.coordinates.COORDINATES` (frame placement and Jacobians
+    already filled), :data:`~redteleop.law.projector.PROJECTOR` and :data:`ARM_WORK`."""
 
     M: np.ndarray
     C: np.ndarray
-    J6: np.ndarray
-    J6d: np.ndarray
-    p: np.ndarray
-    R: np.ndarray
     p_home: np.ndarray
     R_home: np.ndarray
     rho: float
     grad: np.ndarray
     hess_v: np.ndarray
+    coordinates: tuple
+    projector: tuple
+    work: tuple
 
 
 @jitable
-def control_step(t, dt, pose, gains, state, out, v, g_grav, arm1, arm2, phi, dphi, teleop):
+def control_step(t, dt, pose, gains, state, out, w, v, g_grav1, g_grav2, arm1, arm2, phi, dphi, teleop):
     """Torque (30) at (t, q, v) and the paper's signals, written into ``out`` (layout
     :data:`OUTPUT`); the state (:data:`STATE`) advanced by dt in place. ``gains`` is laid
     out by :data:`GAINS`, ``teleop`` (force reflection, motion scaling, clutch, limits) by
-    :data:`TELEOP`. Returns (sigma_min, angle).
+    :data:`TELEOP`; ``w`` is the step's :data:`WORK` data, where every intermediate goes.
+    Returns (sigma_min, angle).
 
-    v and g_grav are stacked over both arms; arm1, arm2 are :class:`ArmTerms`. phi, dphi:
-    velocity field and its Jacobian at xi_1. Every stacked matrix of the paper is block
-    diagonal, blkdiag(A_1, A_2), and is applied as such (``bmv``). At k_f = 0, k_p = 1,
-    engaged and no limit reached the torque is the paper's law bit for bit.
+    v is stacked over both arms, g_grav1, g_grav2 are the arms' gravity torques; arm1,
+    arm2 are :class:`ArmTerms`. phi, dphi: velocity field and its Jacobian at xi_1. Every
+    stacked matrix of the paper is block diagonal, blkdiag(A_1, A_2), and is applied as
+    such (``bmv_into``). At k_f = 0, k_p = 1, engaged and no limit reached the torque is
+    the paper's law bit for bit.
     """
-    M1, C1, J61, J6d1, p1, R1, ph1, Rh1, rho1, grad1, hv1 = arm1
-    M2, C2, J62, J6d2, p2, R2, ph2, Rh2, rho2, grad2, hv2 = arm2
+    M1, C1, ph1, Rh1, rho1, grad1, hv1, c1, d1, a1 = arm1
+    M2, C2, ph2, Rh2, rho2, grad2, hv2, c2, d2, a2 = arm2
     n1 = M1.shape[0]
     n2 = M2.shape[0]
+    N = n1 + n2
     m = phi.shape[0]
     G = unpack_gains(gains, m)
     tp = unpack_teleop(teleop, n1, n2, m)
     st = unpack_state(state, n1, n2, m)
+    o = output_refs(out, n1, n2, m)
     hold = st.hold
     anchor = st.anchor
     clutch = st.clutch   # kappa0, kappa1, t_switch
     kp = tp.kp
-    theta_f_hat = st.theta_f_hat
-    int_tf = st.int_theta_f_tilde
-    int_sgn_f = st.int_sgn_theta_f_tilde
-    xi_d = st.xi_d
-    eta_d = st.eta_d
-    int_sT = st.int_s_T
-    int_sgn_T = st.int_sgn_s_T
-    Phi = st.Phi
     gamma = G.gamma
     eps = G.sign_epsilon
+    v1 = v[:n1]
+    v2 = v[n1:]
 
     # Model: task coordinates (4)-(9) and the J_f structure (17), (20)-(28), per arm.
-    x1, J1, Jd1, ang1 = task_coordinates(pose, p1, R1, J61, J6d1, v[:n1], ph1, Rh1)
-    x2, J2, Jd2, ang2 = task_coordinates(pose, p2, R2, J62, J6d2, v[n1:], ph2, Rh2)
-    Minv1, Md1, Jf1, Jfd1, Jfp1, Jfpd1, P1, Jphi1, s1 = arm_projector(M1, C1, J1, Jd1)
-    Minv2, Md2, Jf2, Jfd2, Jfp2, Jfpd2, P2, Jphi2, s2 = arm_projector(M2, C2, J2, Jd2)
-    theta_f = bmv(M1, M2, v)                                               # (16)
+    J1, Jd1, ang1 = task_coordinates_into(c1, pose, v1, ph1, Rh1)
+    J2, Jd2, ang2 = task_coordinates_into(c2, pose, v2, ph2, Rh2)
+    s1 = arm_projector_into(d1, M1, C1, J1, Jd1)
+    s2 = arm_projector_into(d2, M2, C2, J2, Jd2)
+    theta_f = w.theta_f
+    bmv_into(theta_f, M1, M2, v)                                           # (16)
 
     # Joint-space force observer (33), (37).
-    tf_tilde = theta_f_hat - theta_f
-    F_hat = rise_estimate(tf_tilde, st.theta_f_tilde0, int_tf, int_sgn_f, G.Kf1 - 1.0, G.beta_f)
+    tf_tilde = w.tf_tilde
+    for i in range(N):
+        tf_tilde[i] = st.theta_f_hat[i] - theta_f[i]
+    F_hat = o.F_hat
+    rise_estimate_into(F_hat, tf_tilde, st.theta_f_tilde0, st.int_theta_f_tilde, st.int_sgn_theta_f_tilde,
+                       G.Kf1 - 1.0, G.beta_f)
 
     # Task space: target velocity (51), errors (46)-(48), (45), observer (64),
     # target acceleration (52), (53), control (58), (61).
-    x = np.concatenate((x1, x2))
-    x_dot = bmv(J1, J2, v)
+    x = o.x
+    for i in range(m):
+        x[i] = c1.x[i]
+        x[m + i] = c2.x[i]
+    x_dot = w.x_dot
+    bmv_into(x_dot, J1, J2, v)
     # The clutch (redteleop.law.feedback): a change of its target re-anchors the slave's
     # reference where it stands (no jump of e_2) and ramps the coupling kappa.
     if tp.clutch_target != clutch[1]:
@@ -218,64 +251,102 @@ def control_step(t, dt, pose, gains, state, out, v, g_grav, arm1, arm2, phi, dph
         clutch[2] = t
     kappa, kappa_dot, kappa_ddot = clutch_coupling(t, clutch[0], clutch[1], clutch[2],
                                                    clutch_ramp(tp.clutch_ramp, clutch[1]))
-    r, r_dot, a_ff = slave_reference(x1, x_dot[:m], hold, anchor, kp, kappa, kappa_dot, kappa_ddot)
-    xi_dot = target_velocity(eta_d, gamma, phi)
-    e_T, e_T_dot, s_T = task_errors(x, x_dot, xi_d, xi_dot, r, r_dot)
-    F_T_hat = rise_estimate(s_T, st.s_T0, int_sT, int_sgn_T, G.KT1 - 1.0, G.beta_T)
+    slave_reference_into(w.r, w.r_dot, w.a_ff, c1.x, x_dot[:m], hold, anchor, kp, kappa, kappa_dot, kappa_ddot)
+    xi_dot = w.xi_dot
+    target_velocity_into(xi_dot, st.eta_d, gamma, phi)
+    e_T = o.e_T
+    s_T = o.s_T
+    task_errors_into(e_T, w.e_T_dot, s_T, x, x_dot, st.xi_d, xi_dot, w.r, w.r_dot)
+    F_T_hat = o.F_T_hat
+    rise_estimate_rows_into(F_T_hat, s_T, st.s_T0, st.int_s_T, st.int_sgn_s_T, G.KT1 - 1.0, G.beta_T)
     # The tool-point forces the joint-space estimate implies, and the reflection (52').
-    A1, f_h = tool_force(Jf1, J1, F_hat[:n1])
-    A2, f_e = tool_force(Jf2, J2, F_hat[n1:])
+    f_h = o.f_hat[:m]
+    f_e = o.f_hat[m:]
+    tool_force_into(a1.A, a1.Ainv, f_h, a1.f_tmp, d1.Jf, J1, F_hat[:n1])
+    tool_force_into(a2.A, a2.Ainv, f_e, a2.f_tmp, d2.Jf, J2, F_hat[n1:])
     f_ref = tp.f_e_in if tp.f_e_given != 0.0 else f_e
-    F_T_in = reflect(F_T_hat, A1, f_ref, tp.k_f * kappa)
-    eta_dot, lam = target_acceleration(xi_d, eta_d, Phi, F_T_in, G.B_T, G.C_T, gamma)
-    phi_dot = matvec(dphi, xi_dot[:m])
-    u_T = task_control(bmv(Jfd1, Jfd2, theta_f), eta_dot, F_T_hat, phi_dot, gamma, e_T, s_T, kappa * kp, a_ff)
+    reflect_into(w.F_T_in, a1.f_tmp, F_T_hat, a1.A, f_ref, tp.k_f * kappa)
+    eta_dot = w.eta_dot
+    target_acceleration_into(eta_dot, w.lam, st.xi_d, st.eta_d, st.Phi, w.F_T_in, G.B_T, G.C_T, gamma)
+    matvec_into(w.phi_dot, dphi, xi_dot[:m])
+    bmv_into(w.Jfd_tf, d1.Jf_dot, d2.Jf_dot, theta_f)
+    for i in range(m):
+        w.kpk[i] = kappa * kp[i]
+    task_control_into(w.u_T, w.y_T, w.Jfd_tf, eta_dot, F_T_hat, w.phi_dot, gamma, e_T, s_T, w.kpk, w.a_ff)
 
     # Sub-task (77)-(83), started with a C2 ramp.
-    y1, dy1, dyr1 = activation(rho1, grad1, hv1, v[:n1], G.k1)
-    y2, dy2, dyr2 = activation(rho2, grad2, hv2, v[n1:], G.k2)
+    y1 = activation_into(a1.dy, a1.dy_rate, rho1, grad1, hv1, v1, G.k1)
+    y2 = activation_into(a2.dy, a2.dy_rate, rho2, grad2, hv2, v2, G.k2)
     y_a = y1 + y2
-    y_a_dot = dot(dy1, v[:n1]) + dot(dy2, v[n1:])
+    y_a_dot = dot(a1.dy, v1) + dot(a2.dy, v2)
     rs, rs_dot = smoothstep(t, st.t0, G.subtask_ramp)
-    gs1, gsd1 = subtask_control(y_a, y_a_dot, dy1, dyr1, Minv1, Md1, G.K_g, rs, rs_dot)
-    gs2, gsd2 = subtask_control(y_a, y_a_dot, dy2, dyr2, Minv2, Md2, G.K_g, rs, rs_dot)
-    g = np.concatenate((gs1, gs2))
-    g_dot = np.concatenate((gsd1, gsd2))
+    g = o.g
+    g_dot = w.g_dot
+    subtask_control_into(g[:n1], g_dot[:n1], a1.JsbT, a1.JsbT_dot, a1.tmp_n, y_a, y_a_dot, a1.dy, a1.dy_rate,
+                         d1.Minv, d1.M_dot, G.K_g, rs, rs_dot)
+    subtask_control_into(g[n1:], g_dot[n1:], a2.JsbT, a2.JsbT_dot, a2.tmp_n, y_a, y_a_dot, a2.dy, a2.dy_rate,
+                         d2.Minv, d2.M_dot, G.K_g, rs, rs_dot)
 
     # Null space (71), (75), the auxiliary input (50) and the torque (30):
     # T = u + (N - M_dot) theta_dot = u + g(q) - C^T theta_dot.
-    w = g - theta_f
-    e_N_dot = null_error_rate(P1, P2, w)
-    u_N = null_control(Jphi1, Jphi2, w, G.jphi_on, g_dot, e_N_dot, F_hat, G.K_N)
-    u = bmv(Jfp1, Jfp2, u_T) + bmv(P1, P2, u_N)
+    w_N = w.w_N
+    for i in range(N):
+        w_N[i] = g[i] - theta_f[i]
+    e_N_dot = o.e_N_dot
+    bmv_into(e_N_dot, d1.P, d2.P, w_N)                                    # (71)
+    null_control_into(w.u_N, w.tmp_N, d1.J_phi, d2.J_phi, w_N, G.jphi_on, g_dot, e_N_dot, F_hat, G.K_N)
+    u = w.u
+    tmp = w.tmp_N
+    bmv_into(u, d1.Jf_pinv, d2.Jf_pinv, w.u_T)
+    bmv_into(tmp, d1.P, d2.P, w.u_N)
+    for i in range(N):
+        u[i] = u[i] + tmp[i]
     sigma = min(s1, s2)
     angle = max(ang1, ang2)
-    tau_cmd = u + g_grav - bmv(C1.T, C2.T, v)
-    tau, clipped = saturate(tau_cmd, tp.tau_max)
+    tau_cmd = w.tau_cmd
+    bmv_into(tmp, C1.T, C2.T, v)
+    for i in range(n1):
+        tau_cmd[i] = u[i] + g_grav1[i] - tmp[i]
+    for i in range(n2):
+        tau_cmd[n1 + i] = u[n1 + i] + g_grav2[i] - tmp[n1 + i]
+    tau = o.tau
+    clipped = saturate_into(tau, tau_cmd, tp.tau_max)
     if clipped:  # the observer (32) integrates the input the arms received
-        u = u + (tau - tau_cmd)
+        for i in range(N):
+            u[i] = u[i] + (tau[i] - tau_cmd[i])
     frozen = clipped or dot(f_e, f_e) > tp.f_max * tp.f_max
-    frozen_flag = 1.0 if frozen else 0.0
 
-    # The signals of the step, then the controller's integrals advanced by dt (explicit
-    # Euler, the plant's step).
-    write_output(out, n1, n2, m, tau=tau, F_hat=F_hat, F_T_hat=F_T_hat,
-                 e_T=e_T, s_T=s_T, e_N_dot=e_N_dot, g=g, y_a=y_a, sigma_min=sigma, x=x, xi_d=xi_d,
-                 angle=angle, f_hat=np.concatenate((f_h, f_e)), kappa=kappa, frozen=frozen_flag)
+    # The step's scalar signals and xi_d, then the controller's integrals advanced by dt
+    # (explicit Euler, the plant's step).
+    o.y_a[0] = y_a
+    o.sigma_min[0] = sigma
+    o.angle[0] = angle
+    o.kappa[0] = kappa
+    o.frozen[0] = 1.0 if frozen else 0.0
+    K = 2 * m
+    for i in range(K):
+        o.xi_d[i] = st.xi_d[i]
 
-    theta_f_hat += dt * (u + F_hat)                                        # (32)
-    int_tf += dt * tf_tilde
-    int_sgn_f += dt * signum(tf_tilde, eps)
-    xi_d += dt * xi_dot
-    eta_d += dt * eta_dot
-    Phi += dt * phi
-    if frozen:  # anti-windup: no row of (64) grows |F_T_hat| while a limit is reached
-        advance = windup_mask(F_T_hat, s_T, True)
-        int_sT += dt * (advance * s_T)
-        int_sgn_T += dt * (advance * signum(s_T, eps))
-    else:
-        int_sT += dt * s_T
-        int_sgn_T += dt * signum(s_T, eps)
+    for i in range(N):
+        st.theta_f_hat[i] += dt * (u[i] + F_hat[i])                        # (32)
+        st.int_theta_f_tilde[i] += dt * tf_tilde[i]
+    sgn = w.sgn_N
+    signum_into(sgn, tf_tilde, eps)
+    for i in range(N):
+        st.int_sgn_theta_f_tilde[i] += dt * sgn[i]
+    for i in range(K):
+        st.xi_d[i] += dt * xi_dot[i]
+        st.eta_d[i] += dt * eta_dot[i]
+    for i in range(m):
+        st.Phi[i] += dt * phi[i]
+    sgn = w.sgn_K
+    signum_into(sgn, s_T, eps)
+    for i in range(K):
+        # anti-windup: no row of (64) grows |F_T_hat| while a limit is reached
+        if frozen and F_T_hat[i] * s_T[i] < 0.0:
+            continue
+        st.int_s_T[i] += dt * s_T[i]
+        st.int_sgn_s_T[i] += dt * sgn[i]
     return sigma, angle
 
 
@@ -294,26 +365,18 @@ field_terms = circle_jit
 
 
 @jitable
-def _arm_subtask(kind, buf, n):
-    # rho = 0 (NoSubTask), or buf: the caller-evaluated [rho, grad, hess_v]
-    if kind == SUB_NONE:
-        return 0.0, np.zeros(n), np.zeros(n)
-    return buf[0], buf[1:n + 1], buf[n + 1:2 * n + 1]
-
-
-@jitable
-def step_kernel(t, q, v, consts, flags, state, out,
+def step_kernel(t, q, v, consts, flags, state, out, work,
                 M1, C1, g1, Jw1, Jwd1, Rj1, pj1, sub1,
                 M2, C2, g2, Jw2, Jwd2, Rj2, pj2, sub2, phi_in, dphi_in):
     """One control step: the torque (30) and the signals into ``out``, the state advanced.
 
-    ``consts`` and ``flags`` are laid out by :data:`CONSTANTS` and :data:`FLAGS`. Per arm
-    i, straight from Pinocchio's data after computeCoriolisMatrix, crba and
-    computeGeneralizedGravity at (q, v) on the combined model: arm i's blocks M_i, C_i,
-    g_i of M, C, g and its columns Jw_i, Jwd_i of the world joint Jacobians data.J,
-    data.dJ, the parent joint's placement (Rj_i, pj_i); sub_i = [rho, grad, hess_v] of the
-    sub-task when the caller evaluates it; phi_in, dphi_in the velocity field when the
-    caller evaluates it.
+    ``consts`` and ``flags`` are laid out by :data:`CONSTANTS` and :data:`FLAGS`, ``work``
+    by :data:`WORK` (the step's scratch). Per arm i, straight from Pinocchio's data after
+    computeCoriolisMatrix, crba and computeGeneralizedGravity at (q, v) on the combined
+    model: arm i's blocks M_i, C_i, g_i of M, C, g and its columns Jw_i, Jwd_i of the world
+    joint Jacobians data.J, data.dJ, the parent joint's placement (Rj_i, pj_i); sub_i =
+    [rho, grad, hess_v] of the sub-task when the caller evaluates it; phi_in, dphi_in the
+    velocity field when the caller evaluates it.
 
     Returns a status: OK, BAD_INPUT (non-finite q or v: nothing computed, state kept),
     SINGULAR (sigma_min(J_f) < delta, Remark 2), ROTATION (pose coordinate near pi) or
@@ -329,32 +392,43 @@ def step_kernel(t, q, v, consts, flags, state, out,
     pose = f.pose != 0
     m = 6 if pose else 3
     c = unpack_constants(consts, n1, n2, m, f.p1, f.p2, f.pf)
-    a1 = unpack_arm(c.arm1, n1)
-    a2 = unpack_arm(c.arm2, n2)
+    b1 = unpack_arm(c.arm1, n1)
+    b2 = unpack_arm(c.arm2, n2)
+    w = unpack_work(work, n1, n2, m)
+    aw1 = unpack_arm_work(w.arm1, n1, m)
+    aw2 = unpack_arm_work(w.arm2, n2, m)
+    c1 = unpack_coordinates(aw1.coordinates, n1, m)
+    c2 = unpack_coordinates(aw2.coordinates, n2, m)
 
     q1 = q[:n1]
     v1 = v[:n1]
     q2 = q[n1:]
     v2 = v[n1:]
-    p1, R1, J61, J6d1 = frame_jacobians(Rj1, pj1, a1.R_frame, a1.p_frame, Jw1, Jwd1, a1.support, v1)
-    p2, R2, J62, J6d2 = frame_jacobians(Rj2, pj2, a2.R_frame, a2.p_frame, Jw2, Jwd2, a2.support, v2)
+    frame_jacobians_into(c1, Rj1, pj1, b1.R_frame, b1.p_frame, Jw1, Jwd1, b1.support, v1)
+    frame_jacobians_into(c2, Rj2, pj2, b2.R_frame, b2.p_frame, Jw2, Jwd2, b2.support, v2)
+    # a sub-task: in the kernel, the caller's [rho, grad, hess_v], or none (rho = 0)
     if f.subtask1 == SUB_KERNEL:
         rho1, grad1, hv1 = subtask_terms_1(q1, v1, c.subtask1)
+    elif f.subtask1 == SUB_NONE:
+        rho1, grad1, hv1 = 0.0, w.zeros[:n1], w.zeros[:n1]
     else:
-        rho1, grad1, hv1 = _arm_subtask(f.subtask1, sub1, n1)
+        rho1, grad1, hv1 = sub1[0], sub1[1:n1 + 1], sub1[n1 + 1:2 * n1 + 1]
     if f.subtask2 == SUB_KERNEL:
         rho2, grad2, hv2 = subtask_terms_2(q2, v2, c.subtask2)
+    elif f.subtask2 == SUB_NONE:
+        rho2, grad2, hv2 = 0.0, w.zeros[:n2], w.zeros[:n2]
     else:
-        rho2, grad2, hv2 = _arm_subtask(f.subtask2, sub2, n2)
+        rho2, grad2, hv2 = sub2[0], sub2[1:n2 + 1], sub2[n2 + 1:2 * n2 + 1]
     if f.field == FIELD_KERNEL:
         phi, dphi = field_terms(unpack_state(state, n1, n2, m).xi_d[:m], c.field)
     else:
         phi, dphi = phi_in, dphi_in
 
     sigma, angle = control_step(
-        t, c.dt, pose, c.gains, state, out, v, np.concatenate((g1, g2)),
-        ArmTerms(M1, C1, J61, J6d1, p1, R1, a1.p_home, a1.R_home, rho1, grad1, hv1),
-        ArmTerms(M2, C2, J62, J6d2, p2, R2, a2.p_home, a2.R_home, rho2, grad2, hv2), phi, dphi, c.teleop)
+        t, c.dt, pose, c.gains, state, out, w, v, g1, g2,
+        ArmTerms(M1, C1, b1.p_home, b1.R_home, rho1, grad1, hv1, c1, unpack_projector(aw1.projector, n1, m), aw1),
+        ArmTerms(M2, C2, b2.p_home, b2.R_home, rho2, grad2, hv2, c2, unpack_projector(aw2.projector, n2, m), aw2),
+        phi, dphi, c.teleop)
     if sigma < c.delta:
         return SINGULAR
     if angle > c.angle_limit:
@@ -364,22 +438,36 @@ def step_kernel(t, q, v, consts, flags, state, out,
     return OK
 
 
-def step_kernel_at(t, q, v, consts, flags, state, out, addresses):
+def step_kernel_at(t, q, v, flags, out, addresses):
     """:func:`step_kernel` on its array inputs read in place at ``addresses`` (an int64
     vector, see :data:`INPUTS`): the combined Pinocchio data, cut into each arm's blocks,
-    and the controller's buffers, whose memory lives as long as the controller. It spares
-    the compiled call the unboxing of 13 arrays (about 0.1 us each) at every step.
-    Compiled code only (it makes views from raw addresses)."""
+    and the controller's buffers (work, state, constants), whose memory lives as long as
+    the controller. It spares the compiled call the unboxing of 16 arrays (about 0.1 us
+    each) at every step, and views of that memory carry no reference count (numba counts
+    references to arrays it got from Python, atomically, at every view and every call: on
+    the kernel's hundreds of views that was a quarter of the step). So q, v are copied
+    into the work buffer first and the outputs are written there and copied to ``out``
+    last. Compiled code only (it makes views from raw addresses)."""
     f = unpack_flags(flags)
     n1 = f.n1
     n2 = f.n2
-    x = inputs_at(addresses, n1, n2, 6 if f.pose != 0 else 3)
+    m = 6 if f.pose != 0 else 3
+    x = inputs_at(addresses, n1, n2, m, f.p1, f.p2, f.pf)
+    w = unpack_work(x.work, n1, n2, m)
+    N = n1 + n2
+    for i in range(N):
+        w.q[i] = q[i]
+        w.v[i] = v[i]
     M, C, g, J, dJ = x.M, x.C, x.g, x.J, x.dJ
-    return step_kernel(
-        t, q, v, consts, flags, state, out,
+    status = step_kernel(
+        t, w.q, w.v, x.consts, flags, x.state, w.out, x.work,
         M[:n1, :n1], C[:n1, :n1], g[:n1], J[:, :n1], dJ[:, :n1], x.R_joint1, x.p_joint1, x.sub1,
         M[n1:, n1:], C[n1:, n1:], g[n1:], J[:, n1:], dJ[:, n1:], x.R_joint2, x.p_joint2, x.sub2,
         x.phi, x.dphi)
+    if status != BAD_INPUT:
+        for i in range(out.shape[0]):
+            out[i] = w.out[i]
+    return status
 
 
 def specialise(subtask_1=None, subtask_2=None, field=None):

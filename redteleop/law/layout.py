@@ -9,7 +9,8 @@ Everything else is derived from that one list:
 - in Python: :meth:`Layout.size`, :meth:`Layout.slices` (name -> slice, or int index for a
   scalar), :meth:`Layout.views` (a named tuple of views into a vector), :meth:`Layout.pack`;
 - for the kernel, generated jitable functions: ``layout.unpack(vec, *dims)`` returns a
-  named tuple of views (scalars as values) and ``layout.write(vec, *dims, name=value, ...)``
+  named tuple of views (scalars as values), ``layout.refs`` the same with scalars as
+  1-value views, and ``layout.write(vec, *dims, name=value, ...)``
   writes every field, so adding a field is one line in the spec (plus its value where it
   is computed), and a missing or misspelt field is an error at compile time, not a wrong
   index at run time.
@@ -37,6 +38,7 @@ class Field(NamedTuple):
 
     name: str
     shape: tuple[str, ...]
+    fortran: bool = False
 
 
 class Layout:
@@ -53,9 +55,9 @@ class Layout:
         self.dims = tuple(dims)
         self.dtype = np.dtype(dtype)
         parsed = []
-        for fname, shape in fields:
+        for fname, shape, *order in fields:
             shape = (shape,) if isinstance(shape, (str, int)) else tuple(shape)
-            parsed.append(Field(fname, tuple(str(s) for s in shape)))
+            parsed.append(Field(fname, tuple(str(s) for s in shape), order == ["F"]))
         names = [f.name for f in parsed]
         if len(set(names)) != len(names):
             raise ValueError(f"layout {name}: duplicate field names in {names}")
@@ -77,10 +79,13 @@ class Layout:
         args = ", ".join(self.dims)
         sig = f"vec, {args}" if args else "vec"
         unpack = [f"def unpack({sig}):", *self._prelude(), "    o = 0"]
+        refs = [f"def refs({sig}):", *self._prelude(), "    o = 0"]
         write = [f"def write({sig}, {', '.join(self.names)}):", *self._prelude(), "    o = 0"]
         size_terms = []
         for f in self.fields:
             if not f.shape:
+                refs.append(f"    {f.name} = vec[o:o + 1]")
+                refs.append("    o += 1")
                 unpack.append(f"    {f.name} = vec[o]")
                 write.append(f"    vec[o] = {f.name}")
                 unpack.append("    o += 1")
@@ -89,25 +94,56 @@ class Layout:
                 continue
             n = " * ".join(f"({s})" for s in f.shape)
             view = f"vec[o:o + {n}]"
-            if len(f.shape) > 1:
+            if len(f.shape) > 1 and f.fortran:  # column-major: the transpose of the reversed shape
+                view += f".reshape(({', '.join(reversed(f.shape))})).T"
+            elif len(f.shape) > 1:
                 view += f".reshape(({', '.join(f.shape)}))"
             unpack.append(f"    {f.name} = {view}")
-            write.append(f"    vec[o:o + {n}] = {f.name}" if len(f.shape) == 1
-                         else f"    vec[o:o + {n}].reshape(({', '.join(f.shape)}))[:] = {f.name}")
+            refs.append(f"    {f.name} = {view}")
+            refs.append(f"    o += {n}")
+            write.append(f"    vec[o:o + {n}] = {f.name}" if len(f.shape) == 1 else f"    {view}[:] = {f.name}")
             unpack.append(f"    o += {n}")
             write.append(f"    o += {n}")
             size_terms.append(n)
         unpack.append(f"    return _Views({', '.join(self.names)})")
+        refs.append(f"    return _Views({', '.join(self.names)})")
         write.append("    return o")
         size = [f"def size({args}):", *self._prelude(), f"    return {' + '.join(size_terms) or '0'}"]
-        self.source = "\n".join(unpack + [""] + write + [""] + size) + "\n"
+        # The compiled twins of unpack and refs: each array field a numba.carray/farray at
+        # its address, so a view costs neither a reshape call (numba's reshape goes through
+        # a C helper at every call) nor a reference count; the caller keeps ``vec`` alive.
+        compiled = []
+        for kind in ("unpack", "refs"):
+            lines = [f"def {kind}_nb({sig}):", *self._prelude(), "    o = 0", "    base = vec.ctypes.data"]
+            for f in self.fields:
+                if not f.shape:
+                    lines.append(f"    {f.name} = vec[o]" if kind == "unpack" else f"    {f.name} = vec[o:o + 1]")
+                    lines.append("    o += 1")
+                    continue
+                make = "farray" if f.fortran and len(f.shape) > 1 else "carray"
+                lines.append(f"    {f.name} = numba.{make}(address_as_voidptr(base + {self.dtype.itemsize} * o), "
+                             f"({', '.join(f.shape)},), _dtype)")
+                lines.append(f"    o += {' * '.join(f'({s})' for s in f.shape)}")
+            lines.append(f"    return _Views({', '.join(self.names)})")
+            lines += ["", f"def {kind}_typer({sig}):", f"    return {kind}_impl"]
+            compiled += lines + [""]
+        self.compiled_source = "\n".join(compiled) + "\n"
+        self.source = "\n".join(unpack + [""] + refs + [""] + write + [""] + size) + "\n"
         namespace = {"_Views": self.Views, **self._parts}
         exec(compile(self.source, f"<layout {self.name}>", "exec"), namespace)  # noqa: S102 - generated from the spec above
         self.unpack_py, self.write_py, self.size_py = namespace["unpack"], namespace["write"], namespace["size"]
         #: the generated functions, callable from Python and from compiled code
-        self.unpack = jitable(self.unpack_py)
+        self.unpack = self.unpack_py
+        #: as ``unpack``, with scalar fields as 1-value views (to write them in place)
+        self.refs = namespace["refs"]
         self.write = jitable(self.write_py)
         self.size_jit = jitable(self.size_py)
+        if HAVE_NUMBA:
+            nb = {**namespace, "numba": numba, "address_as_voidptr": address_as_voidptr, "_dtype": self.dtype.type}
+            exec(compile(self.compiled_source, f"<layout {self.name}, compiled>", "exec"), nb)  # noqa: S102
+            for kind, func in (("unpack", self.unpack), ("refs", self.refs)):
+                nb[f"{kind}_impl"] = numba.extending.register_jitable(nb[f"{kind}_nb"])
+                numba.extending.overload(func, jit_options={"fastmath": False})(nb[f"{kind}_typer"])
 
     # -- Python side ---------------------------------------------------------------
     def _dims(self, dims) -> tuple[int, ...]:
@@ -179,8 +215,9 @@ class InputSpec:
     address vector, the shapes and the memory order are all derived from it), checked at
     construction with :meth:`check`."""
 
-    def __init__(self, dims: tuple[str, ...], inputs):
+    def __init__(self, dims: tuple[str, ...], inputs, parts=()):
         self.dims = tuple(dims)
+        self._parts = tuple(parts)
         self.inputs = tuple(Input(n, tuple(s) if not isinstance(s, str) else (s,), f) for n, s, f in inputs)
         self.names = tuple(i.name for i in self.inputs)
         self.Views = namedtuple("KernelInputs", self.names)
@@ -196,12 +233,14 @@ class InputSpec:
             lines.append(f"    {i.name} = numba.{make}(address_as_voidptr(a[{k}]), ({', '.join(i.shape)},), np.float64)")
         lines.append(f"    return _Views({', '.join(self.names)})")
         self.source = "\n".join(lines) + "\n"
-        namespace = {"_Views": self.Views, "numba": numba, "np": np, "address_as_voidptr": address_as_voidptr}
+        namespace = {"_Views": self.Views, "numba": numba, "np": np, "address_as_voidptr": address_as_voidptr,
+                     **{f"{p.name}_size": p.size_jit for p in self._parts}}
         exec(compile(self.source, "<kernel inputs>", "exec"), namespace)  # noqa: S102 - generated from the spec
         return jitable(namespace["at"])
 
     def shapes(self, *dims) -> dict:
-        env = dict(zip(self.dims, dims))
+        env = {f"{p.name}_size": p.size for p in self._parts}
+        env.update(zip(self.dims, dims))
         for dname, expr, needs in _DERIVED:
             if all(d in env for d in needs):
                 env[dname] = eval(expr, {}, dict(env))  # noqa: S307 - the spec's own expressions

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._jit import dot, jitable, matvec, sub_matvec
+from .._jit import dot, jitable, matvec, matvec_into, sub_matvec, sub_matvec_into
 
 
 @jitable
@@ -61,3 +61,29 @@ def joint_limit_terms(q, v, lower, upper, scale, hess_diag):
     a = q - lower
     b = upper - q
     return dot(scale, a * b), scale * (b - a), hess_diag * v
+
+
+@jitable
+def activation_into(dy, dy_rate, rho, grad, hess_v, v, k):
+    """y of :func:`activation`, its dy and dy_rate written into the given arrays."""
+    y = np.exp(-k * rho)
+    a = -k * y
+    b = k * k * y * dot(grad, v)
+    c = k * y
+    for i in range(grad.shape[0]):
+        dy[i] = a * grad[i]
+        dy_rate[i] = b * grad[i] - c * hess_v[i]
+    return y
+
+
+@jitable
+def subtask_control_into(g, g_dot, JsbT, JsbT_dot, tmp, y_a, y_a_dot, dy, dy_rate, Minv, M_dot, K_g, ramp, ramp_dot):
+    """(g, g_dot) = :func:`subtask_control` (...); JsbT, JsbT_dot, tmp: scratch of n values."""
+    matvec_into(JsbT, Minv, dy)
+    sub_matvec_into(tmp, dy_rate, M_dot, JsbT)
+    matvec_into(JsbT_dot, Minv, tmp)
+    c = -K_g * ramp * y_a
+    c2 = K_g * (ramp * y_a_dot + ramp_dot * y_a)
+    for i in range(dy.shape[0]):
+        g[i] = c * JsbT[i]
+        g_dot[i] = c * JsbT_dot[i] - c2 * JsbT[i]

@@ -30,3 +30,23 @@ def target_acceleration(xi_d, eta_d, Phi, F_T_hat, B_T, C_T, gamma):
     for i in range(Phi.shape[0]):
         lam[i] -= gamma * Phi[i]
     return F_T_hat - B_T * eta_d - C_T * lam, lam
+
+
+@jitable
+def target_velocity_into(xi_dot, eta_d, gamma, phi):
+    """xi_dot = :func:`target_velocity` (eta_d, gamma, phi)."""
+    for i in range(eta_d.shape[0]):
+        xi_dot[i] = eta_d[i]
+    for i in range(phi.shape[0]):
+        xi_dot[i] += gamma * phi[i]
+
+
+@jitable
+def target_acceleration_into(eta_dot, lam, xi_d, eta_d, Phi, F_T_hat, B_T, C_T, gamma):
+    """(eta_dot, lam) = :func:`target_acceleration` (xi_d, eta_d, Phi, F_T_hat, B_T, C_T, gamma)."""
+    for i in range(xi_d.shape[0]):
+        lam[i] = xi_d[i]
+    for i in range(Phi.shape[0]):
+        lam[i] -= gamma * Phi[i]
+    for i in range(xi_d.shape[0]):
+        eta_dot[i] = F_T_hat[i] - B_T[i] * eta_d[i] - C_T[i] * lam[i]

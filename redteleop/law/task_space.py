@@ -73,3 +73,30 @@ def task_control(Jf_dot_theta_f, eta_d_dot, F_T_hat, phi_dot, gamma, e_T, s_T, k
         y[i] += gamma * phi_dot[i]
         y[m + i] -= eta_d_dot[m + i] + a_ff[i]
     return apply_S_scaled(y, kp) - Jf_dot_theta_f
+
+
+@jitable
+def task_errors_into(e, e_dot, s, x, x_dot, xi_d, xi_d_dot, r, r_dot):
+    """(e, e_dot, s) = :func:`task_errors` (x, x_dot, xi_d, xi_d_dot, r, r_dot)."""
+    m = x.shape[0] // 2
+    for i in range(m):
+        e[i] = xi_d[i] - x[i]
+        e[m + i] = x[m + i] - r[i]
+        e_dot[i] = xi_d_dot[i] - x_dot[i]
+        e_dot[m + i] = x_dot[m + i] - r_dot[i]
+    for i in range(2 * m):
+        s[i] = e_dot[i] + e[i]
+
+
+@jitable
+def task_control_into(u_T, y, Jf_dot_theta_f, eta_d_dot, F_T_hat, phi_dot, gamma, e_T, s_T, kp, a_ff):
+    """u_T = :func:`task_control` (...); y: scratch of 2 m values."""
+    m = e_T.shape[0] // 2
+    for i in range(2 * m):
+        y[i] = eta_d_dot[i] - F_T_hat[i] + (s_T[i] - e_T[i])
+    for i in range(m):
+        y[i] += gamma * phi_dot[i]
+        y[m + i] -= eta_d_dot[m + i] + a_ff[i]
+    for i in range(m):
+        u_T[i] = y[i] - Jf_dot_theta_f[i]
+        u_T[m + i] = (kp[i] * y[i] - y[m + i]) - Jf_dot_theta_f[m + i]
