@@ -301,7 +301,7 @@ def fresh_process() -> dict:
 
 
 ALLOCATIONS = """
-import numpy as np, redteleop as rt
+import numba, numpy as np, redteleop as rt
 from numba.core.runtime import rtsys
 from redteleop.fields import CircleField
 for task in ("position", "pose"):
@@ -311,17 +311,23 @@ for task in ("position", "pose"):
         c.reset(tele.q_home)
         q, v, out = tele.q_home.copy(), np.linspace(0.01, 0.03, tele.nv), np.empty(c.output_size)
         c.step_into(0.0, q, v, out)
-        a = rtsys.get_allocation_stats()
-        for k in range(100):
-            c._law(0.001 * k, q, v, c._flags, out, c._kargs)
-        b = rtsys.get_allocation_stats()
-        print(task, gamma, (b.alloc - a.alloc) / 100)
+        noop = numba.njit(lambda t, q, v, flags, out, addresses: 0)
+        noop(0.0, q, v, c._flags, out, c._kargs)
+        counts = []
+        for law in (noop, c._law):
+            a = rtsys.get_allocation_stats()
+            for k in range(100):
+                law(0.001 * k, q, v, c._flags, out, c._kargs)
+            counts.append((rtsys.get_allocation_stats().alloc - a.alloc) / 100)
+        print(task, gamma, counts[1] - counts[0])
 """
 
 
 def allocations() -> list[dict]:
     """numba's allocations per compiled step (NUMBA_NRT_STATS), panda/panda, in a new
-    process (the statistics must be on before numba starts)."""
+    process (the statistics must be on before numba starts), beyond the adaptation of the
+    call's array arguments from Python (measured on a no-op function of the same
+    arguments): the shipped sub-task's and field's kernel functions, which return arrays."""
     import os
 
     env = {**os.environ, "NUMBA_NRT_STATS": "1"}
@@ -424,7 +430,7 @@ def main(argv: list[str] | None = None) -> int:
     for g in goals:
         print(f"  {g['what']:42s} {g['value']:5.2f}  target <= {g['target']:g}  {'met' if g['met'] else 'MISSED'}")
     if allocs:
-        print("numba allocations per compiled step (NUMBA_NRT_STATS): "
+        print("numba allocations per compiled step beyond the call's own (NUMBA_NRT_STATS): "
               + ", ".join(f"{a['task']} gamma={a['gamma']}: {a['allocations_per_step']:g}" for a in allocs))
     print("(a) Pinocchio floor, 5 calls per arm; (a3) the 3 calls (combined model) the step makes; (b) step; (b_np) "
           "step, numpy backend; (c) literal reference; (d) plant (forces + Euler step); (e) closed-loop step "

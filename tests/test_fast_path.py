@@ -196,6 +196,77 @@ def test_spd_inverse_and_smallest_eigenvalue(n, rng):
     assert np.isnan(inv(-np.eye(n))).all(), "not positive definite: NaN, so sigma_min reports it"
 
 
+@numba_only
+@pytest.mark.parametrize("name,out,shapes", [
+    ("matmul_into", (3, 7), [(3, 7), (7, 7)]), ("matmul_into", (7, 7), [(7, 3), (3, 7)]),
+    ("sub_matmul_into", (3, 7), [(3, 7), (3, 7), (7, 7)]), ("add_matmul_into", (7, 3), [(7, 3), (7, 3), (3, 3)]),
+    ("eye_sub_matmul_into", (7, 7), [(7, 3), (3, 7)]), ("sym_into", (6, 6), [(6, 6)]),
+    ("matvec_into", (7,), [(7, 7), (7,)]), ("sub_matvec_into", (6,), [(6,), (6, 6), (6,)]),
+    ("bmv_into", (13,), [(7, 7), (6, 6), (13,)]), ("spd_inverse_into", (6, 6), [(6, 6)])])
+def test_destination_primitives_equal_their_functional_forms(name, out, shapes, rng):
+    """The kernel's *_into primitives: compiled loops (no allocation) write what the
+    functional numpy form gives, for row- and column-major inputs (Pinocchio's are
+    column-major), and every entry of ``out`` is written (it starts as NaN)."""
+    args = [rng.standard_normal(s) for s in shapes]
+    if name == "spd_inverse_into":
+        args = [args[0] @ args[0].T + np.eye(6)]
+    want = np.full(out, np.nan)
+    getattr(_jit, name)(want, *args)
+    assert np.isfinite(want).all()
+    for a in (args, [np.asfortranarray(x) if x.ndim == 2 else x for x in args]):
+        got = np.full(out, np.nan)
+        _compiled(name)(got, *a)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+    if name == "spd_inverse_into":
+        got = np.zeros(out)
+        _compiled(name)(got, -np.eye(6))
+        assert np.isnan(got).all(), "not positive definite: NaN, as spd_inverse"
+
+
+_ALLOCATIONS = """
+import sys, numpy as np, redteleop as rt
+from numba.core.runtime import rtsys
+from redteleop.subtasks import NoSubTask
+tele = rt.Teleoperator("panda", "ur5", task=sys.argv[1])
+c = rt.RedundantTeleopController(tele, 1e-3, subtask=lambda arm: NoSubTask(arm), reflection=0.5, motion_scale=0.7)
+c.reset(tele.q_home)
+q, v, out = tele.q_home.copy(), np.linspace(0.01, 0.03, tele.nv), np.empty(c.output_size)
+c.step_into(0.0, q, v, out)
+import numba
+noop = numba.njit(lambda t, q, v, flags, out, addresses: 0)
+noop(0.0, q, v, c._flags, out, c._kargs)
+counts = []
+for law in (noop, c._law):
+    a = rtsys.get_allocation_stats()
+    for k in range(1, 51):
+        law(1e-3 * k, q, v, c._flags, out, c._kargs)
+    b = rtsys.get_allocation_stats()
+    counts += [b.alloc - a.alloc, b.free - a.free]
+print(*counts)
+"""
+
+
+@numba_only
+@pytest.mark.parametrize("task", ["position", "pose"])
+def test_the_compiled_step_allocates_nothing(task):
+    """Without a sub-task or field (whose kernel functions return arrays), 50 compiled
+    steps make no numba allocation beyond the ones any compiled call with the same
+    arguments makes (numba counts the adaptation of each array argument from Python):
+    NUMBA_NRT_STATS, in a fresh process (the counters must be on before numba starts).
+    Every intermediate lives in the work buffer. Reflection and motion scaling are on so
+    that their branches run too."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "NUMBA_NRT_STATS": "1"}
+    out = subprocess.run([sys.executable, "-c", _ALLOCATIONS, task], capture_output=True, text=True, env=env,
+                         check=True)
+    base_alloc, base_free, allocs, frees = (int(x) for x in out.stdout.split())
+    assert base_alloc > 0, "the counters are on"
+    assert (allocs, frees) == (base_alloc, base_free), out.stdout
+
+
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_frame_jacobians_from_coriolis_data_equal_pinocchio(tele, rng, backend):
     """After computeCoriolisMatrix the frame placement, Jacobian and its time variation
