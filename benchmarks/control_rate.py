@@ -300,43 +300,19 @@ def fresh_process() -> dict:
             "backend": out.stdout.split()[4]}
 
 
-ALLOCATIONS = """
-import numba, numpy as np, redteleop as rt
-from numba.core.runtime import rtsys
-from redteleop.fields import CircleField
-for task in ("position", "pose"):
-    for gamma in (0, 1):
-        tele = rt.Teleoperator("panda", "panda", task=task)
-        c = rt.RedundantTeleopController(tele, 1e-3, assist=CircleField(m=tele.m) if gamma else None)
-        c.reset(tele.q_home)
-        q, v, out = tele.q_home.copy(), np.linspace(0.01, 0.03, tele.nv), np.empty(c.output_size)
-        c.step_into(0.0, q, v, out)
-        noop = numba.njit(lambda t, q, v, flags, out, addresses: 0)
-        noop(0.0, q, v, c._flags, out, c._kargs)
-        counts = []
-        for law in (noop, c._law):
-            a = rtsys.get_allocation_stats()
-            for k in range(100):
-                law(0.001 * k, q, v, c._flags, out, c._kargs)
-            counts.append((rtsys.get_allocation_stats().alloc - a.alloc) / 100)
-        print(task, gamma, counts[1] - counts[0])
-"""
-
-
 def allocations() -> list[dict]:
-    """numba's allocations per compiled step (NUMBA_NRT_STATS), panda/panda, in a new
-    process (the statistics must be on before numba starts), beyond the adaptation of the
-    call's array arguments from Python (measured on a no-op function of the same
-    arguments): the shipped sub-task's and field's kernel functions, which return arrays."""
+    """numba's allocations per compiled step beyond the call's own (``redteleop._allocations``,
+    panda/ur5 with the default sub-task, in a new process with NUMBA_NRT_STATS=1): what the
+    shipped sub-task's and field's kernel functions allocate (they return arrays)."""
     import os
 
     env = {**os.environ, "NUMBA_NRT_STATS": "1"}
-    out = subprocess.run([sys.executable, "-c", ALLOCATIONS], capture_output=True, text=True, check=True, env=env)
     rows = []
-    for line in out.stdout.split("\n"):
-        if line.strip():
-            task, gamma, n = line.split()
-            rows.append({"task": task, "gamma": int(gamma), "allocations_per_step": float(n)})
+    for task in ("position", "pose"):
+        for gamma in (0, 1):
+            out = subprocess.run([sys.executable, "-m", "redteleop._allocations", task, str(gamma), "limits"],
+                                 capture_output=True, text=True, check=True, env=env)
+            rows.append({"task": task, "gamma": gamma, "allocations_per_step": float(out.stdout)})
     return rows
 
 

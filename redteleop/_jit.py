@@ -217,43 +217,9 @@ def sign_into(out, e):
 if HAVE_NUMBA:
     @_register_jitable
     def _gemm(X, c, A, B):
-        # X + c A B (X None: c A B), four independent sums per pass so the adds pipeline
-        n, p = A.shape
-        m = B.shape[1]
-        out = np.empty((n, m))
-        for i in range(n):
-            j = 0
-            while j + 4 <= m:
-                s0 = 0.0
-                s1 = 0.0
-                s2 = 0.0
-                s3 = 0.0
-                for k in range(p):
-                    a = A[i, k]
-                    s0 += a * B[k, j]
-                    s1 += a * B[k, j + 1]
-                    s2 += a * B[k, j + 2]
-                    s3 += a * B[k, j + 3]
-                if X is None:
-                    out[i, j] = s0
-                    out[i, j + 1] = s1
-                    out[i, j + 2] = s2
-                    out[i, j + 3] = s3
-                else:
-                    out[i, j] = X[i, j] + c * s0
-                    out[i, j + 1] = X[i, j + 1] + c * s1
-                    out[i, j + 2] = X[i, j + 2] + c * s2
-                    out[i, j + 3] = X[i, j + 3] + c * s3
-                j += 4
-            while j < m:
-                s = 0.0
-                for k in range(p):
-                    s += A[i, k] * B[k, j]
-                if X is None:
-                    out[i, j] = s
-                else:
-                    out[i, j] = X[i, j] + c * s
-                j += 1
+        # X + c A B (X None: A B) into a new array (the loops: _gemm_into)
+        out = np.empty((A.shape[0], B.shape[1]))
+        _gemm_into(out, X, c, A, B)
         return out
 
     @_overload(matmul, jit_options={"fastmath": False})
@@ -271,11 +237,8 @@ if HAVE_NUMBA:
     @_overload(sym, jit_options={"fastmath": False})
     def _sym_loops(X):
         def impl(X):
-            n = X.shape[0]
-            out = np.empty((n, n))
-            for i in range(n):
-                for j in range(n):
-                    out[i, j] = X[i, j] + X[j, i]
+            out = np.empty(X.shape)
+            sym_into(out, X)
             return out
         return impl
 
@@ -290,17 +253,9 @@ if HAVE_NUMBA:
 
     @_register_jitable
     def _gemv(X, c, A, y):
-        # X + c A y (X None: c A y), the matrix-vector form of _gemm
-        n, p = A.shape
-        out = np.empty(n)
-        for i in range(n):
-            s = 0.0
-            for k in range(p):
-                s += A[i, k] * y[k]
-            if X is None:
-                out[i] = c * s
-            else:
-                out[i] = X[i] + c * s
+        # X + c A y (X None: A y) into a new vector (the loops: _gemv_into)
+        out = np.empty(A.shape[0])
+        _gemv_into(out, X, c, A, y)
         return out
 
     @_overload(sub_matvec, jit_options={"fastmath": False})
@@ -314,19 +269,8 @@ if HAVE_NUMBA:
     @_overload(bmv, jit_options={"fastmath": False})
     def _bmv_loops(A1, A2, x):
         def impl(A1, A2, x):
-            n1, k1 = A1.shape
-            n2, k2 = A2.shape
-            out = np.empty(n1 + n2)
-            for i in range(n1):
-                s = 0.0
-                for k in range(k1):
-                    s += A1[i, k] * x[k]
-                out[i] = s
-            for i in range(n2):
-                s = 0.0
-                for k in range(k2):
-                    s += A2[i, k] * x[k1 + k]
-                out[n1 + i] = s
+            out = np.empty(A1.shape[0] + A2.shape[0])
+            bmv_into(out, A1, A2, x)
             return out
         return impl
 
@@ -341,49 +285,10 @@ if HAVE_NUMBA:
 
     @_overload(spd_inverse, jit_options={"fastmath": False})
     def _spd_inverse_loops(A):
-        # One buffer X: the Cholesky factor L in its lower triangle, then L^-1 over it
-        # (column j of L^-1 needs only columns >= j of L), then L^-T L^-1 row by row
-        # (row i reads columns >= i of L^-1 and writes the upper triangle and, once
-        # column i is no longer needed, its mirror). The reciprocals of the pivots are
-        # kept, so there is one division per column.
         def impl(A):
-            n = A.shape[0]
-            X = np.empty((n, n))
-            r = np.empty(n)
-            for j in range(n):                     # Cholesky, lower triangle of A
-                s = A[j, j]
-                for k in range(j):
-                    s -= X[j, k] * X[j, k]
-                if not s > 0.0:                    # not positive definite (or NaN)
-                    return np.full((n, n), np.nan)
-                d = np.sqrt(s)
-                X[j, j] = d
-                r[j] = 1.0 / d
-                for i in range(j + 1, n):
-                    s = A[i, j]
-                    for k in range(j):
-                        s -= X[i, k] * X[j, k]
-                    X[i, j] = s * r[j]
-            for j in range(n):                     # L^-1, column by column
-                X[j, j] = r[j]
-                for i in range(j + 1, n):
-                    s = 0.0
-                    for k in range(j, i):
-                        s += X[i, k] * X[k, j]
-                    X[i, j] = -s * r[i]
-            for i in range(n):                     # L^-T L^-1
-                for j in range(i + 1, n):
-                    s = 0.0
-                    for k in range(j, n):
-                        s += X[k, i] * X[k, j]
-                    X[i, j] = s
-                s = 0.0
-                for k in range(i, n):
-                    s += X[k, i] * X[k, i]
-                X[i, i] = s
-                for j in range(i + 1, n):
-                    X[j, i] = X[i, j]
-            return X
+            out = np.empty(A.shape)
+            spd_inverse_into(out, A)
+            return out
         return impl
 
     @_overload(shift_jacobians, jit_options={"fastmath": False})
@@ -392,31 +297,7 @@ if HAVE_NUMBA:
             n = J.shape[1]
             J6 = np.empty((6, n))
             J6d = np.empty((6, n))
-            for j in range(n):
-                s = support[j]
-                for r in range(6):
-                    J6[r, j] = J[r, j] * s
-                    J6d[r, j] = J_dot[r, j] * s
-                wx, wy, wz = J6[3, j], J6[4, j], J6[5, j]
-                J6[0, j] += wy * p[2] - wz * p[1]
-                J6[1, j] += wz * p[0] - wx * p[2]
-                J6[2, j] += wx * p[1] - wy * p[0]
-                ax, ay, az = J6d[3, j], J6d[4, j], J6d[5, j]
-                J6d[0, j] += ay * p[2] - az * p[1]
-                J6d[1, j] += az * p[0] - ax * p[2]
-                J6d[2, j] += ax * p[1] - ay * p[0]
-            px = 0.0
-            py = 0.0
-            pz = 0.0
-            for j in range(n):
-                px += J6[0, j] * v[j]
-                py += J6[1, j] * v[j]
-                pz += J6[2, j] * v[j]
-            for j in range(n):
-                wx, wy, wz = J6[3, j], J6[4, j], J6[5, j]
-                J6d[0, j] += wy * pz - wz * py
-                J6d[1, j] += wz * px - wx * pz
-                J6d[2, j] += wx * py - wy * px
+            shift_jacobians_into(J6, J6d, J, J_dot, support, p, v)
             return J6, J6d
         return impl
 
@@ -685,7 +566,10 @@ if HAVE_NUMBA:
 
     @_overload(spd_inverse_into, jit_options={"fastmath": False})
     def _spd_inverse_into_loops(out, A):
-        # As _spd_inverse_loops, in out alone: the Cholesky phase never reads the
+        # One buffer X = out: the Cholesky factor L in its lower triangle, then L^-1 over
+        # it (column j of L^-1 needs only columns >= j of L), then L^-T L^-1 row by row
+        # (row i reads columns >= i of L^-1 and writes the upper triangle and, once column
+        # i is no longer needed, its mirror). The Cholesky phase never reads the
         # diagonal of L it writes, so the diagonal holds the pivots' reciprocals instead
         # (the inverse's diagonal of L^-1), and no second buffer is needed.
         def impl(out, A):

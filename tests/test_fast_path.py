@@ -223,48 +223,28 @@ def test_destination_primitives_equal_their_functional_forms(name, out, shapes, 
         assert np.isnan(got).all(), "not positive definite: NaN, as spd_inverse"
 
 
-_ALLOCATIONS = """
-import sys, numpy as np, redteleop as rt
-from numba.core.runtime import rtsys
-from redteleop.subtasks import NoSubTask
-tele = rt.Teleoperator("panda", "ur5", task=sys.argv[1])
-c = rt.RedundantTeleopController(tele, 1e-3, subtask=lambda arm: NoSubTask(arm), reflection=0.5, motion_scale=0.7)
-c.reset(tele.q_home)
-q, v, out = tele.q_home.copy(), np.linspace(0.01, 0.03, tele.nv), np.empty(c.output_size)
-c.step_into(0.0, q, v, out)
-import numba
-noop = numba.njit(lambda t, q, v, flags, out, addresses: 0)
-noop(0.0, q, v, c._flags, out, c._kargs)
-counts = []
-for law in (noop, c._law):
-    a = rtsys.get_allocation_stats()
-    for k in range(1, 51):
-        law(1e-3 * k, q, v, c._flags, out, c._kargs)
-    b = rtsys.get_allocation_stats()
-    counts += [b.alloc - a.alloc, b.free - a.free]
-print(*counts)
-"""
-
-
 @numba_only
 @pytest.mark.parametrize("task", ["position", "pose"])
 def test_the_compiled_step_allocates_nothing(task):
-    """Without a sub-task or field (whose kernel functions return arrays), 50 compiled
-    steps make no numba allocation beyond the ones any compiled call with the same
-    arguments makes (numba counts the adaptation of each array argument from Python):
-    NUMBA_NRT_STATS, in a fresh process (the counters must be on before numba starts).
-    Every intermediate lives in the work buffer. Reflection and motion scaling are on so
-    that their branches run too."""
+    """Without a sub-task or field (whose kernel functions return arrays), compiled steps
+    make no numba allocation beyond the ones any compiled call with the same arguments
+    makes (``redteleop._allocations``, NUMBA_NRT_STATS in a fresh process): every
+    intermediate lives in the work buffer. Reflection and motion scaling are on so that
+    their branches run too; with the joint-limit sub-task the count is not zero (the
+    count is live)."""
     import os
     import subprocess
     import sys
 
     env = {**os.environ, "NUMBA_NRT_STATS": "1"}
-    out = subprocess.run([sys.executable, "-c", _ALLOCATIONS, task], capture_output=True, text=True, env=env,
-                         check=True)
-    base_alloc, base_free, allocs, frees = (int(x) for x in out.stdout.split())
-    assert base_alloc > 0, "the counters are on"
-    assert (allocs, frees) == (base_alloc, base_free), out.stdout
+
+    def count(gamma, subtask):
+        out = subprocess.run([sys.executable, "-m", "redteleop._allocations", task, str(gamma), subtask],
+                             capture_output=True, text=True, env=env, check=True)
+        return float(out.stdout)
+
+    assert count(0, "none") == 0.0
+    assert count(0, "limits") > 0.0
 
 
 @pytest.mark.parametrize("backend", BACKENDS)

@@ -1,0 +1,46 @@
+"""numba's allocations per compiled control step, beyond those of the call itself:
+``python -m redteleop._allocations TASK GAMMA SUBTASK`` (SUBTASK: "limits", the default
+joint-limit sub-task, or "none") prints that count, averaged over 100 steps of panda/ur5.
+
+Run in a process of its own with ``NUMBA_NRT_STATS=1`` (numba reads it when it starts).
+The baseline is a no-op compiled function of the step's arguments: numba counts the
+adaptation of each array argument from Python as an allocation.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numba
+import numpy as np
+from numba.core.runtime import rtsys
+
+import redteleop as rt
+from redteleop.fields import CircleField
+from redteleop.subtasks import NoSubTask
+
+
+def count(task: str, gamma: int, subtask: str, steps: int = 100) -> float:
+    tele = rt.Teleoperator("panda", "ur5", task=task)
+    c = rt.RedundantTeleopController(tele, 1e-3, subtask=(lambda arm: NoSubTask(arm)) if subtask == "none" else None,
+                                     assist=CircleField(m=tele.m) if gamma else None, reflection=0.5,
+                                     motion_scale=0.7)
+    c.reset(tele.q_home)
+    q, v, out = tele.q_home.copy(), np.linspace(0.01, 0.03, tele.nv), np.empty(c.output_size)
+    c.step_into(0.0, q, v, out)
+    noop = numba.njit(lambda t, q, v, flags, out, addresses: 0)
+    noop(0.0, q, v, c._flags, out, c._kargs)
+    counts = []
+    for law in (noop, c._law):
+        before = rtsys.get_allocation_stats()
+        for k in range(1, steps + 1):
+            law(1e-3 * k, q, v, c._flags, out, c._kargs)
+        after = rtsys.get_allocation_stats()
+        counts.append((after.alloc - before.alloc, after.free - before.free))
+    if counts[0][0] <= 0:
+        raise RuntimeError("numba's allocation statistics are off: run with NUMBA_NRT_STATS=1")
+    return (counts[1][0] - counts[0][0]) / steps
+
+
+if __name__ == "__main__":
+    print(count(sys.argv[1], int(sys.argv[2]), sys.argv[3]))
