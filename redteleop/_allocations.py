@@ -1,6 +1,7 @@
 """numba's allocations per compiled control step, beyond those of the call itself:
-``python -m redteleop._allocations TASK GAMMA SUBTASK`` (SUBTASK: "limits", the default
-joint-limit sub-task, or "none") prints that count, averaged over 100 steps of panda/ur5.
+``python -m redteleop._allocations TASK GAMMA SUBTASK`` (GAMMA 1: the circle field;
+SUBTASK: "limits", the default joint-limit sub-task, or "none") prints that count,
+averaged over 100 steps of panda/ur5.
 
 Run in a process of its own with ``NUMBA_NRT_STATS=1`` (numba reads it when it starts).
 The baseline is a no-op compiled function of the step's arguments: numba counts the

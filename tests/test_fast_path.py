@@ -226,12 +226,12 @@ def test_destination_primitives_equal_their_functional_forms(name, out, shapes, 
 @numba_only
 @pytest.mark.parametrize("task", ["position", "pose"])
 def test_the_compiled_step_allocates_nothing(task):
-    """Without a sub-task or field (whose kernel functions return arrays), compiled steps
-    make no numba allocation beyond the ones any compiled call with the same arguments
-    makes (``redteleop._allocations``, NUMBA_NRT_STATS in a fresh process): every
-    intermediate lives in the work buffer. Reflection and motion scaling are on so that
-    their branches run too; with the joint-limit sub-task the count is not zero (the
-    count is live)."""
+    """With no sub-task and with the shipped joint-limit sub-task, compiled steps make no
+    numba allocation beyond the ones any compiled call with the same arguments makes
+    (``redteleop._allocations``, NUMBA_NRT_STATS in a fresh process): every intermediate
+    lives in the work buffer. Reflection and motion scaling are on so that their branches
+    run too. With the circle field, whose kernel function returns arrays, the count is
+    not zero (the count is live)."""
     import os
     import subprocess
     import sys
@@ -244,7 +244,8 @@ def test_the_compiled_step_allocates_nothing(task):
         return float(out.stdout)
 
     assert count(0, "none") == 0.0
-    assert count(0, "limits") > 0.0
+    assert count(0, "limits") == 0.0
+    assert count(1, "limits") > 0.0
 
 
 @pytest.mark.parametrize("backend", BACKENDS)

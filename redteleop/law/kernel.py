@@ -29,8 +29,9 @@ primitives of ``redteleop._jit``), and the compiled step reads the controller's 
 (work, state, constants) at fixed addresses, as views numba does not reference-count.
 What a compiled step costs (benchmarks/control_rate.py, and the closing note of issue
 13): the three Pinocchio calls on the combined model, then the kernel, whose loops run at
-sizes known only at run time; the shipped sub-task and field still allocate their small
-result arrays (their ``jit_terms`` protocol returns arrays).
+sizes known only at run time. A sub-task's kernel function returns arrays (``jit_terms``):
+the shipped joint-limit one has an in-place twin (:func:`joint_limit_into`), a user's is
+wrapped (:func:`subtask_into`); the circle field still allocates its result arrays.
 """
 
 from __future__ import annotations
@@ -109,7 +110,7 @@ FLAGS = Layout("flags", (), [
 #: the sub-task's terms.
 ARM_WORK = Layout("arm_work", ("n", "m"), [
     ("coordinates", "coordinates_size(n, m)"), ("projector", "projector_size(n, m)"),
-    ("A", ("m", "m")), ("Ainv", ("m", "m")), ("f_tmp", "m"),
+    ("A", ("m", "m")), ("Ainv", ("m", "m")), ("f_tmp", "m"), ("grad", "n"), ("hess_v", "n"),
     ("dy", "n"), ("dy_rate", "n"), ("JsbT", "n"), ("JsbT_dot", "n"), ("tmp_n", "n")],
     parts=(COORDINATES, PROJECTOR))
 #: Every intermediate of one step, preallocated once per controller: the kernel allocates
@@ -358,9 +359,49 @@ def joint_limit_jit(q, v, params):
     return joint_limit_terms(q, v, p.lower, p.upper, p.scale, p.hess_diag)
 
 
+@jitable
+def joint_limit_into(q, v, params, grad, hess_v):
+    """:func:`joint_limit_jit` writing grad and hess_v in place (hess_v holds the
+    products (q - lo)(hi - q) on the way): returns rho. The kernel's form of the shipped
+    sub-task, so that the step allocates nothing."""
+    p = unpack_joint_limits(params, q.shape[0])
+    for j in range(q.shape[0]):
+        hess_v[j] = (q[j] - p.lower[j]) * (p.upper[j] - q[j])
+    rho = dot(p.scale, hess_v)
+    for j in range(q.shape[0]):
+        a = q[j] - p.lower[j]
+        b = p.upper[j] - q[j]
+        grad[j] = p.scale[j] * (b - a)
+        hess_v[j] = p.hess_diag[j] * v[j]
+    return rho
+
+
+_ADAPTED: dict = {}
+
+
+def subtask_into(fn):
+    """The kernel's in-place form (q, v, params, grad, hess_v) -> rho of a sub-task's
+    kernel function ``fn`` (q, v, params) -> (rho, grad, hess_v): the shipped joint-limit
+    function has its own (:func:`joint_limit_into`); any other is wrapped, once per
+    function, in a copy of its results into the work buffer."""
+    if fn is None or fn is joint_limit_jit:
+        return joint_limit_into
+    if fn not in _ADAPTED:
+        namespace = {"fn": fn}
+        exec(compile(  # noqa: S102 - a fixed adapter around the user's function
+            "def adapted(q, v, params, grad, hess_v):\n"
+            "    rho, g, h = fn(q, v, params)\n"
+            "    for j in range(grad.shape[0]):\n"
+            "        grad[j] = g[j]\n"
+            "        hess_v[j] = h[j]\n"
+            "    return rho\n", "<sub-task adapter>", "exec"), namespace)
+        _ADAPTED[fn] = jitable(namespace["adapted"])
+    return _ADAPTED[fn]
+
+
 #: The kernel functions of the default kernel; :func:`specialise` swaps in others.
-subtask_terms_1 = joint_limit_jit
-subtask_terms_2 = joint_limit_jit
+subtask_terms_1 = joint_limit_into
+subtask_terms_2 = joint_limit_into
 field_terms = circle_jit
 
 
@@ -408,13 +449,13 @@ def step_kernel(t, q, v, consts, flags, state, out, work,
     frame_jacobians_into(c2, Rj2, pj2, b2.R_frame, b2.p_frame, Jw2, Jwd2, b2.support, v2)
     # a sub-task: in the kernel, the caller's [rho, grad, hess_v], or none (rho = 0)
     if f.subtask1 == SUB_KERNEL:
-        rho1, grad1, hv1 = subtask_terms_1(q1, v1, c.subtask1)
+        rho1, grad1, hv1 = subtask_terms_1(q1, v1, c.subtask1, aw1.grad, aw1.hess_v), aw1.grad, aw1.hess_v
     elif f.subtask1 == SUB_NONE:
         rho1, grad1, hv1 = 0.0, w.zeros[:n1], w.zeros[:n1]
     else:
         rho1, grad1, hv1 = sub1[0], sub1[1:n1 + 1], sub1[n1 + 1:2 * n1 + 1]
     if f.subtask2 == SUB_KERNEL:
-        rho2, grad2, hv2 = subtask_terms_2(q2, v2, c.subtask2)
+        rho2, grad2, hv2 = subtask_terms_2(q2, v2, c.subtask2, aw2.grad, aw2.hess_v), aw2.grad, aw2.hess_v
     elif f.subtask2 == SUB_NONE:
         rho2, grad2, hv2 = 0.0, w.zeros[:n2], w.zeros[:n2]
     else:
@@ -475,7 +516,7 @@ def specialise(subtask_1=None, subtask_2=None, field=None):
     and the field (None: the shipped ones): the same code with other functions bound to
     ``subtask_terms_1``, ``subtask_terms_2`` and ``field_terms``. The defaults return the
     module's own functions."""
-    hooks = {"subtask_terms_1": subtask_1 or joint_limit_jit, "subtask_terms_2": subtask_2 or joint_limit_jit,
+    hooks = {"subtask_terms_1": subtask_into(subtask_1), "subtask_terms_2": subtask_into(subtask_2),
              "field_terms": field or circle_jit}
     if all(globals()[k] is f for k, f in hooks.items()):
         return step_kernel, step_kernel_at
