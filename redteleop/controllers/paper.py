@@ -457,6 +457,8 @@ class RedundantTeleopController:
         self._i_sigma = where["sigma_min"]
         self._i_angle = where["angle"]
         self._pin = (pin.computeCoriolisMatrix, pin.crba, pin.computeGeneralizedGravity, tele.model, data)
+        # whether a step evaluates a sub-task or the field in Python (set below)
+        self._python_inputs = True
         # Everything the kernel reads in place, by name (INPUTS), checked once: eigenpy
         # maps the Data's own memory, so the compute calls refresh these views in place.
         inputs = INPUTS.check({"M": data.M, "C": data.C, "g": data.g, "J": data.J, "dJ": data.dJ,
@@ -480,6 +482,7 @@ class RedundantTeleopController:
             if not (np.allclose(vw[0], pin.crba(arm.model, ref, q[s]), atol=1e-12) and np.allclose(mine, J6, atol=1e-12)):
                 raise RedteleopError("this Pinocchio build does not expose its Data as live numpy views; "
                                      "the controller needs them (pinocchio >= 3 with eigenpy >= 3)")
+        self._python_inputs = bool(self._subs) or self._assist_mode == FIELD_CALLER
         kernel, kernel_at = _kernel.specialise(*self._hooks)
         if use_numba:  # the compiled kernel reads the inputs in place, at these addresses
             self._law = _compiled_law(self._hooks, kernel_at)
@@ -611,15 +614,25 @@ class RedundantTeleopController:
         if not self._ready:
             raise RedteleopError("call reset(q0, v0, t0) before step()")
         nv = self._N
-        if not (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (nv,) and q.flags.c_contiguous
-                and type(v) is np.ndarray and v.dtype == np.float64 and v.shape == (nv,) and v.flags.c_contiguous):
+        # `is` on the dtype: float64 arrays share numpy's one dtype instance (and anything
+        # else takes the slow, general path below)
+        if not (type(q) is np.ndarray and q.dtype is _F64 and q.shape == (nv,) and q.flags.c_contiguous
+                and type(v) is np.ndarray and v.dtype is _F64 and v.shape == (nv,) and v.flags.c_contiguous):
             q, v = self.tele.check_state(q, v, "step: ")
-            q, v = np.ascontiguousarray(q), np.ascontiguousarray(v)
-        if not (type(out) is np.ndarray and out.dtype == np.float64 and out.shape == (self._out_size,)
+            q, v = np.ascontiguousarray(q, dtype=np.float64), np.ascontiguousarray(v, dtype=np.float64)
+        if not (type(out) is np.ndarray and out.dtype is _F64 and out.shape == (self._out_size,)
                 and out.flags.c_contiguous):
-            raise ShapeError(f"step_into: out must be a contiguous float64 vector of {self._out_size} values")
+            if not (isinstance(out, np.ndarray) and out.dtype == np.float64 and out.shape == (self._out_size,)
+                    and out.flags.c_contiguous):
+                raise ShapeError(f"step_into: out must be a contiguous float64 vector of {self._out_size} values")
         t = float(t)
-        self._inputs(q, v)
+        if self._python_inputs:
+            self._inputs(q, v)
+        else:  # the three Pinocchio calls alone (_inputs without its Python parts), inline
+            coriolis, crba, gravity, model, data = self._pin
+            coriolis(model, data, q, v)
+            crba(model, data, q)
+            gravity(model, data, q)
         status = self._law(t, q, v, self._flags, out, self._kargs)
         if status == BAD_INPUT:
             self.tele.check_state(q, v, "step: ")  # raises NonFiniteError naming the index
@@ -695,6 +708,9 @@ def _rebuild(tele, dt, gains, subtasks, assist, backend, state, ready, options=N
     ctrl.state.vector[:] = state
     ctrl._ready = ready
     return ctrl
+
+
+_F64 = np.dtype(np.float64)
 
 
 def _numpy_law(kernel):
