@@ -564,7 +564,7 @@ class RedundantTeleopController:
         if self.assist is not None:
             phi, _ = self.assist(st.xi_d[:m])  # phi enters xi_dot through (51)
             xi_dot[:m] += phi
-        # the slave's coordination target (redteleop.law.feedback.slave_reference): K_p x_m
+        # the slave's coordination target (redteleop.law.feedback.slave_reference_into): K_p x_m
         # engaged; released, the slave holds where it starts
         engaged = float(self._consts[self._clutch_at])
         st.clutch[:] = (engaged, engaged, float(t0))

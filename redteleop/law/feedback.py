@@ -54,56 +54,12 @@ integrals take the loop outside the theorems' assumptions while they are active.
 
 from __future__ import annotations
 
-import numpy as np
 
-from .._jit import jitable, matmul, matmul_into, matvec, matvec_into, spd_inverse, spd_inverse_into
-
-
-@jitable
-def tool_force(Jf, J, F_hat_arm):
-    """(A, f_hat): A = J_f J^T = J M^-1 J^T (m x m) and the tool-point force
-    f_hat = A^-1 J_f F_hat of one arm (the dynamically consistent inverse)."""
-    A = matmul(Jf, J.T)
-    return A, matvec(spd_inverse(A), matvec(Jf, F_hat_arm))
+from .._jit import jitable, matmul_into, matvec_into, spd_inverse_into
 
 
-@jitable
-def reflect(F_T_in, A1, f_e, k_f):
-    """The target system's input (52'): F_T_hat with k_f A_1 f_e added to its master
-    (upper) half; F_T_hat itself when k_f = 0."""
-    if k_f == 0.0:
-        return F_T_in
-    out = F_T_in.copy()
-    r = matvec(A1, f_e)
-    for i in range(r.shape[0]):
-        out[i] += k_f * r[i]
-    return out
 
 
-@jitable
-def saturate(tau, tau_max):
-    """(tau_out, saturated): tau clipped to +-tau_max (inf: no limit); tau itself (the
-    same array) when no entry is beyond its limit."""
-    hit = False
-    for j in range(tau.shape[0]):
-        if abs(tau[j]) > tau_max[j]:
-            hit = True
-    if not hit:
-        return tau, False
-    return np.minimum(np.maximum(tau, -tau_max), tau_max), True
-
-
-@jitable
-def windup_mask(F_T_hat, s_T, frozen):
-    """1 for the rows of (64) whose integrals may advance, 0 for those frozen: while
-    ``frozen``, a row whose integration would grow |F_T_hat| (it moves F_T_hat by
-    -(K + 1) s dt - beta sgn(s) dt, i.e. against sgn(s)) does not advance."""
-    mask = np.ones(s_T.shape[0])
-    if frozen:
-        for i in range(s_T.shape[0]):
-            if F_T_hat[i] * s_T[i] < 0.0:
-                mask[i] = 0.0
-    return mask
 
 
 @jitable
@@ -147,28 +103,11 @@ def clutch_coupling(t, kappa0, kappa1, t_switch, ramp):
     return kappa0 + span * r, span * rd, span * rdd
 
 
-@jitable
-def slave_reference(x_m, x_m_dot, hold, anchor, kp, kappa, kappa_dot, kappa_ddot):
-    """The slave's reference r = hold + kappa K_p (x_m - anchor) of the clutch: its rate
-    and the part of its acceleration that is not kappa K_p x_m_ddot (a feedforward):
-    (r, r_dot, r_ddot_known). Engaged at the start (hold = anchor = 0, kappa = 1) it is
-    K_p x_m, the paper's coordination target (with K_p = 1, x_m exactly)."""
-    m = x_m.shape[0]
-    r = np.empty(m)
-    r_dot = np.empty(m)
-    a_ff = np.empty(m)
-    for i in range(m):
-        d = x_m[i] - anchor[i]
-        r[i] = hold[i] + kappa * kp[i] * d
-        r_dot[i] = kappa_dot * kp[i] * d + kappa * kp[i] * x_m_dot[i]
-        a_ff[i] = kappa_ddot * kp[i] * d + 2.0 * kappa_dot * kp[i] * x_m_dot[i]
-    return r, r_dot, a_ff
-
 
 @jitable
 def tool_force_into(A, Ainv, f, tmp, Jf, J, F_hat_arm):
-    """(A, f) = :func:`tool_force` (Jf, J, F_hat_arm) into A and f; Ainv (m x m) and tmp (m)
-    are scratch."""
+    """A = J_f J^T = J M^-1 J^T (m x m) and the tool-point force f = A^-1 J_f F_hat of one
+    arm (the dynamically consistent inverse); Ainv (m x m) and tmp (m) are scratch."""
     matmul_into(A, Jf, J.T)
     matvec_into(tmp, Jf, F_hat_arm)
     spd_inverse_into(Ainv, A)
@@ -177,7 +116,8 @@ def tool_force_into(A, Ainv, f, tmp, Jf, J, F_hat_arm):
 
 @jitable
 def reflect_into(out, tmp, F_T_in, A1, f_e, k_f):
-    """out = :func:`reflect` (F_T_in, A1, f_e, k_f); tmp: scratch of m values."""
+    """The target system's input (52'): F_T_in with k_f A_1 f_e added to its master (upper)
+    half, F_T_in itself when k_f = 0; tmp: scratch of m values."""
     for i in range(F_T_in.shape[0]):
         out[i] = F_T_in[i]
     if k_f == 0.0:
@@ -202,7 +142,10 @@ def saturate_into(tau, tau_cmd, tau_max):
 
 @jitable
 def slave_reference_into(r, r_dot, a_ff, x_m, x_m_dot, hold, anchor, kp, kappa, kappa_dot, kappa_ddot):
-    """(r, r_dot, a_ff) = :func:`slave_reference` (...)."""
+    """The slave's reference r = hold + kappa K_p (x_m - anchor) of the clutch, its rate
+    and the part of its acceleration that is not kappa K_p x_m_ddot (a feedforward), into
+    r, r_dot, a_ff. Engaged at the start (hold = anchor = 0, kappa = 1) it is K_p x_m, the
+    paper's coordination target (with K_p = 1, x_m exactly)."""
     for i in range(x_m.shape[0]):
         d = x_m[i] - anchor[i]
         r[i] = hold[i] + kappa * kp[i] * d

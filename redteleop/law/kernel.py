@@ -50,7 +50,7 @@ from .layout import InputSpec, Layout
 from .nullspace import null_control_into
 from .observers import rise_estimate_into, rise_estimate_rows_into, signum_into
 from .projector import PROJECTOR, arm_projector_into, unpack_projector
-from .subtask_control import activation_into, joint_limit_terms, smoothstep, subtask_control_into
+from .subtask_control import activation_into, joint_limit_terms, joint_limit_terms_into, smoothstep, subtask_control_into
 from .target import target_acceleration_into, target_velocity_into
 from .task_space import task_control_into, task_errors_into
 
@@ -141,7 +141,7 @@ INPUTS = InputSpec(("n1", "n2", "m", "p1", "p2", "pf"), [
 
 # The generated functions the kernel calls (compiled code reaches module globals only).
 unpack_state, unpack_gains, unpack_arm = STATE.unpack, GAINS.unpack, ARM.unpack
-unpack_constants, unpack_flags, write_output = CONSTANTS.unpack, FLAGS.unpack, OUTPUT.write
+unpack_constants, unpack_flags = CONSTANTS.unpack, FLAGS.unpack
 unpack_joint_limits, inputs_at, unpack_teleop = JOINT_LIMITS.unpack, INPUTS.at, TELEOP.unpack
 unpack_work, unpack_arm_work, output_refs = WORK.unpack, ARM_WORK.unpack, OUTPUT.refs
 
@@ -361,19 +361,10 @@ def joint_limit_jit(q, v, params):
 
 @jitable
 def joint_limit_into(q, v, params, grad, hess_v):
-    """:func:`joint_limit_jit` writing grad and hess_v in place (hess_v holds the
-    products (q - lo)(hi - q) on the way): returns rho. The kernel's form of the shipped
-    sub-task, so that the step allocates nothing."""
+    """:func:`joint_limit_jit` writing grad and hess_v in place: returns rho. The kernel's
+    form of the shipped sub-task, so that the step allocates nothing."""
     p = unpack_joint_limits(params, q.shape[0])
-    for j in range(q.shape[0]):
-        hess_v[j] = (q[j] - p.lower[j]) * (p.upper[j] - q[j])
-    rho = dot(p.scale, hess_v)
-    for j in range(q.shape[0]):
-        a = q[j] - p.lower[j]
-        b = p.upper[j] - q[j]
-        grad[j] = p.scale[j] * (b - a)
-        hess_v[j] = p.hess_diag[j] * v[j]
-    return rho
+    return joint_limit_terms_into(grad, hess_v, q, v, p.lower, p.upper, p.scale, p.hess_diag)
 
 
 _ADAPTED: dict = {}

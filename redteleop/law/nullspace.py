@@ -2,26 +2,16 @@
 
 from __future__ import annotations
 
-from .._jit import bmv, bmv_into, jitable
+from .._jit import bmv_into, jitable
 
 
-@jitable
-def null_error_rate(P1, P2, w):
-    """e_N_dot = P (g - theta_f) (71), P = blkdiag(P_1, P_2), w = g - theta_f."""
-    return bmv(P1, P2, w)
-
-
-@jitable
-def null_control(J_phi1, J_phi2, w, jphi_on, g_dot, e_N_dot, F_hat, K_N):
-    """u_N = -J_phi (g - theta_f) + g_dot + K_N e_N_dot - F_hat (75), J_phi =
-    blkdiag(J_phi_1, J_phi_2), w = g - theta_f; ``jphi_on`` = 0 drops the J_phi term (an
-    ablation)."""
-    return g_dot + K_N * e_N_dot - F_hat - jphi_on * bmv(J_phi1, J_phi2, w)
 
 
 @jitable
 def null_control_into(u_N, tmp, J_phi1, J_phi2, w, jphi_on, g_dot, e_N_dot, F_hat, K_N):
-    """u_N = :func:`null_control` (...); tmp: scratch of N values."""
+    """u_N = -J_phi (g - theta_f) + g_dot + K_N e_N_dot - F_hat (75), J_phi =
+    blkdiag(J_phi_1, J_phi_2), w = g - theta_f; ``jphi_on`` = 0 drops the J_phi term (an
+    ablation); tmp: scratch of N values. e_N_dot = P w (71) is ``bmv_into`` (P_1, P_2)."""
     bmv_into(tmp, J_phi1, J_phi2, w)
     for i in range(w.shape[0]):
         u_N[i] = g_dot[i] + K_N * e_N_dot[i] - F_hat[i] - jphi_on * tmp[i]

@@ -15,37 +15,25 @@ integrals is stable only for (K + 1) dt < 2 (``redteleop.controllers.paper.check
 
 from __future__ import annotations
 
-import numpy as np
 
 from .._jit import jitable, sign_into, tanh_into
 
 
-@jitable
-def signum(e, eps):
-    """sgn(e) (eps = 0, the paper) or its smooth stand-in tanh(e / eps) (eps > 0)."""
-    if eps > 0.0:
-        return np.tanh(e / eps)
-    return np.sign(e)
-
 
 @jitable
 def signum_into(out, e, eps):
-    """out = :func:`signum` (e, eps)."""
+    """out = sgn(e) (eps = 0, the paper) or its smooth stand-in tanh(e / eps) (eps > 0)."""
     if eps > 0.0:
         tanh_into(out, e, eps)
     else:
         sign_into(out, e)
 
 
-@jitable
-def rise_estimate(e, e0, int_e, int_sgn, K, beta):
-    """The estimate (37) / (64) from the error e, its initial value e0 and the integrals."""
-    return -(K + 1.0) * (e - e0 + int_e) - beta * int_sgn
-
 
 @jitable
 def rise_estimate_into(out, e, e0, int_e, int_sgn, K, beta):
-    """out = :func:`rise_estimate` with one beta for every row (the joint observer (37))."""
+    """The estimate (37) from the error e, its initial value e0 and the integrals, one
+    beta for every row."""
     c = -(K + 1.0)
     for i in range(e.shape[0]):
         out[i] = c * (e[i] - e0[i] + int_e[i]) - beta * int_sgn[i]
@@ -53,7 +41,7 @@ def rise_estimate_into(out, e, e0, int_e, int_sgn, K, beta):
 
 @jitable
 def rise_estimate_rows_into(out, e, e0, int_e, int_sgn, K, beta):
-    """out = :func:`rise_estimate` with a beta per row (the task observer (64))."""
+    """The estimate (64): as :func:`rise_estimate_into` with a beta per row."""
     c = -(K + 1.0)
     for i in range(e.shape[0]):
         out[i] = c * (e[i] - e0[i] + int_e[i]) - beta[i] * int_sgn[i]

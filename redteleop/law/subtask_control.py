@@ -6,21 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._jit import dot, jitable, matvec, matvec_into, sub_matvec, sub_matvec_into
-
-
-@jitable
-def activation(rho, grad, hess_v, v, k):
-    """y_i = exp(-k_i rho_i) (77), its gradient and the rate of its gradient.
-
-    grad = d rho / d theta, hess_v = (d^2 rho / d theta^2) theta_dot.
-    Returns (y, dy = dy/dtheta, dy_rate = (d^2 y / d theta^2) theta_dot), where
-    d^2 y / d theta^2 = k^2 y grad grad^T - k y d^2 rho / d theta^2.
-    """
-    y = np.exp(-k * rho)
-    dy = -k * y * grad
-    dy_rate = k * k * y * dot(grad, v) * grad - k * y * hess_v
-    return y, dy, dy_rate
+from .._jit import dot, jitable, matvec_into, sub_matvec_into
 
 
 @jitable
@@ -37,35 +23,14 @@ def smoothstep(t, t0, ramp):
 
 
 @jitable
-def subtask_control(y_a, y_a_dot, dy, dy_rate, Minv, M_dot, K_g, ramp, ramp_dot):
-    """One arm's block of g = -K_g J_s_bar^T y_a (83) and of g_dot.
-
-    y_a = y_a1 + y_a2 (78) and y_a_dot = J_s theta_dot (79) are shared by both arms;
-    dy = (d y_ai / d theta_i)^T, the arm's block of J_s^T (80); dy_rate its rate
-    (nabla^2 y_ai) theta_dot_i; J_s_bar^T = M^-1 J_s^T (81) and d/dt M^-1 = -M^-1 M_dot M^-1.
-    The sub-task starts smoothly: g and g_dot are scaled by a C2 ramp (pitfall 2: at t0
-    theta_f = 0 but g != 0, and K_N P g would kick the wrist).
-    """
-    JsbT = matvec(Minv, dy)
-    JsbT_dot = matvec(Minv, sub_matvec(dy_rate, M_dot, JsbT))
-    # g = ramp g0 with g0 = -K_g JsbT y_a; g_dot = ramp g0_dot + ramp_dot g0
-    c = -K_g * ramp * y_a
-    return c * JsbT, c * JsbT_dot - K_g * (ramp * y_a_dot + ramp_dot * y_a) * JsbT
-
-
-@jitable
-def joint_limit_terms(q, v, lower, upper, scale, hess_diag):
-    """Joint-limit sub-task rho = sum_j scale_j (q_j - lo_j)(hi_j - q_j), its gradient and
-    (constant, diagonal) Hessian times v: ``redteleop.subtasks.JointLimits`` (scale_j =
-    4 / (n span_j^2), hess_diag = -2 scale). Returns (rho, grad, hess_v)."""
-    a = q - lower
-    b = upper - q
-    return dot(scale, a * b), scale * (b - a), hess_diag * v
-
-
-@jitable
 def activation_into(dy, dy_rate, rho, grad, hess_v, v, k):
-    """y of :func:`activation`, its dy and dy_rate written into the given arrays."""
+    """y_i = exp(-k_i rho_i) (77), with its gradient into dy and the rate of its gradient
+    into dy_rate.
+
+    grad = d rho / d theta, hess_v = (d^2 rho / d theta^2) theta_dot. Returns y, and
+    writes dy = dy/dtheta and dy_rate = (d^2 y / d theta^2) theta_dot, where
+    d^2 y / d theta^2 = k^2 y grad grad^T - k y d^2 rho / d theta^2.
+    """
     y = np.exp(-k * rho)
     a = -k * y
     b = k * k * y * dot(grad, v)
@@ -78,7 +43,15 @@ def activation_into(dy, dy_rate, rho, grad, hess_v, v, k):
 
 @jitable
 def subtask_control_into(g, g_dot, JsbT, JsbT_dot, tmp, y_a, y_a_dot, dy, dy_rate, Minv, M_dot, K_g, ramp, ramp_dot):
-    """(g, g_dot) = :func:`subtask_control` (...); JsbT, JsbT_dot, tmp: scratch of n values."""
+    """One arm's block of g = -K_g J_s_bar^T y_a (83) and of g_dot, into g and g_dot.
+
+    y_a = y_a1 + y_a2 (78) and y_a_dot = J_s theta_dot (79) are shared by both arms;
+    dy = (d y_ai / d theta_i)^T, the arm's block of J_s^T (80); dy_rate its rate
+    (nabla^2 y_ai) theta_dot_i; J_s_bar^T = M^-1 J_s^T (81) into JsbT and d/dt M^-1 =
+    -M^-1 M_dot M^-1 (its rate into JsbT_dot); tmp: scratch of n values. The sub-task
+    starts smoothly: g and g_dot are scaled by a C2 ramp (pitfall 2: at t0 theta_f = 0 but
+    g != 0, and K_N P g would kick the wrist).
+    """
     matvec_into(JsbT, Minv, dy)
     sub_matvec_into(tmp, dy_rate, M_dot, JsbT)
     matvec_into(JsbT_dot, Minv, tmp)
@@ -87,3 +60,49 @@ def subtask_control_into(g, g_dot, JsbT, JsbT_dot, tmp, y_a, y_a_dot, dy, dy_rat
     for i in range(dy.shape[0]):
         g[i] = c * JsbT[i]
         g_dot[i] = c * JsbT_dot[i] - c2 * JsbT[i]
+
+
+@jitable
+def joint_limit_terms_into(grad, hess_v, q, v, lower, upper, scale, hess_diag):
+    """Joint-limit sub-task rho = sum_j scale_j (q_j - lo_j)(hi_j - q_j), its gradient into
+    grad and (constant, diagonal) Hessian times v into hess_v (which holds the products
+    (q_j - lo_j)(hi_j - q_j) on the way): ``redteleop.subtasks.JointLimits`` (scale_j =
+    4 / (n span_j^2), hess_diag = -2 scale). Returns rho."""
+    n = q.shape[0]
+    for j in range(n):
+        hess_v[j] = (q[j] - lower[j]) * (upper[j] - q[j])
+    rho = dot(scale, hess_v)
+    for j in range(n):
+        grad[j] = scale[j] * ((upper[j] - q[j]) - (q[j] - lower[j]))
+        hess_v[j] = hess_diag[j] * v[j]
+    return rho
+
+
+# -- the same, on fresh arrays (for callers outside the kernel) -------------------------
+@jitable
+def activation(rho, grad, hess_v, v, k):
+    """(y, dy, dy_rate) of :func:`activation_into`."""
+    dy = np.empty(grad.shape[0])
+    dy_rate = np.empty(grad.shape[0])
+    y = activation_into(dy, dy_rate, rho, grad, hess_v, v, k)
+    return y, dy, dy_rate
+
+
+@jitable
+def subtask_control(y_a, y_a_dot, dy, dy_rate, Minv, M_dot, K_g, ramp, ramp_dot):
+    """(g, g_dot) of :func:`subtask_control_into`."""
+    n = dy.shape[0]
+    g = np.empty(n)
+    g_dot = np.empty(n)
+    subtask_control_into(g, g_dot, np.empty(n), np.empty(n), np.empty(n), y_a, y_a_dot, dy, dy_rate, Minv, M_dot,
+                         K_g, ramp, ramp_dot)
+    return g, g_dot
+
+
+@jitable
+def joint_limit_terms(q, v, lower, upper, scale, hess_diag):
+    """(rho, grad, hess_v) of :func:`joint_limit_terms_into`."""
+    grad = np.empty(q.shape[0])
+    hess_v = np.empty(q.shape[0])
+    rho = joint_limit_terms_into(grad, hess_v, q, v, lower, upper, scale, hess_diag)
+    return rho, grad, hess_v

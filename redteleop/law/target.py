@@ -11,30 +11,11 @@ from __future__ import annotations
 from .._jit import jitable
 
 
-@jitable
-def target_velocity(eta_d, gamma, phi):
-    """xi_d_dot = gamma [phi(xi_1); 0] + eta_d (51)."""
-    xi_dot = eta_d.copy()
-    for i in range(phi.shape[0]):
-        xi_dot[i] += gamma * phi[i]
-    return xi_dot
-
-
-@jitable
-def target_acceleration(xi_d, eta_d, Phi, F_T_hat, B_T, C_T, gamma):
-    """eta_d_dot = F_T_hat - B_T eta_d - C_T lambda_d (52), lambda_d (53).
-
-    Phi = int phi(xi_1) dt (m); B_T, C_T are the diagonals (2m). Returns (eta_d_dot, lambda_d).
-    """
-    lam = xi_d.copy()
-    for i in range(Phi.shape[0]):
-        lam[i] -= gamma * Phi[i]
-    return F_T_hat - B_T * eta_d - C_T * lam, lam
 
 
 @jitable
 def target_velocity_into(xi_dot, eta_d, gamma, phi):
-    """xi_dot = :func:`target_velocity` (eta_d, gamma, phi)."""
+    """xi_d_dot = gamma [phi(xi_1); 0] + eta_d (51), into xi_dot."""
     for i in range(eta_d.shape[0]):
         xi_dot[i] = eta_d[i]
     for i in range(phi.shape[0]):
@@ -43,7 +24,8 @@ def target_velocity_into(xi_dot, eta_d, gamma, phi):
 
 @jitable
 def target_acceleration_into(eta_dot, lam, xi_d, eta_d, Phi, F_T_hat, B_T, C_T, gamma):
-    """(eta_dot, lam) = :func:`target_acceleration` (xi_d, eta_d, Phi, F_T_hat, B_T, C_T, gamma)."""
+    """eta_d_dot = F_T_hat - B_T eta_d - C_T lambda_d (52) into eta_dot, and lambda_d (53)
+    into lam. Phi = int phi(xi_1) dt (m); B_T, C_T are the diagonals (2m)."""
     for i in range(xi_d.shape[0]):
         lam[i] = xi_d[i]
     for i in range(Phi.shape[0]):

@@ -28,56 +28,15 @@ def apply_S(y):
     return out
 
 
-@jitable
-def apply_S_scaled(y, kp):
-    """S y (= S^-1 y) with S = [[I, 0], [K_p, -I]], K_p = diag(kp) (m values)."""
-    m = y.shape[0] // 2
-    out = np.empty_like(y)
-    for i in range(m):
-        out[i] = y[i]
-        out[m + i] = kp[i] * y[i] - y[m + i]
-    return out
 
-
-@jitable
-def task_errors(x, x_dot, xi_d, xi_d_dot, r, r_dot):
-    """e_T = xi_d - x_bar = [xi_1 - x_m; x_s - x_m] (46)-(48), its rate and s_T (45), with
-    the slave's coordination target r (and its rate): r = x_m in the paper; with motion
-    scaling and the clutch r = hold + kappa K_p (x_m - anchor)
-    (``redteleop.law.feedback.slave_reference``), e_2 = x_s - r."""
-    m = x.shape[0] // 2
-    e = np.empty(2 * m)
-    e_dot = np.empty(2 * m)
-    for i in range(m):
-        e[i] = xi_d[i] - x[i]
-        e[m + i] = x[m + i] - r[i]
-        e_dot[i] = xi_d_dot[i] - x_dot[i]
-        e_dot[m + i] = x_dot[m + i] - r_dot[i]
-    return e, e_dot, e_dot + e
-
-
-@jitable
-def task_control(Jf_dot_theta_f, eta_d_dot, F_T_hat, phi_dot, gamma, e_T, s_T, kp, a_ff):
-    """u_T of (58) with u_T_bar = s_T - e_T (61), S = [[I, 0], [K_p, -I]] with
-    K_p = diag(kp) (1: the paper's S), and a_ff the known part of the slave target's
-    acceleration that K_p x_m_ddot does not carry (0 in the paper).
-
-    Uses -B_T eta_d - C_T lambda_d = eta_d_dot - F_T_hat (52) and xi_2_ddot = lower half
-    of eta_d_dot. With force reflection (52') eta_d_dot carries k_f A_1 f_e_hat as well and
-    ``F_T_hat`` stays the estimate, so the master's commanded acceleration includes the
-    reflected force while s_T still obeys (62): the observer keeps estimating F_bar_T.
-    """
-    m = e_T.shape[0] // 2
-    y = eta_d_dot - F_T_hat + (s_T - e_T)
-    for i in range(m):
-        y[i] += gamma * phi_dot[i]
-        y[m + i] -= eta_d_dot[m + i] + a_ff[i]
-    return apply_S_scaled(y, kp) - Jf_dot_theta_f
 
 
 @jitable
 def task_errors_into(e, e_dot, s, x, x_dot, xi_d, xi_d_dot, r, r_dot):
-    """(e, e_dot, s) = :func:`task_errors` (x, x_dot, xi_d, xi_d_dot, r, r_dot)."""
+    """e_T = xi_d - x_bar = [xi_1 - x_m; x_s - x_m] (46)-(48) into e, its rate into e_dot
+    and s_T (45) into s, with the slave's coordination target r (and its rate): r = x_m in
+    the paper; with motion scaling and the clutch r = hold + kappa K_p (x_m - anchor)
+    (``redteleop.law.feedback.slave_reference_into``), e_2 = x_s - r."""
     m = x.shape[0] // 2
     for i in range(m):
         e[i] = xi_d[i] - x[i]
@@ -90,7 +49,15 @@ def task_errors_into(e, e_dot, s, x, x_dot, xi_d, xi_d_dot, r, r_dot):
 
 @jitable
 def task_control_into(u_T, y, Jf_dot_theta_f, eta_d_dot, F_T_hat, phi_dot, gamma, e_T, s_T, kp, a_ff):
-    """u_T = :func:`task_control` (...); y: scratch of 2 m values."""
+    """u_T of (58) with u_T_bar = s_T - e_T (61), S = [[I, 0], [K_p, -I]] with
+    K_p = diag(kp) (1: the paper's S), and a_ff the known part of the slave target's
+    acceleration that K_p x_m_ddot does not carry (0 in the paper); y: scratch of 2 m values.
+
+    Uses -B_T eta_d - C_T lambda_d = eta_d_dot - F_T_hat (52) and xi_2_ddot = lower half
+    of eta_d_dot. With force reflection (52') eta_d_dot carries k_f A_1 f_e_hat as well and
+    ``F_T_hat`` stays the estimate, so the master's commanded acceleration includes the
+    reflected force while s_T still obeys (62): the observer keeps estimating F_bar_T.
+    """
     m = e_T.shape[0] // 2
     for i in range(2 * m):
         y[i] = eta_d_dot[i] - F_T_hat[i] + (s_T[i] - e_T[i])
