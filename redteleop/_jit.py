@@ -214,6 +214,38 @@ def sign_into(out, e):
     out[...] = np.sign(e)
 
 
+
+#: Sizes the compiled products are specialised for: both task dimensions (m = 3, 6) and
+#: the joint counts of the shipped arms (6, 7). A loop whose trip counts are constants is
+#: unrolled and vectorised by LLVM (a 7 x 7 x 7 product: 140 -> 80 ns, 3 x 7 x 7: 76 -> 37
+#: ns); any other size runs the general loops, with the same results to rounding.
+SPECIALISED_SIZES = (3, 6, 7)
+
+
+def _sized_loops(register, general):
+    """(gemm_into, gemv_into): out = X + c A B and out = X + c A y (X None: the product
+    alone), with a branch of literal trip counts for each pair of sizes in
+    :data:`SPECIALISED_SIZES` (the reduction and the columns of B; the reduction of y) and
+    the general loops otherwise. Generated source, since numba specialises on types, not
+    on shapes, and a constant passed to a separate function does not reach its loops."""
+    store = ("if X is None:\n{i}    out[{ix}] = s\n{i}else:\n{i}    out[{ix}] = X[{ix}] + c * s")
+    gemm = ["def gemm_into(out, X, c, A, B):", "    n, p = A.shape", "    m = B.shape[1]"]
+    for k, (P, M) in enumerate((P, M) for P in SPECIALISED_SIZES for M in SPECIALISED_SIZES):
+        gemm += [f"    {'if' if k == 0 else 'elif'} p == {P} and m == {M}:", "        for i in range(n):",
+                 f"            for j in range({M}):", "                s = 0.0", f"                for k in range({P}):",
+                 "                    s += A[i, k] * B[k, j]",
+                 "                " + store.format(i=" " * 16, ix="i, j")]
+    gemm += ["    else:", "        _gemm_any(out, X, c, A, B)"]
+    gemv = ["def gemv_into(out, X, c, A, y):", "    n, p = A.shape"]
+    for k, P in enumerate(SPECIALISED_SIZES):
+        gemv += [f"    {'if' if k == 0 else 'elif'} p == {P}:", "        for i in range(n):", "            s = 0.0",
+                 f"            for k in range({P}):", "                s += A[i, k] * y[k]",
+                 "            " + store.format(i=" " * 12, ix="i")]
+    gemv += ["    else:", "        _gemv_any(out, X, c, A, y)"]
+    namespace = dict(general)
+    exec(compile("\n".join(gemm + [""] + gemv) + "\n", "<sized loops>", "exec"), namespace)  # noqa: S102
+    return register(namespace["gemm_into"]), register(namespace["gemv_into"])
+
 if HAVE_NUMBA:
     @_register_jitable
     def _gemm(X, c, A, B):
@@ -458,8 +490,8 @@ if HAVE_NUMBA:
 
     # -- the *_into primitives in compiled code: no allocation --------------------------
     @_register_jitable
-    def _gemm_into(out, X, c, A, B):
-        # out = X + c A B (X None: A B), four independent sums per pass (as _gemm)
+    def _gemm_any(out, X, c, A, B):
+        # out = X + c A B (X None: A B) at any sizes, four independent sums per pass
         n, p = A.shape
         m = B.shape[1]
         for i in range(n):
@@ -528,7 +560,7 @@ if HAVE_NUMBA:
         return impl
 
     @_register_jitable
-    def _gemv_into(out, X, c, A, y):
+    def _gemv_any(out, X, c, A, y):
         n, p = A.shape
         for i in range(n):
             s = 0.0
@@ -538,6 +570,8 @@ if HAVE_NUMBA:
                 out[i] = s
             else:
                 out[i] = X[i] + c * s
+
+    _gemm_into, _gemv_into = _sized_loops(_register_jitable, {"_gemm_any": _gemm_any, "_gemv_any": _gemv_any})
 
     @_overload(matvec_into, jit_options={"fastmath": False})
     def _matvec_into_loops(out, A, x):
@@ -551,65 +585,69 @@ if HAVE_NUMBA:
     def _bmv_into_loops(out, A1, A2, x):
         def impl(out, A1, A2, x):
             n1, k1 = A1.shape
-            n2, k2 = A2.shape
-            for i in range(n1):
-                s = 0.0
-                for k in range(k1):
-                    s += A1[i, k] * x[k]
-                out[i] = s
-            for i in range(n2):
-                s = 0.0
-                for k in range(k2):
-                    s += A2[i, k] * x[k1 + k]
-                out[n1 + i] = s
+            _gemv_into(out[:n1], None, 1.0, A1, x[:k1])
+            _gemv_into(out[n1:], None, 1.0, A2, x[k1:])
         return impl
+
+    # One buffer X = out: the Cholesky factor L in its lower triangle, then L^-1 over it
+    # (column j of L^-1 needs only columns >= j of L), then L^-T L^-1 row by row (row i
+    # reads columns >= i of L^-1 and writes the upper triangle and, once column i is no
+    # longer needed, its mirror). The Cholesky phase never reads the diagonal of L it
+    # writes, so the diagonal holds the pivots' reciprocals instead (the inverse's diagonal
+    # of L^-1), and no second buffer is needed. One source, compiled for each size of
+    # SPECIALISED_SIZES with n a constant and once for any n.
+    _SPD_INVERSE = """
+def spd_inverse_{name}(out, A):
+    n = {n}
+    X = out
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= X[j, k] * X[j, k]
+        if not s > 0.0:
+            for a in range(n):
+                for b in range(n):
+                    X[a, b] = np.nan
+            return
+        rj = 1.0 / np.sqrt(s)
+        X[j, j] = rj
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for k in range(j):
+                s -= X[i, k] * X[j, k]
+            X[i, j] = s * rj
+    for j in range(n):
+        for i in range(j + 1, n):
+            s = 0.0
+            for k in range(j, i):
+                s += X[i, k] * X[k, j]
+            X[i, j] = -s * X[i, i]
+    for i in range(n):
+        for j in range(i + 1, n):
+            s = 0.0
+            for k in range(j, n):
+                s += X[k, i] * X[k, j]
+            X[i, j] = s
+        s = 0.0
+        for k in range(i, n):
+            s += X[k, i] * X[k, i]
+        X[i, i] = s
+        for j in range(i + 1, n):
+            X[j, i] = X[i, j]
+"""
+    _spd_namespace = {"np": np}
+    for _n in (*SPECIALISED_SIZES, None):
+        exec(compile(_SPD_INVERSE.format(name=_n or "any", n=_n or "A.shape[0]"),  # noqa: S102
+                     "<spd inverse>", "exec"), _spd_namespace)
+        _spd_namespace[f"spd_inverse_{_n or 'any'}"] = _register_jitable(_spd_namespace[f"spd_inverse_{_n or 'any'}"])
+    exec(compile("def spd_inverse_into(out, A):\n    n = A.shape[0]\n"  # noqa: S102 - the size dispatch
+                 + "".join(f"    {'el' if k else ''}if n == {n}:\n        spd_inverse_{n}(out, A)\n"
+                           for k, n in enumerate(SPECIALISED_SIZES))
+                 + "    else:\n        spd_inverse_any(out, A)\n", "<spd inverse>", "exec"), _spd_namespace)
 
     @_overload(spd_inverse_into, jit_options={"fastmath": False})
     def _spd_inverse_into_loops(out, A):
-        # One buffer X = out: the Cholesky factor L in its lower triangle, then L^-1 over
-        # it (column j of L^-1 needs only columns >= j of L), then L^-T L^-1 row by row
-        # (row i reads columns >= i of L^-1 and writes the upper triangle and, once column
-        # i is no longer needed, its mirror). The Cholesky phase never reads the
-        # diagonal of L it writes, so the diagonal holds the pivots' reciprocals instead
-        # (the inverse's diagonal of L^-1), and no second buffer is needed.
-        def impl(out, A):
-            n = A.shape[0]
-            X = out
-            for j in range(n):
-                s = A[j, j]
-                for k in range(j):
-                    s -= X[j, k] * X[j, k]
-                if not s > 0.0:
-                    for a in range(n):
-                        for b in range(n):
-                            X[a, b] = np.nan
-                    return
-                rj = 1.0 / np.sqrt(s)
-                X[j, j] = rj
-                for i in range(j + 1, n):
-                    s = A[i, j]
-                    for k in range(j):
-                        s -= X[i, k] * X[j, k]
-                    X[i, j] = s * rj
-            for j in range(n):                     # L^-1, column by column
-                for i in range(j + 1, n):
-                    s = 0.0
-                    for k in range(j, i):
-                        s += X[i, k] * X[k, j]
-                    X[i, j] = -s * X[i, i]
-            for i in range(n):                     # L^-T L^-1
-                for j in range(i + 1, n):
-                    s = 0.0
-                    for k in range(j, n):
-                        s += X[k, i] * X[k, j]
-                    X[i, j] = s
-                s = 0.0
-                for k in range(i, n):
-                    s += X[k, i] * X[k, i]
-                X[i, i] = s
-                for j in range(i + 1, n):
-                    X[j, i] = X[i, j]
-        return impl
+        return _spd_namespace["spd_inverse_into"]
 
     @_overload(shift_jacobians_into, jit_options={"fastmath": False})
     def _shift_jacobians_into_loops(J6, J6d, J, J_dot, support, p, v):

@@ -168,7 +168,10 @@ def _compiled(name):
     ("matmul", [(3, 7), (7, 7)]), ("matmul", [(7, 3), (3, 7)]), ("matmul", [(6, 6), (6, 6)]),
     ("sub_matmul", [(3, 7), (3, 7), (7, 7)]), ("add_matmul", [(7, 3), (7, 3), (3, 3)]), ("sym", [(7, 7)]),
     ("matvec", [(7, 7), (7,)]), ("sub_matvec", [(7,), (7, 7), (7,)]), ("dot", [(7,), (7,)]),
-    ("bmv", [(7, 7), (6, 6), (13,)]), ("bmv", [(7, 3), (6, 3), (6,)])])
+    ("bmv", [(7, 7), (6, 6), (13,)]), ("bmv", [(7, 3), (6, 3), (6,)]),
+    # sizes outside redteleop._jit.SPECIALISED_SIZES: the general loops
+    ("matmul", [(5, 9), (9, 4)]), ("sub_matmul", [(4, 5), (4, 5), (5, 5)]), ("matvec", [(9, 9), (9,)]),
+    ("bmv", [(5, 5), (8, 4), (9,)])])
 def test_loop_primitives_equal_numpy(name, shapes, rng):
     args = [rng.standard_normal(s) for s in shapes]
     fortran = [np.asfortranarray(a) if a.ndim == 2 else a for a in args]
@@ -178,7 +181,7 @@ def test_loop_primitives_equal_numpy(name, shapes, rng):
 
 
 @numba_only
-@pytest.mark.parametrize("n", [3, 6, 7])
+@pytest.mark.parametrize("n", [3, 5, 6, 7, 9])  # 5, 9: outside SPECIALISED_SIZES
 def test_spd_inverse_and_smallest_eigenvalue(n, rng):
     inv, eig = _compiled("spd_inverse"), _compiled("eigvalsh_min")
     for trial in range(200):
