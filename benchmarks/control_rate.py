@@ -303,7 +303,7 @@ def fresh_process() -> dict:
 def allocations() -> list[dict]:
     """numba's allocations per compiled step beyond the call's own (``redteleop._allocations``,
     panda/ur5 with the default sub-task, in a new process with NUMBA_NRT_STATS=1): what the
-    shipped sub-task's and field's kernel functions allocate (they return arrays)."""
+    shipped sub-task's and field's kernel functions would allocate if they returned arrays)."""
     import os
 
     env = {**os.environ, "NUMBA_NRT_STATS": "1"}

@@ -1,7 +1,7 @@
 """numba's allocations per compiled control step, beyond those of the call itself:
-``python -m redteleop._allocations TASK GAMMA SUBTASK`` (GAMMA 1: the circle field;
-SUBTASK: "limits", the default joint-limit sub-task, or "none") prints that count,
-averaged over 100 steps of panda/ur5.
+``python -m redteleop._allocations TASK GAMMA SUBTASK`` (GAMMA 1: the circle field, 2: a
+user's field whose kernel function returns arrays; SUBTASK: "limits", the default
+joint-limit sub-task, or "none") prints that count, averaged over 100 steps of panda/ur5.
 
 Run in a process of its own with ``NUMBA_NRT_STATS=1`` (numba reads it when it starts).
 The baseline is a no-op compiled function of the step's arguments: numba counts the
@@ -17,14 +17,27 @@ import numpy as np
 from numba.core.runtime import rtsys
 
 import redteleop as rt
-from redteleop.fields import CircleField
+from redteleop._jit import jitable
+from redteleop.fields import CircleField, circle_jit
 from redteleop.subtasks import NoSubTask
+
+
+@jitable
+def _circle_arrays(xi_1, params):
+    return circle_jit(xi_1, params)
+
+
+class _ArraysField(CircleField):
+    """A user's field in the kernel through a function that returns arrays (wrapped)."""
+
+    jit_terms = staticmethod(_circle_arrays)
 
 
 def count(task: str, gamma: int, subtask: str, steps: int = 100) -> float:
     tele = rt.Teleoperator("panda", "ur5", task=task)
     c = rt.RedundantTeleopController(tele, 1e-3, subtask=(lambda arm: NoSubTask(arm)) if subtask == "none" else None,
-                                     assist=CircleField(m=tele.m) if gamma else None, reflection=0.5,
+                                     assist=((None, CircleField, _ArraysField)[gamma])(m=tele.m) if gamma else None,
+                                     reflection=0.5,
                                      motion_scale=0.7)
     c.reset(tele.q_home)
     q, v, out = tele.q_home.copy(), np.linspace(0.01, 0.03, tele.nv), np.empty(c.output_size)

@@ -229,12 +229,12 @@ def test_destination_primitives_equal_their_functional_forms(name, out, shapes, 
 @numba_only
 @pytest.mark.parametrize("task", ["position", "pose"])
 def test_the_compiled_step_allocates_nothing(task):
-    """With no sub-task and with the shipped joint-limit sub-task, compiled steps make no
-    numba allocation beyond the ones any compiled call with the same arguments makes
-    (``redteleop._allocations``, NUMBA_NRT_STATS in a fresh process): every intermediate
-    lives in the work buffer. Reflection and motion scaling are on so that their branches
-    run too. With the circle field, whose kernel function returns arrays, the count is
-    not zero (the count is live)."""
+    """With no sub-task, with the shipped joint-limit sub-task and with the circle field,
+    compiled steps make no numba allocation beyond the ones any compiled call with the
+    same arguments makes (``redteleop._allocations``, NUMBA_NRT_STATS in a fresh process):
+    every intermediate lives in the work buffer. Reflection and motion scaling are on so
+    that their branches run too. With a user's field whose kernel function returns arrays
+    the count is not zero (the count is live)."""
     import os
     import subprocess
     import sys
@@ -248,7 +248,8 @@ def test_the_compiled_step_allocates_nothing(task):
 
     assert count(0, "none") == 0.0
     assert count(0, "limits") == 0.0
-    assert count(1, "limits") > 0.0
+    assert count(1, "limits") == 0.0
+    assert count(2, "limits") > 0.0
 
 
 @pytest.mark.parametrize("backend", BACKENDS)

@@ -12,8 +12,8 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from .._checks import as_array, positive, unit
-from .._jit import jitable
-from ..law.coordinates import skew
+from .._jit import dot, jitable, matmul_into, matvec_into
+from ..law.coordinates import skew_into
 from ..law.layout import Layout
 from ..errors import RedteleopError
 
@@ -23,33 +23,78 @@ class VelocityField(Protocol):
     def __call__(self, xi_1: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
 
 
+#: The scratch of :func:`circle_field_into`.
+CIRCLE_WORK = Layout("circle_work", (), [("p", "3"), ("t", "3"), ("Pi", ("3", "3")), ("N", ("3", "3")),
+                                          ("NPi", ("3", "3"))])
+unpack_circle_work = CIRCLE_WORK.unpack
+
+
 @jitable
-def circle_field(r, n, radius, speed, gain, length, eps):
+def circle_field_into(phi, dphi, work, r, n, radius, speed, gain, length, eps):
     """Field in R^3 around a circle (centre at r = 0, unit normal n, given radius):
     phi = speed t_hat - gain tanh((rho - R)/l) p/rho - gain tanh(h/l) n,
     with h = n.r, p = r - h n, rho = sqrt(|p|^2 + eps^2), t_hat = (n x p)/rho.
-    Smooth and bounded by speed + 2 gain. Returns (phi, dphi/dr)."""
-    h = n @ r
-    p = r - h * n
-    rho = np.sqrt(p @ p + eps * eps)
-    Pi = np.eye(3) - np.outer(n, n)
-    N = skew(n)
-    t_vec = N @ p
+    Smooth and bounded by speed + 2 gain. Writes phi and dphi/dr (3 x 3); ``work`` is
+    laid out by :data:`CIRCLE_WORK`."""
+    w = unpack_circle_work(work)
+    h = dot(n, r)
+    for i in range(3):
+        w.p[i] = r[i] - h * n[i]
+    rho = np.sqrt(dot(w.p, w.p) + eps * eps)
+    for i in range(3):
+        for j in range(3):
+            w.Pi[i, j] = (1.0 if i == j else 0.0) - n[i] * n[j]
+    skew_into(w.N, n)
+    matvec_into(w.t, w.N, w.p)
     tr = np.tanh((rho - radius) / length)
     f = gain * tr
     df = gain / length * (1.0 - tr * tr)
     th = np.tanh(h / length)
-    phi = speed * t_vec / rho - f * p / rho - gain * th * n
-    dphi = (speed * (N @ Pi / rho - np.outer(t_vec, p) / rho ** 3)
-            - (df / rho - f / rho ** 2) * np.outer(p, p) / rho - f * Pi / rho
-            - gain / length * (1.0 - th * th) * np.outer(n, n))
+    for i in range(3):
+        phi[i] = speed * w.t[i] / rho - f * w.p[i] / rho - gain * th * n[i]
+    matmul_into(w.NPi, w.N, w.Pi)
+    rho3 = rho ** 3
+    c2 = df / rho - f / rho ** 2
+    c4 = gain / length * (1.0 - th * th)
+    for i in range(3):
+        for j in range(3):
+            dphi[i, j] = (speed * (w.NPi[i, j] / rho - w.t[i] * w.p[j] / rho3) - c2 * (w.p[i] * w.p[j]) / rho
+                          - f * w.Pi[i, j] / rho - c4 * (n[i] * n[j]))
+
+
+@jitable
+def circle_field(r, n, radius, speed, gain, length, eps):
+    """(phi, dphi) of :func:`circle_field_into`, on fresh arrays."""
+    phi = np.empty(3)
+    dphi = np.empty((3, 3))
+    circle_field_into(phi, dphi, np.empty(circle_work_size()), r, n, radius, speed, gain, length, eps)
     return phi, dphi
+
+
+circle_work_size = CIRCLE_WORK.size_jit
 
 
 #: Parameters of the circle field in the kernel (:class:`CircleField`).
 CIRCLE = Layout("circle", (), [
     ("center", "3"), ("normal", "3"), ("radius", ()), ("speed", ()), ("gain", ()), ("length", ()), ("eps", ())])
 unpack_circle = CIRCLE.unpack  # compiled code reaches module globals only
+
+
+@jitable
+def circle_into(xi_1, params, phi, dphi, work):
+    """:func:`circle_jit` in place: phi (m) and dphi (m x m) written, work the
+    :data:`CIRCLE_WORK` scratch (the kernel's form of the shipped field, allocation-free)."""
+    m = xi_1.shape[0]
+    c = unpack_circle(params)
+    for i in range(m):
+        phi[i] = 0.0
+        for j in range(m):
+            dphi[i, j] = 0.0
+    r = work[circle_work_size():]
+    for i in range(3):
+        r[i] = xi_1[i] - c.center[i]
+    circle_field_into(phi[:3], dphi[:3, :3], work[:circle_work_size()], r[:3], c.normal, c.radius, c.speed,
+                      c.gain, c.length, c.eps)
 
 
 @jitable

@@ -29,9 +29,11 @@ primitives of ``redteleop._jit``), and the compiled step reads the controller's 
 (work, state, constants) at fixed addresses, as views numba does not reference-count.
 What a compiled step costs (benchmarks/control_rate.py, and the closing note of issue
 13): the three Pinocchio calls on the combined model, then the kernel, whose loops run at
-sizes known only at run time. A sub-task's kernel function returns arrays (``jit_terms``):
-the shipped joint-limit one has an in-place twin (:func:`joint_limit_into`), a user's is
-wrapped (:func:`subtask_into`); the circle field still allocates its result arrays.
+sizes known only at run time (the products and the SPD inverse have loops specialised for
+sizes 3, 6 and 7, ``redteleop._jit.SPECIALISED_SIZES``). A sub-task's or field's kernel
+function returns arrays (``jit_terms``): the shipped ones have in-place twins
+(:func:`joint_limit_into`, ``redteleop.fields.circle_into``), a user's is wrapped
+(:func:`subtask_into`, :func:`field_into`) and allocates what it returns.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import HAVE_NUMBA, all_finite, bmv_into, dot, jitable, matvec_into
-from ..fields import circle_jit
+from ..fields import circle_into, circle_jit
 from .coordinates import COORDINATES, frame_jacobians_into, task_coordinates_into, unpack_coordinates
 from .feedback import (clutch_coupling, clutch_ramp, reflect_into, saturate_into, slave_reference_into,
                        tool_force_into)
@@ -122,7 +124,9 @@ WORK = Layout("work", ("n1", "n2", "m"), [
     ("phi_dot", "m"), ("y_T", "K"), ("Jfd_tf", "K"), ("u_T", "K"), ("kpk", "m"), ("g_dot", "N"),
     ("w_N", "N"), ("u_N", "N"), ("tmp_N", "N"), ("u", "N"), ("tau_cmd", "N"), ("sgn_K", "K"), ("zeros", "N"),
     # the compiled step's own copies of q, v and of the outputs (see step_kernel_at)
-    ("q", "N"), ("v", "N"), ("out", "output_size(n1, n2, m)")],
+    ("q", "N"), ("v", "N"), ("out", "output_size(n1, n2, m)"),
+    # the velocity field's values and its kernel function's scratch (64 values)
+    ("phi", "m"), ("dphi", ("m", "m")), ("field_work", "64")],
     parts=(ARM_WORK, OUTPUT))
 #: The arrays :func:`step_kernel_at` reads in place (addresses in this order): the combined
 #: model's M, C, g, data.J, data.dJ (both arms, block diagonal), per arm the end-effector's
@@ -390,10 +394,30 @@ def subtask_into(fn):
     return _ADAPTED[fn]
 
 
+def field_into(fn):
+    """The kernel's in-place form (xi_1, params, phi, dphi, work) -> None of a field's
+    kernel function ``fn`` (xi_1, params) -> (phi, dphi), ``work`` 64 values of scratch:
+    the shipped circle has its own (``redteleop.fields.circle_into``); any other is
+    wrapped, once per function, in a copy of its results."""
+    if fn is None or fn is circle_jit:
+        return circle_into
+    if fn not in _ADAPTED:
+        namespace = {"fn": fn}
+        exec(compile(  # noqa: S102 - a fixed adapter around the user's function
+            "def adapted(xi_1, params, phi, dphi, work):\n"
+            "    p, d = fn(xi_1, params)\n"
+            "    for i in range(phi.shape[0]):\n"
+            "        phi[i] = p[i]\n"
+            "        for j in range(phi.shape[0]):\n"
+            "            dphi[i, j] = d[i, j]\n", "<field adapter>", "exec"), namespace)
+        _ADAPTED[fn] = jitable(namespace["adapted"])
+    return _ADAPTED[fn]
+
+
 #: The kernel functions of the default kernel; :func:`specialise` swaps in others.
 subtask_terms_1 = joint_limit_into
 subtask_terms_2 = joint_limit_into
-field_terms = circle_jit
+field_terms = circle_into
 
 
 @jitable
@@ -452,7 +476,8 @@ def step_kernel(t, q, v, consts, flags, state, out, work,
     else:
         rho2, grad2, hv2 = sub2[0], sub2[1:n2 + 1], sub2[n2 + 1:2 * n2 + 1]
     if f.field == FIELD_KERNEL:
-        phi, dphi = field_terms(unpack_state(state, n1, n2, m).xi_d[:m], c.field)
+        field_terms(unpack_state(state, n1, n2, m).xi_d[:m], c.field, w.phi, w.dphi, w.field_work)
+        phi, dphi = w.phi, w.dphi
     else:
         phi, dphi = phi_in, dphi_in
 
@@ -508,7 +533,7 @@ def specialise(subtask_1=None, subtask_2=None, field=None):
     ``subtask_terms_1``, ``subtask_terms_2`` and ``field_terms``. The defaults return the
     module's own functions."""
     hooks = {"subtask_terms_1": subtask_into(subtask_1), "subtask_terms_2": subtask_into(subtask_2),
-             "field_terms": field or circle_jit}
+             "field_terms": field_into(field)}
     if all(globals()[k] is f for k, f in hooks.items()):
         return step_kernel, step_kernel_at
     namespace = dict(globals())
