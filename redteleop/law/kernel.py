@@ -374,6 +374,15 @@ def joint_limit_into(q, v, params, grad, hess_v):
 _ADAPTED: dict = {}
 
 
+def _adapted(fn, source):
+    """The jitable ``adapted`` defined by ``source`` around ``fn``, made once per pair."""
+    if (fn, source) not in _ADAPTED:
+        namespace = {"fn": fn}
+        exec(compile(source, "<kernel function adapter>", "exec"), namespace)  # noqa: S102 - fixed source
+        _ADAPTED[fn, source] = jitable(namespace["adapted"])
+    return _ADAPTED[fn, source]
+
+
 def subtask_into(fn):
     """The kernel's in-place form (q, v, params, grad, hess_v) -> rho of a sub-task's
     kernel function ``fn`` (q, v, params) -> (rho, grad, hess_v): the shipped joint-limit
@@ -381,17 +390,12 @@ def subtask_into(fn):
     function, in a copy of its results into the work buffer."""
     if fn is None or fn is joint_limit_jit:
         return joint_limit_into
-    if fn not in _ADAPTED:
-        namespace = {"fn": fn}
-        exec(compile(  # noqa: S102 - a fixed adapter around the user's function
-            "def adapted(q, v, params, grad, hess_v):\n"
-            "    rho, g, h = fn(q, v, params)\n"
-            "    for j in range(grad.shape[0]):\n"
-            "        grad[j] = g[j]\n"
-            "        hess_v[j] = h[j]\n"
-            "    return rho\n", "<sub-task adapter>", "exec"), namespace)
-        _ADAPTED[fn] = jitable(namespace["adapted"])
-    return _ADAPTED[fn]
+    return _adapted(fn, "def adapted(q, v, params, grad, hess_v):\n"
+                        "    rho, g, h = fn(q, v, params)\n"
+                        "    for j in range(grad.shape[0]):\n"
+                        "        grad[j] = g[j]\n"
+                        "        hess_v[j] = h[j]\n"
+                        "    return rho\n")
 
 
 def field_into(fn):
@@ -401,17 +405,12 @@ def field_into(fn):
     wrapped, once per function, in a copy of its results."""
     if fn is None or fn is circle_jit:
         return circle_into
-    if fn not in _ADAPTED:
-        namespace = {"fn": fn}
-        exec(compile(  # noqa: S102 - a fixed adapter around the user's function
-            "def adapted(xi_1, params, phi, dphi, work):\n"
-            "    p, d = fn(xi_1, params)\n"
-            "    for i in range(phi.shape[0]):\n"
-            "        phi[i] = p[i]\n"
-            "        for j in range(phi.shape[0]):\n"
-            "            dphi[i, j] = d[i, j]\n", "<field adapter>", "exec"), namespace)
-        _ADAPTED[fn] = jitable(namespace["adapted"])
-    return _ADAPTED[fn]
+    return _adapted(fn, "def adapted(xi_1, params, phi, dphi, work):\n"
+                        "    p, d = fn(xi_1, params)\n"
+                        "    for i in range(phi.shape[0]):\n"
+                        "        phi[i] = p[i]\n"
+                        "        for j in range(phi.shape[0]):\n"
+                        "            dphi[i, j] = d[i, j]\n")
 
 
 #: The kernel functions of the default kernel; :func:`specialise` swaps in others.
