@@ -9,9 +9,12 @@ and summarised as the median:
 
 (a)  the Pinocchio calls one step needs, both arms: computeCoriolisMatrix, crba,
      computeGeneralizedGravity, getFrameJacobian, getFrameJacobianTimeVariation on each
-     arm's model (the floor); (a3) the three of them the shipped step makes, once each on
-     the combined model (``Teleoperator.model``, both arms per call; the step reads the
-     frame Jacobians from the data computeCoriolisMatrix fills);
+     arm's model (the floor); (a3) three of them once each on the combined model
+     (``Teleoperator.model``, both arms per call): computeCoriolisMatrix, crba,
+     computeGeneralizedGravity, the calls of the numpy backend's step; (a1)
+     computeCoriolisMatrix alone on the combined model, the one call of the compiled step
+     (it reads the frame Jacobians, M(q) and g(q) from the data that call fills,
+     ``redteleop.law.dynamics``);
 (b)  ``RedundantTeleopController.step`` as shipped (default backend), and (b_np) with
      backend="numpy";
 (c)  the literal reference of the law, ``benchmarks/reference.py`` (full 2n x 2n
@@ -85,9 +88,10 @@ def _trajectory(tele, assist, operator, q0, steps):
             np.ascontiguousarray(log["tau"]))
 
 
-def _floor(tele, T, Q, V, calls5: bool, out: list):
-    """The Pinocchio calls of one step: (a) five per arm on each arm's model; (a3) the three
-    the shipped step makes, on the combined model (both arms per call)."""
+def _floor(tele, T, Q, V, calls: int, out: list):
+    """The Pinocchio calls of one step: (a, calls = 5) five per arm on each arm's model;
+    (a3, calls = 3) the numpy backend's three, (a1, calls = 1) the compiled step's one, on
+    the combined model (both arms per call)."""
     arms = [(a.model, a.create_data(), a.frame_id, s) for a, s in zip(tele.arms, tele.slices)]
     combined, cdata = tele.model, tele.model.createData()
     cor, crba, grav = pin.computeCoriolisMatrix, pin.crba, pin.computeGeneralizedGravity
@@ -96,7 +100,7 @@ def _floor(tele, T, Q, V, calls5: bool, out: list):
     for k in range(len(T)):
         q, v = Q[k], V[k]
         t0 = clock()
-        if calls5:
+        if calls == 5:
             for model, data, fid, s in arms:
                 qi = q[s]
                 cor(model, data, qi, v[s])
@@ -104,10 +108,12 @@ def _floor(tele, T, Q, V, calls5: bool, out: list):
                 grav(model, data, qi)
                 gj(model, data, fid, lwa)
                 gjd(model, data, fid, lwa)
-        else:
+        elif calls == 3:
             cor(combined, cdata, q, v)
             crba(combined, cdata, q)
             grav(combined, cdata, q)
+        else:
+            cor(combined, cdata, q, v)
         out.append(clock() - t0)
 
 
@@ -175,12 +181,13 @@ def bench_config(master, slave, task, gamma, steps, repeat, ref_steps, numpy_ste
     lib_np = RedundantTeleopController(tele, DT, assist=assist, backend="numpy")
     err_ref, err_np = _synchronised_errors(lib, lib_np, ref, T, Q, V)
 
-    s = {key: [] for key in ("a", "a3", "b", "b_np", "c", "d", "e")}
+    s = {key: [] for key in ("a", "a3", "a1", "b", "b_np", "c", "d", "e")}
     r = min(ref_steps, steps)
     rn = min(numpy_steps, steps)
     for _ in range(repeat):
-        _floor(tele, T, Q, V, True, s["a"])
-        _floor(tele, T, Q, V, False, s["a3"])
+        _floor(tele, T, Q, V, 5, s["a"])
+        _floor(tele, T, Q, V, 3, s["a3"])
+        _floor(tele, T, Q, V, 1, s["a1"])
         _steps(lib, T, Q, V, s["b"])
         _steps(ref, T[:r], Q[:r], V[:r], s["c"])
         _steps(lib_np, T[:rn], Q[:rn], V[:rn], s["b_np"])
@@ -191,6 +198,7 @@ def bench_config(master, slave, task, gamma, steps, repeat, ref_steps, numpy_ste
             "steps": steps, "rounds": repeat, "median_us": med,
             "rate_hz": {key: 1e6 / val for key, val in med.items()},
             "ratio_b_over_a": med["b"] / med["a"], "ratio_b_over_a3": med["b"] / med["a3"],
+            "ratio_b_over_a1": med["b"] / med["a1"],
             "ratio_c_over_b": med["c"] / med["b"],
             "max_rel_tau_diff_reference": err_ref, "max_rel_tau_diff_numpy": err_np}
 
@@ -307,13 +315,12 @@ def allocations() -> list[dict]:
     import os
 
     env = {**os.environ, "NUMBA_NRT_STATS": "1"}
-    rows = []
-    for task in ("position", "pose"):
-        for gamma in (0, 1):
-            out = subprocess.run([sys.executable, "-m", "redteleop._allocations", task, str(gamma), "limits"],
-                                 capture_output=True, text=True, check=True, env=env)
-            rows.append({"task": task, "gamma": gamma, "allocations_per_step": float(out.stdout)})
-    return rows
+    cases = [(task, gamma) for task in ("position", "pose") for gamma in (0, 1)]
+    out = subprocess.run([sys.executable, "-m", "redteleop._allocations",
+                          *[str(x) for task, gamma in cases for x in (task, gamma, "limits")]],
+                         capture_output=True, text=True, check=True, env=env)
+    return [{"task": task, "gamma": gamma, "allocations_per_step": float(n)}
+            for (task, gamma), n in zip(cases, out.stdout.split())]
 
 
 #: issue 13's targets: (b)/(a) and (e)/(a) per task, panda/panda (both gamma), and the
@@ -377,7 +384,7 @@ def main(argv: list[str] | None = None) -> int:
         Teleoperator("panda", "panda"), DT).backend == "numba" else []
     goals = targets(rows, subclasses)
 
-    head = (f"{'pair':12s} {'task':8s} {'g':>1s} | {'(a)':>6s} {'(a3)':>6s} {'(b)':>6s} {'(b_np)':>7s} "
+    head = (f"{'pair':12s} {'task':8s} {'g':>1s} | {'(a)':>6s} {'(a3)':>6s} {'(a1)':>6s} {'(b)':>6s} {'(b_np)':>7s} "
             f"{'(c)':>7s} {'(d)':>6s} {'(e)':>6s} | {'(b)/(a)':>7s} {'(b)/(a3)':>8s} {'(c)/(b)':>7s} | "
             f"{'(b) Hz':>7s} {'(e) Hz':>7s} | {'|dtau| ref':>10s} {'numpy':>8s}")
     print(f"Control-loop rate: medians of per-call wall times in us ({repeat} rounds x {steps} steps, "
@@ -390,6 +397,7 @@ def main(argv: list[str] | None = None) -> int:
         good = r["max_rel_tau_diff_reference"] <= TOL and r["max_rel_tau_diff_numpy"] <= TOL
         ok &= good
         print(f"{r['master'] + '/' + r['slave']:12s} {r['task']:8s} {r['gamma']:1d} | {m['a']:6.1f} {m['a3']:6.1f} "
+              f"{m['a1']:6.1f} "
               f"{m['b']:6.1f} {m['b_np']:7.1f} {m['c']:7.1f} {m['d']:6.1f} {m['e']:6.1f} | "
               f"{r['ratio_b_over_a']:7.2f} {r['ratio_b_over_a3']:8.2f} {r['ratio_c_over_b']:7.1f} | "
               f"{r['rate_hz']['b']:7.0f} {r['rate_hz']['e']:7.0f} | {r['max_rel_tau_diff_reference']:10.1e} "
@@ -408,8 +416,9 @@ def main(argv: list[str] | None = None) -> int:
     if allocs:
         print("numba allocations per compiled step beyond the call's own (NUMBA_NRT_STATS): "
               + ", ".join(f"{a['task']} gamma={a['gamma']}: {a['allocations_per_step']:g}" for a in allocs))
-    print("(a) Pinocchio floor, 5 calls per arm; (a3) the 3 calls (combined model) the step makes; (b) step; (b_np) "
-          "step, numpy backend; (c) literal reference; (d) plant (forces + Euler step); (e) closed-loop step "
+    print("(a) Pinocchio floor, 5 calls per arm; (a3) the 3 calls (combined model) of the numpy backend's step; "
+          "(a1) the 1 call of the compiled step; (b) step; (b_np) step, numpy backend; (c) literal reference; "
+          "(d) plant (forces + Euler step); (e) closed-loop step "
           "of simulate")
 
     path = args.out if args.out.suffix == ".json" else args.out / "control_rate.json"

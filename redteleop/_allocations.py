@@ -1,7 +1,10 @@
 """numba's allocations per compiled control step, beyond those of the call itself:
-``python -m redteleop._allocations TASK GAMMA SUBTASK`` (GAMMA 1: the circle field, 2: a
-user's field whose kernel function returns arrays; SUBTASK: "limits", the default
-joint-limit sub-task, or "none") prints that count, averaged over 100 steps of panda/ur5.
+``python -m redteleop._allocations TASK GAMMA SUBTASK [TASK GAMMA SUBTASK ...]`` (GAMMA 1:
+the circle field, 2: a user's field whose kernel function returns arrays; SUBTASK:
+"limits", the default joint-limit sub-task, or "none") prints that count, averaged over 100
+steps of panda/ur5, one line per configuration (several in one process share numba's
+compilation of the law's functions: each kernel is specialised per size and per kernel
+function, and compiles in a fraction of the first one's time).
 
 Run in a process of its own with ``NUMBA_NRT_STATS=1`` (numba reads it when it starts).
 The baseline is a no-op compiled function of the step's arguments: numba counts the
@@ -57,4 +60,8 @@ def count(task: str, gamma: int, subtask: str, steps: int = 100) -> float:
 
 
 if __name__ == "__main__":
-    print(count(sys.argv[1], int(sys.argv[2]), sys.argv[3]))
+    args = sys.argv[1:]
+    if not args or len(args) % 3:
+        sys.exit("usage: python -m redteleop._allocations TASK GAMMA SUBTASK [TASK GAMMA SUBTASK ...]")
+    for i in range(0, len(args), 3):
+        print(count(args[i], int(args[i + 1]), args[i + 2]), flush=True)

@@ -23,6 +23,7 @@ nothing.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import sys
@@ -212,6 +213,16 @@ def tanh_into(out, e, eps):
 def sign_into(out, e):
     """out = sgn(e)."""
     out[...] = np.sign(e)
+
+
+def axpy_into(out, x, alpha, y):
+    """out = x + alpha y for 1-D x, y."""
+    out[...] = x + alpha * y
+
+
+def all_within(x, bound):
+    """|x_i| <= bound_i for every i (False at a NaN)."""
+    return bool(np.all(np.abs(x) <= bound))
 
 
 
@@ -695,6 +706,22 @@ def spd_inverse_{name}(out, A):
                 out[i] = 1.0 if x > 0.0 else (-1.0 if x < 0.0 else x)
         return impl
 
+    @_overload(axpy_into, jit_options={"fastmath": False})
+    def _axpy_into_loop(out, x, alpha, y):
+        def impl(out, x, alpha, y):
+            for i in range(x.shape[0]):
+                out[i] = x[i] + alpha * y[i]
+        return impl
+
+    @_overload(all_within, jit_options={"fastmath": False})
+    def _all_within_loop(x, bound):
+        def impl(x, bound):
+            for i in range(x.shape[0]):
+                if not abs(x[i]) <= bound[i]:
+                    return False
+            return True
+        return impl
+
 
     @_intrinsic
     def address_as_voidptr(typingctx, address):
@@ -739,20 +766,50 @@ def _cache_dir(sources=_LAW_SOURCES, extra: bytes = b"") -> str:
     return str(Path(base) / "redteleop" / f"numba-{digest.hexdigest()[:16]}")
 
 
-def compile_law(func: Callable, sources: tuple[str, ...] = _LAW_SOURCES, extra: bytes = b"") -> Callable:
+#: LLVM's inlining threshold while the kernel compiles (:func:`compile_law` with
+#: ``inline=True``): high enough that the whole law is inlined into the one compiled step,
+#: so the sizes fixed at its top reach every loop as constants and no view crosses a call
+#: (both measured in the closing note of issue 13). LLVM's own at -O3 is 250.
+INLINE_THRESHOLD = 100_000
+
+
+@contextlib.contextmanager
+def _inlining(threshold: int):
+    """LLVM's inlining threshold raised to ``threshold`` for what compiles inside, then
+    back to the value numba's optimisation level implies (250 at -O3, 225 below). It is a
+    process-wide LLVM option: numba's compiler lock is held throughout, so no other
+    thread's compilation runs with it (or restores it halfway through ours)."""
+    import llvmlite.binding as llvm
+    from numba.core.compiler_lock import global_compiler_lock
+
+    default = 250 if int(numba.config.OPT) >= 3 else 225
+    with global_compiler_lock:
+        llvm.set_option("redteleop", f"-inline-threshold={int(threshold)}")
+        try:
+            yield
+        finally:
+            llvm.set_option("redteleop", f"-inline-threshold={default}")
+
+
+def compile_law(func: Callable, sources: tuple[str, ...] = _LAW_SOURCES, extra: bytes = b"",
+                signature=None, inline: bool = False) -> Callable:
     """Compile ``func`` with numba (cached on disk, in a folder keyed by ``sources``, the
     package files and folders its code comes from, and by ``extra``, e.g. the sources of
-    user functions it calls); return it unchanged without numba. Compilation itself waits
-    for the first call."""
+    user functions it calls); return it unchanged without numba. Given a ``signature``
+    (numba argument types), compile for it now, else at the first call; ``inline``: with
+    every function it calls inlined (:data:`INLINE_THRESHOLD`)."""
     if not HAVE_NUMBA or numba_disabled():
         return func
     old = numba.config.CACHE_DIR
-    numba.config.CACHE_DIR = _cache_dir(sources, extra)
+    numba.config.CACHE_DIR = _cache_dir(sources, extra + (b"inline" if inline else b""))
     try:
         dispatcher = numba.njit(cache=True, fastmath=False, nogil=True)(func)
     finally:
         numba.config.CACHE_DIR = old
     _self_healing(dispatcher)
+    if signature is not None:
+        with _inlining(INLINE_THRESHOLD) if inline else contextlib.nullcontext():
+            dispatcher.compile(signature)
     return dispatcher
 
 

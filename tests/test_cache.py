@@ -53,3 +53,26 @@ def test_damaged_cache_entry_is_discarded_and_recompiled(tmp_path, damage):
     assert healed.stdout.split() == ["hits", "0", "misses", "1"]
     again = _call(tmp_path)  # the repaired entry loads
     assert again.stdout.split() == ["hits", "1", "misses", "0"] and "CacheWarning" not in again.stderr
+
+
+_KERNEL_NAMES = """
+from redteleop.law.kernel import specialise
+from tests.user_classes import posture_terms
+for args in ((None, None, None, (7, 7, 3)), (None, None, None, (7, 6, 3)), (None, None, None, (7, 7, 6)),
+             (posture_terms, None, None, (7, 7, 3))):
+    kernel, kernel_at = specialise(*args[:3], sizes=args[3])
+    print(kernel.__qualname__, kernel_at.__qualname__)
+"""
+
+
+def test_specialised_kernels_have_names_of_their_own_in_every_process():
+    """numba names compiled code by its qualified name and a per-process counter; two
+    specialised kernels with one name, compiled and cached by two processes and loaded
+    into a third, can resolve to one symbol, and the step then runs the other kernel's code
+    (other sizes: wrong memory; the suite saw a ZeroDivisionError and a crash). So every
+    specialisation (sizes, kernel functions) has a name of its own, the same in every
+    process (the cache finds it again)."""
+    runs = [subprocess.run([sys.executable, "-c", _KERNEL_NAMES], capture_output=True, text=True, check=True,
+                           cwd=os.path.dirname(os.path.dirname(__file__))).stdout.split() for _ in range(2)]
+    assert runs[0] == runs[1]
+    assert len(set(runs[0])) == len(runs[0]) == 8

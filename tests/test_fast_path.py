@@ -227,29 +227,48 @@ def test_destination_primitives_equal_their_functional_forms(name, out, shapes, 
 
 
 @numba_only
-@pytest.mark.parametrize("task", ["position", "pose"])
-def test_the_compiled_step_allocates_nothing(task):
+def test_plant_primitives_equal_numpy(rng):
+    """The plant's compiled update uses axpy_into and all_within: the same numbers as
+    numpy (bit for bit: one multiply and one add per entry), and a NaN or a bound
+    exceeded by one entry fails the check as it does in numpy."""
+    x, y = rng.standard_normal(9), rng.standard_normal(9)
+    got, want = np.full(9, np.nan), np.full(9, np.nan)
+    _compiled("axpy_into")(got, x, 0.37, y)
+    _jit.axpy_into(want, x, 0.37, y)
+    np.testing.assert_array_equal(got, want)
+    bound = np.abs(x) + 0.1
+    over = x.copy()
+    over[4] = bound[4] * 1.01
+    for probe, expected in ((x, True), (-bound, True), (over, False), (np.where(np.arange(9) == 4, np.nan, x), False)):
+        assert _compiled("all_within")(probe, bound) is expected
+        assert _jit.all_within(probe, bound) is expected
+
+
+@numba_only
+def test_the_compiled_step_allocates_nothing():
     """With no sub-task, with the shipped joint-limit sub-task and with the circle field,
     compiled steps make no numba allocation beyond the ones any compiled call with the
     same arguments makes (``redteleop._allocations``, NUMBA_NRT_STATS in a fresh process):
     every intermediate lives in the work buffer. Reflection and motion scaling are on so
     that their branches run too. With a user's field whose kernel function returns arrays
-    the count is not zero (the count is live)."""
+    the count is not zero (the count is live). Both tasks in one process, which compiles
+    the law's functions once for its eight kernels."""
     import os
     import subprocess
     import sys
 
     env = {**os.environ, "NUMBA_NRT_STATS": "1"}
-
-    def count(gamma, subtask):
-        out = subprocess.run([sys.executable, "-m", "redteleop._allocations", task, str(gamma), subtask],
-                             capture_output=True, text=True, env=env, check=True)
-        return float(out.stdout)
-
-    assert count(0, "none") == 0.0
-    assert count(0, "limits") == 0.0
-    assert count(1, "limits") == 0.0
-    assert count(2, "limits") > 0.0
+    cases = [(task, gamma, subtask) for task in ("position", "pose")
+             for gamma, subtask in ((0, "none"), (0, "limits"), (1, "limits"), (2, "limits"))]
+    out = subprocess.run([sys.executable, "-m", "redteleop._allocations", *[str(x) for case in cases for x in case]],
+                         capture_output=True, text=True, env=env, check=True)
+    counts = dict(zip(cases, map(float, out.stdout.split())))
+    assert len(counts) == len(cases)
+    for task in ("position", "pose"):
+        assert counts[task, 0, "none"] == 0.0
+        assert counts[task, 0, "limits"] == 0.0
+        assert counts[task, 1, "limits"] == 0.0
+        assert counts[task, 2, "limits"] > 0.0
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -279,6 +298,50 @@ def test_frame_jacobians_from_coriolis_data_equal_pinocchio(tele, rng, backend):
                                        atol=1e-13)
             np.testing.assert_allclose(
                 J6d, pin.getFrameJacobianTimeVariation(model, ref, arm.frame_id, pin.LOCAL_WORLD_ALIGNED), atol=1e-13)
+
+
+def _tree_models():
+    """The shipped arms' models, and Pinocchio's random humanoid: a tree with branches
+    and a free-flyer (6-dof) root, where M_ij = 0 across branches."""
+    arms = [redteleop.Teleoperator("panda", "ur5").arms[i].model for i in (0, 1)]
+    return [("panda", arms[0]), ("ur5", arms[1]), ("humanoid", pin.buildSampleModelHumanoidRandom())]
+
+
+@pytest.mark.parametrize("name,model", _tree_models(), ids=lambda x: x if isinstance(x, str) else "")
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_joint_space_model_from_coriolis_data_equals_crba_and_gravity(name, model, backend, rng):
+    """The compiled step forms M(q) and g(q) from what computeCoriolisMatrix leaves in
+    data.J and data.Ag (redteleop.law.dynamics) instead of calling crba and
+    computeGeneralizedGravity: equal to both to rounding, with armature on the diagonal
+    and an arbitrary gravity vector, on serial arms and on a branched tree."""
+    from redteleop.law.dynamics import ancestors, joint_space_into
+
+    fn = joint_space_into
+    if backend == "numba":
+        import numba
+
+        fn = numba.njit(lambda *a: joint_space_into(*a))
+    model = model.copy()
+    model.armature = rng.uniform(0.0, 0.5, model.nv)
+    model.gravity.linear = rng.standard_normal(3) * 5.0
+    lower = np.where(np.isfinite(model.lowerPositionLimit), model.lowerPositionLimit, -1.0)
+    upper = np.where(np.isfinite(model.upperPositionLimit), model.upperPositionLimit, 1.0)
+    model.lowerPositionLimit, model.upperPositionLimit = lower, upper
+    anc = ancestors(model)
+    assert anc.sum() < model.nv ** 2 or name != "humanoid"  # the tree has branches
+    for _ in range(4):
+        q, v = pin.randomConfiguration(model), rng.standard_normal(model.nv)
+        data = model.createData()
+        pin.computeCoriolisMatrix(model, data, q, v)
+        M, g = np.empty((model.nv, model.nv)), np.empty(model.nv)
+        fn(M, g, data.J, data.Ag, anc, model.armature, model.gravity.linear)
+        ref = model.createData()
+        M_ref = pin.crba(model, ref, q)
+        M_ref = np.triu(M_ref) + np.triu(M_ref, 1).T
+        g_ref = pin.computeGeneralizedGravity(model, ref, q)
+        scale = np.abs(M_ref).max() + np.abs(g_ref).max()
+        assert np.abs(M - M_ref).max() <= 1e-13 * scale
+        assert np.abs(g - g_ref).max() <= 1e-13 * scale
 
 
 # -- the plant -------------------------------------------------------------------------------

@@ -26,11 +26,16 @@ def test_equals_builtin_plant_without_contact():
     """Without contact MuJoCo integrates the same equations as the built-in plant (same
     inertias and armature, no damping, semi-implicit Euler at dt): the paper's controller
     under the same operator gives the same q and v to 1e-9 over 2 s, while the arms move
-    by more than 0.1 rad (so the comparison is not trivially met)."""
+    by more than 0.1 rad (so the comparison is not trivially met). With the smooth sign
+    (sign_epsilon = 1e-3): the exact sgn of the RISE observers starts at sgn(0) and flips
+    on the two plants' round-off (1e-16) at the first steps, which grows to ~1e-6 rad,
+    whether it does depends on the last bit of the controller's arithmetic (see the next
+    test); that is the exact sign's sensitivity, not a difference of the plants."""
     sc = scn.load_scenario("free-motion")
     runs = []
     for plant in ("pinocchio", "mujoco"):
-        setup = scn.build({**sc, "plant": plant}, duration=2.0)
+        setup = scn.build({**sc, "plant": plant, "gains": {**(sc.get("gains") or {}), "sign_epsilon": 1e-3}},
+                          duration=2.0)
         assert (setup.plant is None) == (plant == "pinocchio")
         runs.append(scn.run(setup, progress=False))
     ref, mj = runs

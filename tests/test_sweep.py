@@ -216,9 +216,11 @@ def _stop(proc: subprocess.Popen) -> None:
 def test_resume_after_sigint(tmp_path):
     """SIGINT to ``redteleop sweep`` after some rows: exit 130 and one line; the finished
     rows are on disk. The same command again runs only the missing rows: complete, no
-    duplicates, the first attempt's parts untouched."""
+    duplicates, the first attempt's parts untouched. Each row simulates 5 s (about 0.1 s
+    of wall time at 50k steps/s), so the seven rows after the first take far longer than
+    the interrupt takes to land (with 1 s rows a fast machine finished all eight first)."""
     spec = tmp_path / "mc.toml"
-    spec.write_text('scenario = "free-motion"\nduration = 1.0\n[random]\nsamples = 8\nseed = 3\n'
+    spec.write_text('scenario = "free-motion"\nduration = 5.0\n[random]\nsamples = 8\nseed = 3\n'
                     '"operator.stiffness" = { uniform = [100.0, 300.0] }\n')
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "redteleop.cli", "sweep", str(spec), "--out", str(out), "--workers", "1"]

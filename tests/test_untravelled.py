@@ -302,7 +302,7 @@ def test_kernel_inputs_are_checked_by_name():
     tele = Teleoperator("panda", "ur5")
     data = tele.model.createData()
     n1, n2 = tele.n
-    arrays = {"M": data.M, "C": data.C, "g": data.g, "J": data.J, "dJ": data.dJ,
+    arrays = {"C": data.C, "J": data.J, "dJ": data.dJ, "Ag": data.Ag,
               "R_joint1": np.eye(3, order="F"), "p_joint1": np.zeros(3), "sub1": np.zeros(2 * n1 + 1),
               "R_joint2": np.eye(3, order="F"), "p_joint2": np.zeros(3), "sub2": np.zeros(2 * n2 + 1),
               "phi": np.zeros(3), "dphi": np.zeros((3, 3)), "work": WORK.zeros(n1, n2, 3),

@@ -34,6 +34,7 @@ from ..fields import VelocityField
 from ..errors import FastPathWarning, GainError, NonFiniteError, RedteleopError, ShapeError, SingularityError
 from ..law import kernel as _kernel
 from ..law.coordinates import ROTATION_ANGLE_LIMIT, frame_jacobians
+from ..law.dynamics import ancestors, joint_space_into
 from ..law.kernel import (ARM, BAD_INPUT, CONSTANTS, FIELD_CALLER, FIELD_KERNEL, FIELD_NONE, FLAGS, GAINS, INPUTS,
                           INTERNAL_OUTPUTS, OUTPUT, ROTATION, SINGULAR, STATE, SUB_CALLER, SUB_KERNEL, SUB_NONE,
                           TELEOP, WORK)
@@ -420,7 +421,8 @@ class RedundantTeleopController:
                 if j > 0:
                     support[model.joints[j].idx_v:model.joints[j].idx_v + model.joints[j].nv] = 1.0
             blocks.append(ARM.pack(arm.n, R_frame=frame.placement.rotation, p_frame=frame.placement.translation,
-                                   p_home=home.translation, R_home=home.rotation, support=support))
+                                   p_home=home.translation, R_home=home.rotation, support=support,
+                                   ancestor=ancestors(model), armature=model.armature))
             oMi = data.oMi[jid]
             subs.append(np.zeros(2 * arm.n + 1))
             rots.append((oMi.rotation, oMi.translation))
@@ -432,7 +434,8 @@ class RedundantTeleopController:
                              clutch_target=1.0, clutch_ramp=self.clutch_ramp, kp=kp, f_e_given=0.0,
                              f_e_in=np.zeros(m))
         self._consts = CONSTANTS.pack(n1, n2, m, *lengths, dt=self.dt, delta=tele.delta,
-                                      angle_limit=ROTATION_ANGLE_LIMIT, gains=self._gains_vec, teleop=teleop,
+                                      angle_limit=ROTATION_ANGLE_LIMIT, gravity=tele.model.gravity.linear,
+                                      gains=self._gains_vec, teleop=teleop,
                                       arm1=blocks[0], arm2=blocks[1], subtask1=plan.params[0],
                                       subtask2=plan.params[1], field=plan.params[2])
         # the teleoperation block of the constants, as views (clutch() writes its target)
@@ -457,16 +460,21 @@ class RedundantTeleopController:
         self._i_sigma = where["sigma_min"]
         self._i_angle = where["angle"]
         self._pin = (pin.computeCoriolisMatrix, pin.crba, pin.computeGeneralizedGravity, tele.model, data)
+        # The compiled step forms M(q) and g(q) itself from computeCoriolisMatrix's data
+        # (redteleop.law.dynamics); the numpy backend keeps Pinocchio's crba and gravity,
+        # so that its torques stay the released law's bit for bit.
+        self._one_call = use_numba
         # whether a step evaluates a sub-task or the field in Python (set below)
         self._python_inputs = True
         # Everything the kernel reads in place, by name (INPUTS), checked once: eigenpy
         # maps the Data's own memory, so the compute calls refresh these views in place.
-        inputs = INPUTS.check({"M": data.M, "C": data.C, "g": data.g, "J": data.J, "dJ": data.dJ,
+        inputs = INPUTS.check({"C": data.C, "J": data.J, "dJ": data.dJ, "Ag": data.Ag,
                                "R_joint1": rots[0][0], "p_joint1": rots[0][1], "sub1": subs[0],
                                "R_joint2": rots[1][0], "p_joint2": rots[1][1], "sub2": subs[1],
                                "phi": self._phi[0], "dphi": self._phi[1], "work": self._work,
                                "state": self.state.vector, "consts": self._consts}, n1, n2, m, *lengths)
-        M, C, g, J, dJ = inputs[:5]
+        M, g = data.M, data.g
+        C, J, dJ, Ag = inputs[:4]
         per_arm = tuple((M[s, s], C[s, s], g[s], J[:, s], dJ[:, s], *rots[i], subs[i])
                         for i, s in enumerate(tele.slices))
         # The views must be live (refreshed by the compute calls): check them once against
@@ -479,13 +487,24 @@ class RedundantTeleopController:
             J6 = pin.getFrameJacobian(arm.model, ref, arm.frame_id, pin.LOCAL_WORLD_ALIGNED)
             b = ARM.views(blk, arm.n)
             mine = frame_jacobians(vw[5], vw[6], b.R_frame, b.p_frame, vw[3], vw[4], b.support, v[s])[2]
-            if not (np.allclose(vw[0], pin.crba(arm.model, ref, q[s]), atol=1e-12) and np.allclose(mine, J6, atol=1e-12)):
+            M_ref = pin.crba(arm.model, ref, q[s])
+            if not (np.allclose(mine, J6, atol=1e-12) and (self._one_call or np.allclose(vw[0], M_ref, atol=1e-12))):
                 raise RedteleopError("this Pinocchio build does not expose its Data as live numpy views; "
                                      "the controller needs them (pinocchio >= 3 with eigenpy >= 3)")
+            if self._one_call:  # M(q), g(q) as the compiled step forms them
+                M_mine, g_mine = np.empty((arm.n, arm.n)), np.empty(arm.n)
+                joint_space_into(M_mine, g_mine, J[:, s], Ag[:, s], b.ancestor, b.armature,
+                                 tele.model.gravity.linear)
+                g_ref = pin.computeGeneralizedGravity(arm.model, ref, q[s])
+                scale = 1.0 + np.abs(M_ref).max() + np.abs(g_ref).max()
+                if not (np.abs(M_mine - M_ref).max() <= 1e-9 * scale and np.abs(g_mine - g_ref).max() <= 1e-9 * scale):
+                    raise RedteleopError(f"arm {arm.name!r}: M(q), g(q) from computeCoriolisMatrix's data (data.Ag) "
+                                         "differ from crba and computeGeneralizedGravity; this Pinocchio build "
+                                         "fills its Data otherwise (redteleop.law.dynamics)")
         self._python_inputs = bool(self._subs) or self._assist_mode == FIELD_CALLER
-        kernel, kernel_at = _kernel.specialise(*self._hooks)
+        kernel, kernel_at = _kernel.specialise(*self._hooks, sizes=(n1, n2, m) if use_numba else None)
         if use_numba:  # the compiled kernel reads the inputs in place, at these addresses
-            self._law = _compiled_law(self._hooks, kernel_at)
+            self._law = _compiled_law(self._hooks, (n1, n2, m), kernel_at)
             self._kargs = INPUTS.addresses(inputs)
             self._keep = inputs  # the memory those addresses point to
         else:
@@ -582,15 +601,17 @@ class RedundantTeleopController:
         self._ready = True
 
     def _inputs(self, q: np.ndarray, v: np.ndarray) -> None:
-        """Refresh the kernel's inputs at (q, v): the three Pinocchio calls the law needs, on
-        the combined model, so each does both arms (computeCoriolisMatrix also fills the
-        placements and the joint Jacobians and their time variation, so nothing else is
-        called); the sub-tasks the kernel does not evaluate itself, and a velocity field it
-        does not evaluate itself."""
+        """Refresh the kernel's inputs at (q, v): the Pinocchio calls the law needs, on the
+        combined model, so each does both arms (computeCoriolisMatrix also fills the
+        placements, the joint Jacobians and their time variation, and the composite
+        inertias the compiled step forms M and g from; the numpy backend calls crba and
+        computeGeneralizedGravity as well); the sub-tasks the kernel does not evaluate
+        itself, and a velocity field it does not evaluate itself."""
         coriolis, crba, gravity, model, data = self._pin
         coriolis(model, data, q, v)
-        crba(model, data, q)
-        gravity(model, data, q)
+        if not self._one_call:
+            crba(model, data, q)
+            gravity(model, data, q)
         for st, s, buf in self._subs:
             n = (len(buf) - 1) // 2
             rho, grad, hess_v = st.evaluate(q[s], v[s])
@@ -614,25 +635,28 @@ class RedundantTeleopController:
         if not self._ready:
             raise RedteleopError("call reset(q0, v0, t0) before step()")
         nv = self._N
-        # `is` on the dtype: float64 arrays share numpy's one dtype instance (and anything
-        # else takes the slow, general path below)
-        if not (type(q) is np.ndarray and q.dtype is _F64 and q.shape == (nv,) and q.flags.c_contiguous
-                and type(v) is np.ndarray and v.dtype is _F64 and v.shape == (nv,) and v.flags.c_contiguous):
+        # `is` on the dtype: float64 arrays share numpy's one dtype instance; `carray`:
+        # C-contiguous, aligned and writable, the one argument type the compiled step has
+        # (anything else takes the slow, general path below)
+        if not (type(q) is np.ndarray and q.dtype is _F64 and q.shape == (nv,) and q.flags.carray
+                and type(v) is np.ndarray and v.dtype is _F64 and v.shape == (nv,) and v.flags.carray):
             q, v = self.tele.check_state(q, v, "step: ")
-            q, v = np.ascontiguousarray(q, dtype=np.float64), np.ascontiguousarray(v, dtype=np.float64)
+            q, v = np.array(q, dtype=np.float64, order="C"), np.array(v, dtype=np.float64, order="C")
         if not (type(out) is np.ndarray and out.dtype is _F64 and out.shape == (self._out_size,)
-                and out.flags.c_contiguous):
+                and out.flags.carray):
             if not (isinstance(out, np.ndarray) and out.dtype == np.float64 and out.shape == (self._out_size,)
-                    and out.flags.c_contiguous):
-                raise ShapeError(f"step_into: out must be a contiguous float64 vector of {self._out_size} values")
+                    and out.flags.carray):
+                raise ShapeError(f"step_into: out must be a writable contiguous float64 vector of "
+                                 f"{self._out_size} values")
         t = float(t)
         if self._python_inputs:
             self._inputs(q, v)
-        else:  # the three Pinocchio calls alone (_inputs without its Python parts), inline
+        else:  # the Pinocchio calls alone (_inputs without its Python parts), inline
             coriolis, crba, gravity, model, data = self._pin
             coriolis(model, data, q, v)
-            crba(model, data, q)
-            gravity(model, data, q)
+            if not self._one_call:
+                crba(model, data, q)
+                gravity(model, data, q)
         status = self._law(t, q, v, self._flags, out, self._kargs)
         if status == BAD_INPUT:
             self.tele.check_state(q, v, "step: ")  # raises NonFiniteError naming the index
@@ -737,13 +761,26 @@ def _source_digest(fn) -> bytes:
     return digest.digest()
 
 
-def _compiled_law(hooks, kernel_at):
+def _compiled_law(hooks, sizes, kernel_at):
     """The step kernel for these kernel functions (sub-task, sub-task, field; None: the
-    shipped ones) compiled by numba, once per process and cached on disk in a folder keyed
-    by the law's sources and the user functions' sources."""
-    key = tuple(hooks)
+    shipped ones) and sizes (n1, n2, m), compiled by numba with the law inlined, once per
+    process and cached on disk in a folder keyed by the law's sources, the user functions'
+    sources and the sizes. Compiled now, for the one signature step_into calls it with."""
+    # keyed by the functions the kernel runs: None is the shipped function (specialise)
+    key = (_kernel.subtask_into(hooks[0]), _kernel.subtask_into(hooks[1]), _kernel.field_into(hooks[2]),
+           tuple(sizes))
     if key not in _COMPILED:
         extra = b"".join(_source_digest(f) for f in hooks if f is not None
                          and f not in (_kernel.joint_limit_jit, _kernel.circle_jit))
-        _COMPILED[key] = compile_law(kernel_at, extra=extra)
+        extra += repr(tuple(sizes)).encode()
+        _COMPILED[key] = compile_law(kernel_at, extra=extra, signature=_kernel_signature(), inline=True)
     return _COMPILED[key]
+
+
+def _kernel_signature():
+    """step_kernel_at's argument types as step_into passes them: t, then q, v, flags, out,
+    addresses as writable contiguous vectors."""
+    from numba import types
+
+    f64, i64 = types.float64[::1], types.int64[::1]
+    return (types.float64, f64, f64, i64, f64, i64)

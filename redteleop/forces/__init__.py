@@ -14,7 +14,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._checks import as_array, positive, unit
-from .._jit import compile_law, dot, jitable, matvec
+from .._jit import compile_law, dot, jitable, matvec, matvec_into
 from ..errors import ScenarioError
 from ..robot import Arm
 
@@ -41,21 +41,35 @@ def _ramp(t, duration):
 
 
 @jitable
-def spring_hand(t, c):
-    """The hand target of :class:`SpringOperator` at t; c = its constants vector
-    [stiffness, damping, ramp, start, offset, amplitude, 2 pi frequency, phase, sin(phase)]."""
+def spring_hand_into(out, t, c):
+    """The hand target of :class:`SpringOperator` at t into ``out`` (3); c = its constants
+    vector [stiffness, damping, ramp, start, offset, amplitude, 2 pi frequency, phase,
+    sin(phase)]."""
     r = _ramp(t, c[2])
-    wave = c[9:12] * (np.sin(c[12:15] * t + c[15:18]) - c[18:21])
-    return c[3:6] + r * (c[6:9] + wave)
+    for i in range(3):
+        out[i] = c[3 + i] + r * (c[6 + i] + c[9 + i] * (np.sin(c[12 + i] * t + c[15 + i]) - c[18 + i]))
 
 
 @jitable
-def spring_force(t, p, J6, v, c, out):
+def spring_hand(t, c):
+    """:func:`spring_hand_into` into a new vector."""
+    out = np.empty(3)
+    spring_hand_into(out, t, c)
+    return out
+
+
+@jitable
+def spring_force(t, p, J6, v, c, out, work):
     """F_H = J^T (K (p_hand(t) - p) - D p_dot) into ``out``; p_dot = J v, J the linear
-    rows of J6."""
+    rows of J6; ``work``: 6 values of scratch (the plant's step allocates nothing)."""
     J = J6[:3]
-    f = c[0] * (spring_hand(t, c) - p) - c[1] * matvec(J, v)
-    out[:] = matvec(J.T, f)
+    hand = work[:3]
+    f = work[3:6]
+    spring_hand_into(hand, t, c)
+    matvec_into(f, J, v)
+    for i in range(3):
+        f[i] = c[0] * (hand[i] - p[i]) - c[1] * f[i]
+    matvec_into(out, J.T, f)
 
 
 @jitable
@@ -86,6 +100,7 @@ class _PointForce:
         self.data = arm.create_data()
         # computeFrameJacobian also places the frame: read its position from this view
         self._p = self.data.oMf[self.frame_id].translation
+        self._work = np.zeros(6)  # the force functions' scratch
 
     def __setattr__(self, name, value):
         if isinstance(value, np.ndarray) and not name.startswith("_"):
@@ -145,7 +160,7 @@ class SpringOperator(_PointForce):
         return spring_hand(float(t), self._constants())
 
     def _into(self, t, q, v, out):
-        _spring_force(float(t), self._p, self._jacobian(q), v, self._constants(), out)
+        _spring_force(float(t), self._p, self._jacobian(q), v, self._constants(), out, self._work)
 
 
 class SoftWall(_PointForce):

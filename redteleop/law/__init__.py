@@ -3,6 +3,7 @@ plain arrays that run as numpy and, compiled by numba, inside the kernel.
 
 | module | paper |
 |---|---|
+| ``dynamics`` | M(q), g(q) of (1), (2) from the compiled step's one Pinocchio call |
 | ``coordinates`` | task coordinates and their Jacobians (4)-(9) |
 | ``projector`` | J_f = J M^-1, J_f^+, P, J_phi of one arm (17), (20)-(28) |
 | ``observers`` | the RISE estimate (37), (64) |

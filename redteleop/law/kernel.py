@@ -27,10 +27,12 @@ buffer (:data:`WORK`, with the per-arm :data:`ARM_WORK`, ``COORDINATES`` and ``P
 data), the parts of the law write into it (the ``*_into`` functions, and the ``*_into``
 primitives of ``redteleop._jit``), and the compiled step reads the controller's buffers
 (work, state, constants) at fixed addresses, as views numba does not reference-count.
-What a compiled step costs (benchmarks/control_rate.py, and the closing note of issue
-13): the three Pinocchio calls on the combined model, then the kernel, whose loops run at
-sizes known only at run time (the products and the SPD inverse have loops specialised for
-sizes 3, 6 and 7, ``redteleop._jit.SPECIALISED_SIZES``). A sub-task's or field's kernel
+The compiled step is specialised: numba compiles one per (n1, n2, m) (:data:`FIXED_N1`,
+...), with the whole law inlined into it (``redteleop._jit.compile_law``), so every loop
+runs at literal sizes. It makes one Pinocchio call, computeCoriolisMatrix on the combined
+model, and forms M(q) and g(q) from that call's data (``redteleop.law.dynamics``); the
+numpy backend calls crba and computeGeneralizedGravity as well, and runs this module's own
+functions at run-time sizes (what each costs: ``benchmarks/control_rate.py``). A sub-task's or field's kernel
 function returns arrays (``jit_terms``): the shipped ones have in-place twins
 (:func:`joint_limit_into`, ``redteleop.fields.circle_into``), a user's is wrapped
 (:func:`subtask_into`, :func:`field_into`) and allocates what it returns.
@@ -38,6 +40,8 @@ function returns arrays (``jit_terms``): the shipped ones have in-place twins
 
 from __future__ import annotations
 
+import hashlib
+import marshal
 import types
 from typing import NamedTuple
 
@@ -46,6 +50,7 @@ import numpy as np
 from .._jit import HAVE_NUMBA, all_finite, bmv_into, dot, jitable, matvec_into
 from ..fields import circle_into, circle_jit
 from .coordinates import COORDINATES, frame_jacobians_into, task_coordinates_into, unpack_coordinates
+from .dynamics import joint_space_into
 from .feedback import (clutch_coupling, clutch_ramp, reflect_into, saturate_into, slave_reference_into,
                        tool_force_into)
 from .layout import InputSpec, Layout
@@ -89,17 +94,20 @@ TELEOP = Layout("teleop", ("n1", "n2", "m"), [
     # the environment force to reflect when it comes from elsewhere (f_e_given = 1): the
     # slave site's own estimate, received over the network (redteleop.network)
     ("f_e_given", ()), ("f_e_in", "m")])
-#: Per arm: the end-effector frame's placement on its joint, the home placement, and the
-#: support mask (the Jacobian columns getFrameJacobian keeps).
+#: Per arm: the end-effector frame's placement on its joint, the home placement, the
+#: support mask (the Jacobian columns getFrameJacobian keeps), and for M(q) in the kernel
+#: (``redteleop.law.dynamics``) the kinematic tree (``ancestor``) and the rotor armature.
 ARM = Layout("arm", ("n",), [
-    ("R_frame", ("3", "3")), ("p_frame", "3"), ("p_home", "3"), ("R_home", ("3", "3")), ("support", "n")])
+    ("R_frame", ("3", "3")), ("p_frame", "3"), ("p_home", "3"), ("R_home", ("3", "3")), ("support", "n"),
+    ("ancestor", ("n", "n")), ("armature", "n")])
 #: Parameters of the joint-limit sub-task in the kernel (``redteleop.subtasks.JointLimits``).
 JOINT_LIMITS = Layout("joint_limits", ("n",), [
     ("lower", "n"), ("upper", "n"), ("scale", "n"), ("hess_diag", "n")])
 #: Everything constant of one controller, packed once: p1, p2, pf are the lengths of the
-#: parameter vectors of the master's and slave's sub-task and of the field.
+#: parameter vectors of the master's and slave's sub-task and of the field; ``gravity`` is
+#: the model's (linear, m/s^2).
 CONSTANTS = Layout("constants", ("n1", "n2", "m", "p1", "p2", "pf"), [
-    ("dt", ()), ("delta", ()), ("angle_limit", ()), ("gains", "gains_size(m)"),
+    ("dt", ()), ("delta", ()), ("angle_limit", ()), ("gravity", "3"), ("gains", "gains_size(m)"),
     ("teleop", "teleop_size(n1, n2, m)"), ("arm1", "arm_size(n1)"), ("arm2", "arm_size(n2)"),
     ("subtask1", "p1"), ("subtask2", "p2"), ("field", "pf")], parts=(GAINS, ARM, TELEOP))
 #: Integer flags and sizes: the task, the arms' sizes, the parameter lengths and where
@@ -108,10 +116,10 @@ FLAGS = Layout("flags", (), [
     ("pose", ()), ("n1", ()), ("n2", ()), ("p1", ()), ("p2", ()), ("pf", ()),
     ("subtask1", ()), ("subtask2", ()), ("field", ())], dtype=np.int64)
 #: The kernel's scratch for one arm: its task coordinates (``redteleop.law.coordinates``),
-#: its J_f structure (``redteleop.law.projector``), the tool-point force's A and A^-1, and
-#: the sub-task's terms.
+#: its J_f structure (``redteleop.law.projector``), the tool-point force's A and A^-1, the
+#: sub-task's terms, and the compiled step's M(q), g(q) (``redteleop.law.dynamics``).
 ARM_WORK = Layout("arm_work", ("n", "m"), [
-    ("coordinates", "coordinates_size(n, m)"), ("projector", "projector_size(n, m)"),
+    ("M", ("n", "n")), ("g_grav", "n"), ("coordinates", "coordinates_size(n, m)"), ("projector", "projector_size(n, m)"),
     ("A", ("m", "m")), ("Ainv", ("m", "m")), ("f_tmp", "m"), ("grad", "n"), ("hess_v", "n"),
     ("dy", "n"), ("dy_rate", "n"), ("JsbT", "n"), ("JsbT_dot", "n"), ("tmp_n", "n")],
     parts=(COORDINATES, PROJECTOR))
@@ -128,15 +136,15 @@ WORK = Layout("work", ("n1", "n2", "m"), [
     # the velocity field's values and its kernel function's scratch (64 values)
     ("phi", "m"), ("dphi", ("m", "m")), ("field_work", "64")],
     parts=(ARM_WORK, OUTPUT))
-#: The arrays :func:`step_kernel_at` reads in place (addresses in this order): the combined
-#: model's M, C, g, data.J, data.dJ (both arms, block diagonal), per arm the end-effector's
+#: The arrays :func:`step_kernel_at` reads in place (addresses in this order): what
+#: computeCoriolisMatrix leaves in the combined model's data, C, data.J, data.dJ and data.Ag
+#: (both arms, block diagonal; M and g follow from them, ``redteleop.law.dynamics``), per arm the end-effector's
 #: parent joint rotation and translation and the caller-evaluated sub-task [rho, grad,
 #: hess_v]; then the caller-evaluated phi, dphi, and the controller's own vectors: its
 #: work buffer (:data:`WORK`), state (:data:`STATE`) and constants (:data:`CONSTANTS`).
 #: True: column-major (Pinocchio's Eigen).
 INPUTS = InputSpec(("n1", "n2", "m", "p1", "p2", "pf"), [
-    ("M", ("N", "N"), True), ("C", ("N", "N"), True), ("g", "N", False), ("J", ("6", "N"), True),
-    ("dJ", ("6", "N"), True),
+    ("C", ("N", "N"), True), ("J", ("6", "N"), True), ("dJ", ("6", "N"), True), ("Ag", ("6", "N"), True),
     ("R_joint1", ("3", "3"), True), ("p_joint1", "3", False), ("sub1", "2 * n1 + 1", False),
     ("R_joint2", ("3", "3"), True), ("p_joint2", "3", False), ("sub2", "2 * n2 + 1", False),
     ("phi", "m", False), ("dphi", ("m", "m"), False), ("work", "work_size(n1, n2, m)", False),
@@ -156,6 +164,12 @@ SUB_CALLER, SUB_KERNEL, SUB_NONE = 0, 1, 2
 FIELD_NONE, FIELD_KERNEL, FIELD_CALLER = 0, 1, 2
 #: Kernel status codes.
 OK, BAD_INPUT, SINGULAR, ROTATION, NONFINITE = 0, 1, 2, 3, 4
+#: The sizes (n1, n2, m) fixed at compile time; 0: read from the flags at run time (this
+#: module's own kernel, which the numpy backend runs). :func:`specialise` binds a
+#: controller's sizes, so that every view and loop of its compiled step has literal bounds
+#: once the law is inlined into it (``redteleop._jit.compile_law``): numba compiles, and
+#: caches, one kernel per (n1, n2, m).
+FIXED_N1, FIXED_N2, FIXED_M = 0, 0, 0
 
 
 def state_size(n1, n2, m):
@@ -374,12 +388,34 @@ def joint_limit_into(q, v, params, grad, hess_v):
 _ADAPTED: dict = {}
 
 
+def _function_digest(fn) -> str:
+    """A name for ``fn`` that is the same in every process: its module, qualified name and
+    bytecode."""
+    fn = getattr(fn, "py_func", fn)
+    digest = hashlib.sha256(f"{fn.__module__}.{fn.__qualname__}".encode())
+    code = getattr(fn, "__code__", None)
+    if code is not None:
+        digest.update(marshal.dumps(code))
+    return digest.hexdigest()[:12]
+
+
+def _named(fn, name: str):
+    """``fn`` under the qualified name ``name``. Every specialised copy of a kernel function
+    needs a name of its own: numba's symbol for compiled code is its qualified name plus a
+    per-process counter, so two copies with one name, compiled and cached by two processes,
+    can load into a third under one symbol, and a call of one then runs the other's code
+    (other sizes: wrong memory)."""
+    fn.__name__ = fn.__qualname__ = name
+    return fn
+
+
 def _adapted(fn, source):
     """The jitable ``adapted`` defined by ``source`` around ``fn``, made once per pair."""
     if (fn, source) not in _ADAPTED:
         namespace = {"fn": fn}
         exec(compile(source, "<kernel function adapter>", "exec"), namespace)  # noqa: S102 - fixed source
-        _ADAPTED[fn, source] = jitable(namespace["adapted"])
+        name = f"adapted_{_function_digest(fn)}_{hashlib.sha256(source.encode()).hexdigest()[:8]}"
+        _ADAPTED[fn, source] = jitable(_named(namespace["adapted"], name))
     return _ADAPTED[fn, source]
 
 
@@ -426,9 +462,10 @@ def step_kernel(t, q, v, consts, flags, state, out, work,
     """One control step: the torque (30) and the signals into ``out``, the state advanced.
 
     ``consts`` and ``flags`` are laid out by :data:`CONSTANTS` and :data:`FLAGS`, ``work``
-    by :data:`WORK` (the step's scratch). Per arm i, straight from Pinocchio's data after
-    computeCoriolisMatrix, crba and computeGeneralizedGravity at (q, v) on the combined
-    model: arm i's blocks M_i, C_i, g_i of M, C, g and its columns Jw_i, Jwd_i of the world
+    by :data:`WORK` (the step's scratch). Per arm i, from Pinocchio's data after
+    computeCoriolisMatrix at (q, v) on the combined model (and, on the numpy backend, crba
+    and computeGeneralizedGravity; the compiled step forms M_i, g_i itself, see
+    :func:`step_kernel_at`): arm i's blocks M_i, C_i, g_i of M, C, g and its columns Jw_i, Jwd_i of the world
     joint Jacobians data.J, data.dJ, the parent joint's placement (Rj_i, pj_i); sub_i =
     [rho, grad, hess_v] of the sub-task when the caller evaluates it; phi_in, dphi_in the
     velocity field when the caller evaluates it.
@@ -441,10 +478,10 @@ def step_kernel(t, q, v, consts, flags, state, out, work,
     if not (all_finite(q) and all_finite(v)):
         return BAD_INPUT
     f = unpack_flags(flags)
-    n1 = f.n1
-    n2 = f.n2
+    n1 = FIXED_N1 if FIXED_N1 else f.n1
+    n2 = FIXED_N2 if FIXED_N2 else f.n2
     N = n1 + n2
-    pose = f.pose != 0
+    pose = FIXED_M == 6 if FIXED_M else f.pose != 0
     m = 6 if pose else 3
     c = unpack_constants(consts, n1, n2, m, f.p1, f.p2, f.pf)
     b1 = unpack_arm(c.arm1, n1)
@@ -503,22 +540,31 @@ def step_kernel_at(t, q, v, flags, out, addresses):
     references to arrays it got from Python, atomically, at every view and every call: on
     the kernel's hundreds of views that was a quarter of the step). So q, v are copied
     into the work buffer first and the outputs are written there and copied to ``out``
-    last. Compiled code only (it makes views from raw addresses)."""
+    last. M(q) and g(q) are formed here from computeCoriolisMatrix's data
+    (``redteleop.law.dynamics``): the step makes that one Pinocchio call. Compiled code
+    only (it makes views from raw addresses)."""
     f = unpack_flags(flags)
-    n1 = f.n1
-    n2 = f.n2
-    m = 6 if f.pose != 0 else 3
+    n1 = FIXED_N1 if FIXED_N1 else f.n1
+    n2 = FIXED_N2 if FIXED_N2 else f.n2
+    m = FIXED_M if FIXED_M else (6 if f.pose != 0 else 3)
     x = inputs_at(addresses, n1, n2, m, f.p1, f.p2, f.pf)
     w = unpack_work(x.work, n1, n2, m)
     N = n1 + n2
     for i in range(N):
         w.q[i] = q[i]
         w.v[i] = v[i]
-    M, C, g, J, dJ = x.M, x.C, x.g, x.J, x.dJ
+    c = unpack_constants(x.consts, n1, n2, m, f.p1, f.p2, f.pf)
+    b1 = unpack_arm(c.arm1, n1)
+    b2 = unpack_arm(c.arm2, n2)
+    aw1 = unpack_arm_work(w.arm1, n1, m)
+    aw2 = unpack_arm_work(w.arm2, n2, m)
+    C, J, dJ, Ag = x.C, x.J, x.dJ, x.Ag
+    joint_space_into(aw1.M, aw1.g_grav, J[:, :n1], Ag[:, :n1], b1.ancestor, b1.armature, c.gravity)
+    joint_space_into(aw2.M, aw2.g_grav, J[:, n1:], Ag[:, n1:], b2.ancestor, b2.armature, c.gravity)
     status = step_kernel(
         t, w.q, w.v, x.consts, flags, x.state, w.out, x.work,
-        M[:n1, :n1], C[:n1, :n1], g[:n1], J[:, :n1], dJ[:, :n1], x.R_joint1, x.p_joint1, x.sub1,
-        M[n1:, n1:], C[n1:, n1:], g[n1:], J[:, n1:], dJ[:, n1:], x.R_joint2, x.p_joint2, x.sub2,
+        aw1.M, C[:n1, :n1], aw1.g_grav, J[:, :n1], dJ[:, :n1], x.R_joint1, x.p_joint1, x.sub1,
+        aw2.M, C[n1:, n1:], aw2.g_grav, J[:, n1:], dJ[:, n1:], x.R_joint2, x.p_joint2, x.sub2,
         x.phi, x.dphi)
     if status != BAD_INPUT:
         for i in range(out.shape[0]):
@@ -526,20 +572,28 @@ def step_kernel_at(t, q, v, flags, out, addresses):
     return status
 
 
-def specialise(subtask_1=None, subtask_2=None, field=None):
+def specialise(subtask_1=None, subtask_2=None, field=None, sizes=None):
     """(step_kernel, step_kernel_at) calling these kernel functions for the sub-tasks
-    and the field (None: the shipped ones): the same code with other functions bound to
-    ``subtask_terms_1``, ``subtask_terms_2`` and ``field_terms``. The defaults return the
-    module's own functions."""
+    and the field (None: the shipped ones) and, given ``sizes`` = (n1, n2, m), with those
+    sizes fixed (:data:`FIXED_N1`, ...): the same code with other functions and constants
+    bound to ``subtask_terms_1``, ``subtask_terms_2``, ``field_terms`` and the sizes. The
+    defaults return the module's own functions."""
     hooks = {"subtask_terms_1": subtask_into(subtask_1), "subtask_terms_2": subtask_into(subtask_2),
              "field_terms": field_into(field)}
+    if sizes is not None:
+        n1, n2, m = (int(s) for s in sizes)
+        if n1 < 1 or n2 < 1 or m not in (3, 6):
+            raise ValueError(f"specialise: sizes must be (n1 >= 1, n2 >= 1, m = 3 or 6), got {sizes!r}")
+        hooks.update(FIXED_N1=n1, FIXED_N2=n2, FIXED_M=m)
     if all(globals()[k] is f for k, f in hooks.items()):
         return step_kernel, step_kernel_at
     namespace = dict(globals())
     namespace.update(hooks)
-    kernel = jitable(types.FunctionType(step_kernel.__code__, namespace, "step_kernel"))
+    tag = "_".join([*(_function_digest(hooks[k]) for k in ("subtask_terms_1", "subtask_terms_2", "field_terms")),
+                    *(str(hooks.get(k, 0)) for k in ("FIXED_N1", "FIXED_N2", "FIXED_M"))])
+    kernel = jitable(_named(types.FunctionType(step_kernel.__code__, namespace), f"step_kernel_{tag}"))
     namespace["step_kernel"] = kernel
-    return kernel, types.FunctionType(step_kernel_at.__code__, namespace, "step_kernel_at")
+    return kernel, _named(types.FunctionType(step_kernel_at.__code__, namespace), f"step_kernel_at_{tag}")
 
 
 if not HAVE_NUMBA:  # pragma: no cover

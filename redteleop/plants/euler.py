@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .._jit import compile_law, jitable
+from .._jit import all_finite, all_within, axpy_into, compile_law, jitable
 from ..errors import ForceModelError, RedteleopError, ShapeError
 from ..forces import FreeSpace
 from ..model import Teleoperator
@@ -32,11 +32,11 @@ def euler_update(q, v, a, tau, tau_max, dt, v_max, q_next, v_next):
     |tau_j| > tau_max_j (or NaN) return 1 and integrate nothing; then v_next = v + dt a,
     q_next = q + dt v_next in place, and return 2 if the new state is not finite or some
     |v_next_j| > v_max_j, else 0."""
-    if not np.all(np.abs(tau) <= tau_max):
+    if not all_within(tau, tau_max):
         return 1
-    v_next[:] = v + dt * a
-    q_next[:] = q + dt * v_next
-    if not (np.all(np.abs(v_next) <= v_max) and np.all(np.isfinite(q_next))):
+    axpy_into(v_next, v, dt, a)
+    axpy_into(q_next, q, dt, v_next)
+    if not (all_within(v_next, v_max) and all_finite(q_next)):
         return 2
     return 0
 
