@@ -567,7 +567,7 @@ class RedundantTeleopController:
             j = int(outside[0])
             raise RedteleopError(f"reset: q0[{j}] = {q0[j]:.4f} is outside the joint limits "
                                  f"[{tele.lower[j]:.4f}, {tele.upper[j]:.4f}]")
-        snap = tele.compute(q0, v0)
+        snap = tele.task_state(q0, v0)
         st = self.state
         st.vector[:] = 0.0
         st.theta_f_hat[:] = snap.theta_f
