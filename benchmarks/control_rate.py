@@ -310,17 +310,11 @@ def fresh_process() -> dict:
 
 def allocations() -> list[dict]:
     """numba's allocations per compiled step beyond the call's own (``redteleop._allocations``,
-    panda/ur5 with the default sub-task, in a new process with NUMBA_NRT_STATS=1): what the
-    shipped sub-task's and field's kernel functions would allocate if they returned arrays)."""
-    import os
+    panda/ur5 with the default sub-task, numba's allocation statistics)."""
+    from redteleop._allocations import count
 
-    env = {**os.environ, "NUMBA_NRT_STATS": "1"}
-    cases = [(task, gamma) for task in ("position", "pose") for gamma in (0, 1)]
-    out = subprocess.run([sys.executable, "-m", "redteleop._allocations",
-                          *[str(x) for task, gamma in cases for x in (task, gamma, "limits")]],
-                         capture_output=True, text=True, check=True, env=env)
-    return [{"task": task, "gamma": gamma, "allocations_per_step": float(n)}
-            for (task, gamma), n in zip(cases, out.stdout.split())]
+    return [{"task": task, "gamma": gamma, "allocations_per_step": count(task, gamma, "limits")}
+            for task in ("position", "pose") for gamma in (0, 1)]
 
 
 #: issue 13's targets: (b)/(a) and (e)/(a) per task, panda/panda (both gamma), and the

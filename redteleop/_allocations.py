@@ -6,18 +6,22 @@ steps of panda/ur5, one line per configuration (several in one process share num
 compilation of the law's functions: each kernel is specialised per size and per kernel
 function, and compiles in a fraction of the first one's time).
 
-Run in a process of its own with ``NUMBA_NRT_STATS=1`` (numba reads it when it starts).
-The baseline is a no-op compiled function of the step's arguments: numba counts the
-adaptation of each array argument from Python as an allocation.
+:func:`count` switches numba's allocation statistics on for its measurement (as
+``NUMBA_NRT_STATS=1`` does for a whole process), so it also runs inside a process that has
+compiled the law's functions already (the tests, the benchmark), where each kernel
+compiles in a fraction of a fresh process's time. The baseline is a no-op compiled
+function of the step's arguments: numba counts the adaptation of each array argument from
+Python as an allocation.
 """
 
 from __future__ import annotations
 
+import contextlib
 import sys
 
 import numba
 import numpy as np
-from numba.core.runtime import rtsys
+from numba.core.runtime import _nrt_python, rtsys
 
 import redteleop as rt
 from redteleop._jit import jitable
@@ -36,6 +40,18 @@ class _ArraysField(CircleField):
     jit_terms = staticmethod(_circle_arrays)
 
 
+@contextlib.contextmanager
+def _statistics():
+    """numba's allocation statistics on (the runtime's own switch), as they were after."""
+    was_on = _nrt_python.memsys_stats_enabled()
+    _nrt_python.memsys_enable_stats()
+    try:
+        yield
+    finally:
+        if not was_on:
+            _nrt_python.memsys_disable_stats()
+
+
 def count(task: str, gamma: int, subtask: str, steps: int = 100) -> float:
     tele = rt.Teleoperator("panda", "ur5", task=task)
     c = rt.RedundantTeleopController(tele, 1e-3, subtask=(lambda arm: NoSubTask(arm)) if subtask == "none" else None,
@@ -48,14 +64,15 @@ def count(task: str, gamma: int, subtask: str, steps: int = 100) -> float:
     noop = numba.njit(lambda t, q, v, flags, out, addresses: 0)
     noop(0.0, q, v, c._flags, out, c._kargs)
     counts = []
-    for law in (noop, c._law):
-        before = rtsys.get_allocation_stats()
-        for k in range(1, steps + 1):
-            law(1e-3 * k, q, v, c._flags, out, c._kargs)
-        after = rtsys.get_allocation_stats()
-        counts.append((after.alloc - before.alloc, after.free - before.free))
+    with _statistics():
+        for law in (noop, c._law):
+            before = rtsys.get_allocation_stats()
+            for k in range(1, steps + 1):
+                law(1e-3 * k, q, v, c._flags, out, c._kargs)
+            after = rtsys.get_allocation_stats()
+            counts.append((after.alloc - before.alloc, after.free - before.free))
     if counts[0][0] <= 0:
-        raise RuntimeError("numba's allocation statistics are off: run with NUMBA_NRT_STATS=1")
+        raise RuntimeError("numba's allocation statistics did not count the baseline's allocations")
     return (counts[1][0] - counts[0][0]) / steps
 
 

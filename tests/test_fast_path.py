@@ -248,27 +248,17 @@ def test_plant_primitives_equal_numpy(rng):
 def test_the_compiled_step_allocates_nothing():
     """With no sub-task, with the shipped joint-limit sub-task and with the circle field,
     compiled steps make no numba allocation beyond the ones any compiled call with the
-    same arguments makes (``redteleop._allocations``, NUMBA_NRT_STATS in a fresh process):
+    same arguments makes (``redteleop._allocations``, numba's allocation statistics):
     every intermediate lives in the work buffer. Reflection and motion scaling are on so
     that their branches run too. With a user's field whose kernel function returns arrays
-    the count is not zero (the count is live). Both tasks in one process, which compiles
-    the law's functions once for its eight kernels."""
-    import os
-    import subprocess
-    import sys
+    the count is not zero (the count is live)."""
+    from redteleop._allocations import count
 
-    env = {**os.environ, "NUMBA_NRT_STATS": "1"}
-    cases = [(task, gamma, subtask) for task in ("position", "pose")
-             for gamma, subtask in ((0, "none"), (0, "limits"), (1, "limits"), (2, "limits"))]
-    out = subprocess.run([sys.executable, "-m", "redteleop._allocations", *[str(x) for case in cases for x in case]],
-                         capture_output=True, text=True, env=env, check=True)
-    counts = dict(zip(cases, map(float, out.stdout.split())))
-    assert len(counts) == len(cases)
     for task in ("position", "pose"):
-        assert counts[task, 0, "none"] == 0.0
-        assert counts[task, 0, "limits"] == 0.0
-        assert counts[task, 1, "limits"] == 0.0
-        assert counts[task, 2, "limits"] > 0.0
+        assert count(task, 0, "none") == 0.0
+        assert count(task, 0, "limits") == 0.0
+        assert count(task, 1, "limits") == 0.0
+        assert count(task, 2, "limits") > 0.0
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
