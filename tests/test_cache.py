@@ -76,3 +76,24 @@ def test_specialised_kernels_have_names_of_their_own_in_every_process():
                            cwd=os.path.dirname(os.path.dirname(__file__))).stdout.split() for _ in range(2)]
     assert runs[0] == runs[1]
     assert len(set(runs[0])) == len(runs[0]) == 8
+
+
+def test_two_versions_of_a_users_kernel_function_compile_under_names_of_their_own():
+    """A user's kernel function redefined with other code under the same name (a
+    notebook's cell run again) is compiled through a copy named from its bytecode: the two
+    versions never share a symbol, and the copy computes what the user's function does."""
+    import numpy as np
+
+    from redteleop.law.kernel import subtask_into
+
+    versions = []
+    for body in ("return 0.5, -q, -v", "return 1.5, q, v"):
+        namespace = {}
+        exec(f"def my_terms(q, v, params):\n    {body}\n", namespace)  # noqa: S102 - a test's own source
+        versions.append(namespace["my_terms"])
+    callees = [subtask_into(f).__globals__["fn"] for f in versions]
+    assert callees[0].__qualname__ != callees[1].__qualname__
+    assert all(c.__qualname__.startswith("my_terms_") for c in callees)
+    q, v = np.arange(3.0), np.ones(3)
+    for f, c in zip(versions, callees):
+        assert [np.asarray(x).tolist() for x in c(q, v, None)] == [np.asarray(x).tolist() for x in f(q, v, None)]

@@ -410,9 +410,17 @@ def _named(fn, name: str):
 
 
 def _adapted(fn, source):
-    """The jitable ``adapted`` defined by ``source`` around ``fn``, made once per pair."""
+    """The jitable ``adapted`` defined by ``source`` around ``fn``, made once per pair. A
+    plain (jitable) function ``fn`` is called through a copy under a name of its own
+    (:func:`_named`, from its bytecode): two versions of a user's function with one name,
+    e.g. redefined in a notebook, compiled into kernels by two processes, must not load
+    into a third under one symbol."""
     if (fn, source) not in _ADAPTED:
-        namespace = {"fn": fn}
+        callee = fn
+        if isinstance(fn, types.FunctionType):
+            callee = jitable(_named(types.FunctionType(fn.__code__, fn.__globals__, fn.__name__, fn.__defaults__,
+                                                       fn.__closure__), f"{fn.__name__}_{_function_digest(fn)}"))
+        namespace = {"fn": callee}
         exec(compile(source, "<kernel function adapter>", "exec"), namespace)  # noqa: S102 - fixed source
         name = f"adapted_{_function_digest(fn)}_{hashlib.sha256(source.encode()).hexdigest()[:8]}"
         _ADAPTED[fn, source] = jitable(_named(namespace["adapted"], name))
