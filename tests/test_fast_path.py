@@ -251,14 +251,15 @@ def test_the_compiled_step_allocates_nothing():
     same arguments makes (``redteleop._allocations``, numba's allocation statistics):
     every intermediate lives in the work buffer. Reflection and motion scaling are on so
     that their branches run too. With a user's field whose kernel function returns arrays
-    the count is not zero (the count is live)."""
+    the count is not zero (the count is live; checked once, on the position task: each
+    user kernel is one more compilation, about 20 s)."""
     from redteleop._allocations import count
 
     for task in ("position", "pose"):
         assert count(task, 0, "none") == 0.0
         assert count(task, 0, "limits") == 0.0
         assert count(task, 1, "limits") == 0.0
-        assert count(task, 2, "limits") > 0.0
+    assert count("position", 2, "limits") > 0.0
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
