@@ -209,8 +209,8 @@ class Teleoperator:
 
     # -- the snapshot ----------------------------------------------------------------
     def _checked_terms(self, q, v, check: bool):
-        """(q, v, per-arm terms, per-arm J_f structure) at (q, v), with the checks of
-        :meth:`compute`."""
+        """(q, v, per-arm terms, per-arm J_f structure, sigma_min(J_f)) at (q, v), with the
+        checks of :meth:`compute`."""
         q, v = self.check_state(q, v)
         terms = [self.arm_terms(i, d, *[a[s] for a in (q, v)])
                  for i, (d, s) in enumerate(zip(self._data, self.slices))]
@@ -222,26 +222,24 @@ class Teleoperator:
             raise SingularityError(
                 f"sigma_min(J_f) = {sigma_min:.3g} is below delta = {self.delta:.3g} (Remark 2): "
                 "configuration too close to a singularity", sigma_min, self.delta)
-        return q, v, terms, parts
+        return q, v, terms, parts, float(sigma_min)
 
     def task_state(self, q, v, check: bool = True) -> TaskState:
         """x, x_dot = J v, theta_f = M v and sigma_min(J_f) at (q, v), with the checks of
         :meth:`compute` and without its block-diagonal matrices (a controller's reset)."""
-        q, v, terms, parts = self._checked_terms(q, v, check)
+        q, v, terms, _, sigma_min = self._checked_terms(q, v, check)
         per_arm = [(t, v[s]) for t, s in zip(terms, self.slices)]
         return TaskState(x=np.concatenate([t.x for t in terms]), xdot=np.concatenate([t.J @ vi for t, vi in per_arm]),
-                         theta_f=np.concatenate([t.M @ vi for t, vi in per_arm]),
-                         sigma_min=float(min(p[8] for p in parts)))
+                         theta_f=np.concatenate([t.M @ vi for t, vi in per_arm]), sigma_min=sigma_min)
 
     def compute(self, q, v, check: bool = True) -> Snapshot:
         """All model quantities at (q, v) (stacked, block diagonal).
 
         Raises SingularityError when sigma_min(J_f) < delta (Remark 2), unless check=False.
         """
-        q, v, terms, parts = self._checked_terms(q, v, check)
+        q, v, terms, parts, sigma_min = self._checked_terms(q, v, check)
         Minv, Mdot, Jf, Jf_dot, Jf_pinv, Jf_pinv_dot, P, J_phi = (
             block_diag(*[p[k] for p in parts]) for k in range(8))
-        sigma_min = min(p[8] for p in parts)
         M = block_diag(*[t.M for t in terms])
         C = block_diag(*[t.C for t in terms])
         g = np.concatenate([t.g for t in terms])
