@@ -49,6 +49,22 @@ def _quintic(t, t0, T):
     return 10 * s**3 - 15 * s**4 + 6 * s**5, (30 * s**2 - 60 * s**3 + 30 * s**4) / T
 
 
+def _septic(t, t0, T):
+    """C3 ramp over [t0, t0 + T] of the live changes of k_p and k_f (the clutch's ramp):
+    35 s^4 - 84 s^5 + 70 s^6 - 20 s^7 and its first two time derivatives."""
+    if T <= 0.0:
+        return 1.0, 0.0, 0.0
+    s = (t - t0) / T
+    if s <= 0.0:
+        return 0.0, 0.0, 0.0
+    if s >= 1.0:
+        return 1.0, 0.0, 0.0
+    value = 35 * s**4 - 84 * s**5 + 70 * s**6 - 20 * s**7
+    rate = (140 * s**3 - 420 * s**4 + 420 * s**5 - 140 * s**6) / T
+    accel = (420 * s**2 - 1680 * s**3 + 2100 * s**4 - 840 * s**5) / T**2
+    return value, rate, accel
+
+
 def _jlog3_rate(w, w_dot):
     """d/dt Jlog3(w) for Jlog3 = I + [w]/2 + c(t) [w]^2, c(t) = 1/t^2 - (1 + cos t)/(2 t sin t),
     t = |w|: d/dt = [w_dot]/2 + c'(t) t_dot [w]^2 + c ([w_dot][w] + [w][w_dot]) with
@@ -72,11 +88,15 @@ class ReferenceController:
     ``step`` semantics, the same signals in ``last``."""
 
     def __init__(self, tele, dt: float, gains: Gains | None = None, subtask=None, assist=None,
-                 reflection: float = 0.0, motion_scale: float = 1.0, tau_max=None, f_max: float = np.inf):
+                 reflection: float = 0.0, motion_scale: float = 1.0, tau_max=None, f_max: float = np.inf,
+                 ramp: float = 1.0):
         """``reflection`` k_f, ``motion_scale`` k_p, ``tau_max`` (None: no torque limit) and
-        ``f_max`` as in ``redteleop.law.feedback`` (always engaged: no clutch here)."""
+        ``f_max`` as in ``redteleop.law.feedback`` (always engaged: no clutch here);
+        ``ramp`` (s): the C3 ramp of a live change of k_f or k_p (``set_reflection``,
+        ``set_motion_scale``)."""
         self.tele = tele
         self.k_f = float(reflection)
+        self.ramp = float(ramp)
         self.tau_max = None if tau_max is None else np.asarray(tau_max, dtype=float)
         self.f_max = float(f_max)
         self.dt = float(dt)
@@ -87,11 +107,8 @@ class ReferenceController:
         self.data = [a.create_data() for a in tele.arms]
         self.last: dict = {}
         m = tele.m
-        I = np.eye(m)
-        K_p = np.eye(m)
-        K_p[:3, :3] *= motion_scale                                    # position rows scaled
-        self.S = np.block([[I, np.zeros((m, m))], [K_p, -I]])         # (43), with motion scaling
-        self.S_inv = np.linalg.inv(self.S)
+        self.k_p = np.ones(m)
+        self.k_p[:3] = motion_scale                                    # position rows scaled
         self.B_T = np.diag(self.gains.diagonal("B_T", m))
         self.C_T = np.diag(self.gains.diagonal("C_T", m))
         # (64)'s sgn gain, one per row of s_T (Gains.beta3, beta4: a scalar, 2m values or
@@ -187,10 +204,15 @@ class ReferenceController:
         self.Phi = np.zeros(m)                    # int phi(xi_1)
         self.int_sT = np.zeros(K)
         self.int_sgn_sT = np.zeros(K)
+        # the slave's reference r = hold + K_p(t) (x_m - anchor); K_p(t) and k_f(t) ramp from
+        # *_from to *_to from *_switch on after a live change
+        self.hold, self.anchor = np.zeros(m), np.zeros(m)
+        self.kp_from, self.kp_to, self.kp_switch = self.k_p.copy(), self.k_p.copy(), self.t0
+        self.kf_from, self.kf_to, self.kf_switch = self.k_f, self.k_f, self.t0
         xi_d_dot = self.eta_d.copy()
         if self.assist is not None:
             xi_d_dot[:m] += self.assist(self.xi_d[:m])[0]
-        S = self.S
+        S = np.block([[np.eye(m), np.zeros((m, m))], [np.diag(self.k_p), -np.eye(m)]])   # (43), scaled
         x_bar = S @ x + np.concatenate([np.zeros(m), self.xi_d[m:]])
         x_bar_dot = S @ (J @ v0) + np.concatenate([np.zeros(m), xi_d_dot[m:]])
         self.s_T0 = (xi_d_dot - x_bar_dot) + (self.xi_d - x_bar)   # F_T_hat(t0) = 0
@@ -213,6 +235,19 @@ class ReferenceController:
         self.int_sgn_sT = np.array(state.int_sgn_s_T)
         self.s_T0 = np.array(state.s_T0)
         self.t0 = float(state.t0[0])
+        self.hold, self.anchor = np.array(state.hold), np.array(state.anchor)
+        self.kp_from, self.kp_to, self.kp_switch = np.array(state.kp_from), np.array(state.kp_to), float(state.kp_switch[0])
+        self.kf_from, self.kf_to, self.kf_switch = (float(e) for e in state.reflect)
+
+    def set_reflection(self, k_f: float) -> None:
+        """k_f from the next step on, reached along the C3 ramp."""
+        self.k_f = float(k_f)
+
+    def set_motion_scale(self, k_p: float) -> None:
+        """k_p (position rows) from the next step on: the slave's reference re-anchored
+        where the slave stands, K_p reached along the C3 ramp."""
+        self.k_p = self.k_p.copy()
+        self.k_p[:3] = k_p
 
     def step(self, t, q, v):
         tele, g, dt = self.tele, self.gains, self.dt
@@ -220,10 +255,29 @@ class ReferenceController:
         q = np.asarray(q, dtype=float)
         v = np.asarray(v, dtype=float)
         on = 1.0 if g.observers else 0.0
-        B_T, C_T, S, S_inv = self.B_T, self.C_T, self.S, self.S_inv
+        B_T, C_T = self.B_T, self.C_T
 
         # Model (10)-(17), derived M_dot and J_f_dot.
         M, C, nle, x, J, J_dot = self._model(q, v)
+
+        # Motion scaling K_p(t) and reflection k_f(t): a new k_p re-anchors the slave's
+        # reference r = hold + K_p (x_m - anchor) at the slave, then both move along the ramp.
+        x_m = x[:m]
+        if not np.array_equal(self.k_p, self.kp_to):
+            kp_now = self.kp_from + (self.kp_to - self.kp_from) * _septic(t, self.kp_switch, self.ramp)[0]
+            self.hold = self.hold + kp_now * (x_m - self.anchor)
+            self.anchor = x_m.copy()
+            self.kp_from, self.kp_to, self.kp_switch = kp_now, self.k_p.copy(), float(t)
+        if self.k_f != self.kf_to:
+            kf_now = self.kf_from + (self.kf_to - self.kf_from) * _septic(t, self.kf_switch, self.ramp)[0]
+            self.kf_from, self.kf_to, self.kf_switch = kf_now, self.k_f, float(t)
+        s_kp, s_kp_dot, s_kp_ddot = _septic(t, self.kp_switch, self.ramp)
+        K_p = np.diag(self.kp_from + (self.kp_to - self.kp_from) * s_kp)
+        K_p_dot = np.diag((self.kp_to - self.kp_from) * s_kp_dot)
+        K_p_ddot = np.diag((self.kp_to - self.kp_from) * s_kp_ddot)
+        k_f = self.kf_from + (self.kf_to - self.kf_from) * _septic(t, self.kf_switch, self.ramp)[0]
+        S = np.block([[np.eye(m), np.zeros((m, m))], [K_p, -np.eye(m)]])               # (43), scaled
+        S_inv = np.linalg.inv(S)
         M_inv = np.linalg.inv(M)
         M_dot = C + C.T
         theta_f = M @ v                                                 # (16)
@@ -251,8 +305,13 @@ class ReferenceController:
         xi_d_dot = gamma * np.concatenate([phi, np.zeros(m)]) + self.eta_d        # (51)
         lam = self.xi_d - gamma * np.concatenate([self.Phi, np.zeros(m)])          # (53)
         x_dot = J @ v
-        x_bar = S @ x + np.concatenate([np.zeros(m), self.xi_d[m:]])               # (42)
-        x_bar_dot = S @ x_dot + np.concatenate([np.zeros(m), xi_d_dot[m:]])
+        x_s, x_m_dot, x_s_dot = x[m:], x_dot[:m], x_dot[m:]
+        d = x_m - self.anchor
+        r = self.hold + K_p @ d                                                    # the slave's reference
+        r_dot = K_p_dot @ d + K_p @ x_m_dot
+        a_ff = K_p_ddot @ d + 2 * K_p_dot @ x_m_dot                                # r_ddot - K_p x_m_ddot
+        x_bar = np.concatenate([x_m, r - x_s + self.xi_d[m:]])                     # (42)
+        x_bar_dot = np.concatenate([x_m_dot, r_dot - x_s_dot + xi_d_dot[m:]])
         e_T = self.xi_d - x_bar                                                    # (46)
         e_T_dot = xi_d_dot - x_bar_dot
         s_T = e_T_dot + e_T                                                        # (44)
@@ -261,14 +320,14 @@ class ReferenceController:
         # Tool-point forces from F_hat (dynamically consistent inverse), reflection (52').
         A = J @ M_inv @ J.T
         f_hat = np.linalg.inv(A) @ J @ M_inv @ F_hat
-        reflected = np.concatenate([self.k_f * A[:m, :m] @ f_hat[m:], np.zeros(m)])
+        reflected = np.concatenate([k_f * A[:m, :m] @ f_hat[m:], np.zeros(m)])
         eta_d_dot = F_T_hat + reflected - B_T @ self.eta_d - C_T @ lam            # (52')
         phi_dot = dphi @ xi_d_dot[:m]
         xi2_ddot = eta_d_dot[m:]
         u_T_bar = s_T - e_T                                                        # (61)
         u_T = (-J_f_dot @ theta_f
                + S_inv @ (gamma * np.concatenate([phi_dot, np.zeros(m)]) - B_T @ self.eta_d - C_T @ lam
-                          + reflected - np.concatenate([np.zeros(m), xi2_ddot]))
+                          + reflected - np.concatenate([np.zeros(m), xi2_ddot + a_ff]))
                + S_inv @ u_T_bar)                                                  # (58)
 
         # Sub-task (77)-(83) with its C2 ramp.

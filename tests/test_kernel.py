@@ -26,7 +26,9 @@ def test_the_paper_law_is_the_stored_golden_bit_for_bit(tmp_path):
     reorganised: ``tests/golden/paper_law.py`` run again, every array equal bit for bit to
     ``tests/golden/paper_torques.npz`` (any checkout has it; the numpy path is the one the
     released law was written as, the force models too, so the run is in a process of its
-    own with REDTELEOP_NUMBA=0)."""
+    own with REDTELEOP_NUMBA=0). The state vector has grown since at its end (new entries go
+    after the stored ones: the live k_p and k_f ramps), so a stored state is compared with
+    the first entries of today's."""
     out = tmp_path / "now.npz"
     env = {**os.environ, "REDTELEOP_NUMBA": "0"}
     subprocess.run([sys.executable, str(GOLDEN / "paper_law.py"), str(out)], check=True, env=env,
@@ -34,7 +36,11 @@ def test_the_paper_law_is_the_stored_golden_bit_for_bit(tmp_path):
     stored, now = np.load(GOLDEN / "paper_torques.npz"), np.load(out)
     assert sorted(stored.files) == sorted(now.files) and len(stored.files) == 12
     for key in stored.files:
-        assert np.array_equal(stored[key], now[key]), key
+        if key.endswith("-state"):
+            assert now[key].size > stored[key].size, key
+            assert np.array_equal(stored[key], now[key][:stored[key].size]), key
+        else:
+            assert np.array_equal(stored[key], now[key]), key
 
 
 def _contact_run(ctrl, tele, steps=200):

@@ -270,6 +270,32 @@ class LawData:
         new.ready = self.ready
         return new
 
+    # -- live commands ---------------------------------------------------------------------
+    def set_command(self, what: str, **change: Any) -> None:
+        """Write Teleop fields the kernel reads per data (slot "commands.<name>": the
+        reflection k_f, the motion scale k_p), validated as the declaration validates them
+        (one error, prefixed by ``what``); the step moves from the present value to the
+        new one along the clutch's C3 ramp (``redteleop.law.feedback``)."""
+        specs, m = Teleop.specs(), self.model.tele.m
+        live = [name for name in change if name in specs and specs[name].slot.startswith("commands.")]
+        if len(live) != len(change):
+            raise RedteleopError(f"{what}: only {sorted(n for n, s in specs.items() if s.slot.startswith('commands.'))} "
+                                 f"change live, got {sorted(set(change) - set(live))}")
+        try:
+            values = self.model.teleop.replace(**change).kernel_values(m)
+        except RedteleopError as err:
+            raise RedteleopError(f"{what}: {err}") from None
+        where = COMMANDS.slices(m)
+        for name in change:
+            slot = specs[name].slot
+            self.commands[where[slot.split(".", 1)[1]]] = values[slot]
+
+    def command(self, name: str) -> float:
+        """The commanded value of a live Teleop field (``motion_scale``: k_p, K_p's first
+        diagonal entry)."""
+        value = self.commands[COMMANDS.slices(self.model.tele.m)[Teleop.specs()[name].slot.split(".", 1)[1]]]
+        return float(np.ravel(value)[0])
+
     # -- initial conditions ------------------------------------------------------------
     def reset(self, q0: Any, v0: Any = None, t0: float = 0.0, xi_d0: Any = None) -> None:
         """Initial conditions: theta_f_hat(t0) = theta_f(t0) (so theta_f_tilde(t0) = 0),
@@ -308,9 +334,17 @@ class LawData:
         if not engaged:
             st.hold[:] = snap.x[m:]
             st.anchor[:] = snap.x[:m]
-        kp = self.commands[COMMANDS.slices(m)["motion_scale"]]
+        where = COMMANDS.slices(m)
+        kp = self.commands[where["motion_scale"]]
+        # k_p and k_f start at their present values, not ramping
+        st.kp_from[:] = kp
+        st.kp_to[:] = kp
+        st.kp_switch[:] = float(t0)
+        k_f = float(self.commands[where["reflection"]])
+        st.reflect[:] = (k_f, k_f, float(t0))
         r, r_dot, a_ff, xi_dot = np.empty(m), np.empty(m), np.empty(m), np.empty(2 * m)
-        slave_reference_into(r, r_dot, a_ff, snap.x[:m], snap.xdot[:m], st.hold, st.anchor, kp, engaged, 0.0, 0.0)
+        slave_reference_into(r, r_dot, a_ff, np.empty(m), snap.x[:m], snap.xdot[:m], st.hold, st.anchor, kp, kp,
+                             0.0, 0.0, 0.0, engaged, 0.0, 0.0)
         target_velocity_into(xi_dot, st.eta_d, gamma, phi)
         e, e_dot = np.empty(2 * m), np.empty(2 * m)
         task_errors_into(e, e_dot, st.s_T0, snap.x, snap.xdot, st.xi_d, xi_dot, r, r_dot)

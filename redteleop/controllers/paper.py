@@ -83,8 +83,8 @@ class RedundantTeleopController:
     subtasks = property(lambda self: self.model.subtasks)
     assist = property(lambda self: self.model.assist)
     backend = property(lambda self: self.model.backend)
-    reflection = property(lambda self: self.model.teleop.reflection)
-    motion_scale = property(lambda self: self.model.teleop.motion_scale)
+    reflection = property(lambda self: self.data.command("reflection"))      # live: the commanded k_f
+    motion_scale = property(lambda self: self.data.command("motion_scale"))  # live: the commanded k_p
     clutch_ramp = property(lambda self: self.model.teleop.clutch_ramp)
     gamma = property(lambda self: 0.0 if self.model.assist is None else 1.0)
     fast_path_reasons = property(lambda self: self.model.fast_path_reasons)
@@ -152,6 +152,19 @@ class RedundantTeleopController:
     def engaged(self) -> bool:
         """Whether the clutch is (or is being) engaged."""
         return bool(self.data.commands[self._clutch_at])
+
+    def set_reflection(self, k_f: float) -> None:
+        """Change the force reflection k_f (>= 0) live, from the next step on: k_f moves
+        from its present value to the new one along the clutch's C3 ramp of ``clutch_ramp``
+        s (0: at once), so the reflected force fades in or out without a torque step."""
+        self.data.set_command("set_reflection(k_f)", reflection=k_f)
+
+    def set_motion_scale(self, k_p: float) -> None:
+        """Change the motion scale k_p (> 0) live, from the next step on: the slave's
+        reference is re-anchored where the slave stands, as the clutch does, and K_p moves
+        to the new value along the same ramp (no torque step); from then on the slave moves
+        k_p times the master's displacement since the change."""
+        self.data.set_command("set_motion_scale(k_p)", motion_scale=k_p)
 
     def reflect_force(self, f_e: Any = None) -> None:
         """The environment force (m values, N at the slave's tool point) that reflection feeds

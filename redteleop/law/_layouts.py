@@ -467,7 +467,8 @@ if HAVE_NUMBA:
 
 StateViews = namedtuple('StateViews', ('theta_f_hat', 'int_theta_f_tilde', 'int_sgn_theta_f_tilde',
                                        'theta_f_tilde0', 'xi_d', 'eta_d', 'Phi', 'int_s_T', 'int_sgn_s_T',
-                                       's_T0', 't0', 'hold', 'anchor', 'clutch'))
+                                       's_T0', 't0', 'hold', 'anchor', 'clutch', 'kp_from', 'kp_to',
+                                       'kp_switch', 'reflect'))
 
 
 @jitable
@@ -475,7 +476,8 @@ def state_size(n1, n2, m):
     """Length of the state vector."""
     N = n1 + n2
     K = 2 * m
-    return ((N) + (N) + (N) + (N) + (K) + (K) + (m) + (K) + (K) + (K) + 1 + (m) + (m) + (3))
+    return ((N) + (N) + (N) + (N) + (K) + (K) + (m) + (K) + (K) + (K) + 1 + (m) + (m) + (3) + (m) + (m) +
+            (1) + (3))
 
 
 def unpack_state(vec, n1, n2, m):
@@ -511,8 +513,17 @@ def unpack_state(vec, n1, n2, m):
     o += (m)
     clutch = vec[o:o + (3)]
     o += (3)
+    kp_from = vec[o:o + (m)]
+    o += (m)
+    kp_to = vec[o:o + (m)]
+    o += (m)
+    kp_switch = vec[o:o + (1)]
+    o += (1)
+    reflect = vec[o:o + (3)]
+    o += (3)
     return StateViews(theta_f_hat, int_theta_f_tilde, int_sgn_theta_f_tilde, theta_f_tilde0, xi_d, eta_d,
-                      Phi, int_s_T, int_sgn_s_T, s_T0, t0, hold, anchor, clutch)
+                      Phi, int_s_T, int_sgn_s_T, s_T0, t0, hold, anchor, clutch, kp_from, kp_to, kp_switch,
+                      reflect)
 
 
 if HAVE_NUMBA:
@@ -550,8 +561,17 @@ if HAVE_NUMBA:
         o += (m)
         clutch = numba.carray(address_as_voidptr(base + 8 * o), (3,), np.float64)
         o += (3)
+        kp_from = numba.carray(address_as_voidptr(base + 8 * o), (m,), np.float64)
+        o += (m)
+        kp_to = numba.carray(address_as_voidptr(base + 8 * o), (m,), np.float64)
+        o += (m)
+        kp_switch = numba.carray(address_as_voidptr(base + 8 * o), (1,), np.float64)
+        o += (1)
+        reflect = numba.carray(address_as_voidptr(base + 8 * o), (3,), np.float64)
+        o += (3)
         return StateViews(theta_f_hat, int_theta_f_tilde, int_sgn_theta_f_tilde, theta_f_tilde0, xi_d, eta_d,
-                          Phi, int_s_T, int_sgn_s_T, s_T0, t0, hold, anchor, clutch)
+                          Phi, int_s_T, int_sgn_s_T, s_T0, t0, hold, anchor, clutch, kp_from, kp_to,
+                          kp_switch, reflect)
 
     @overload(unpack_state, jit_options={"fastmath": False})
     def _unpack_state_typer(vec, n1, n2, m):
@@ -559,7 +579,8 @@ if HAVE_NUMBA:
 
 
 OutputViews = namedtuple('OutputViews', ('tau', 'F_hat', 'F_T_hat', 'e_T', 's_T', 'e_N_dot', 'g', 'y_a',
-                                         'sigma_min', 'x', 'xi_d', 'angle', 'f_hat', 'kappa', 'frozen'))
+                                         'sigma_min', 'x', 'xi_d', 'angle', 'f_hat', 'kappa', 'frozen',
+                                         'k_f', 'k_p'))
 
 
 @jitable
@@ -567,7 +588,7 @@ def output_size(n1, n2, m):
     """Length of the output vector."""
     N = n1 + n2
     K = 2 * m
-    return ((N) + (N) + (K) + (K) + (K) + (N) + (N) + 1 + 1 + (K) + (K) + 1 + (K) + 1 + 1)
+    return ((N) + (N) + (K) + (K) + (K) + (N) + (N) + 1 + 1 + (K) + (K) + 1 + (K) + 1 + 1 + 1 + 1)
 
 
 def unpack_output(vec, n1, n2, m):
@@ -605,8 +626,12 @@ def unpack_output(vec, n1, n2, m):
     o += 1
     frozen = vec[o]
     o += 1
+    k_f = vec[o]
+    o += 1
+    k_p = vec[o]
+    o += 1
     return OutputViews(tau, F_hat, F_T_hat, e_T, s_T, e_N_dot, g, y_a, sigma_min, x, xi_d, angle, f_hat,
-                       kappa, frozen)
+                       kappa, frozen, k_f, k_p)
 
 
 def refs_output(vec, n1, n2, m):
@@ -644,8 +669,12 @@ def refs_output(vec, n1, n2, m):
     o += 1
     frozen = vec[o:o + 1]
     o += 1
+    k_f = vec[o:o + 1]
+    o += 1
+    k_p = vec[o:o + 1]
+    o += 1
     return OutputViews(tau, F_hat, F_T_hat, e_T, s_T, e_N_dot, g, y_a, sigma_min, x, xi_d, angle, f_hat,
-                       kappa, frozen)
+                       kappa, frozen, k_f, k_p)
 
 
 if HAVE_NUMBA:
@@ -685,8 +714,12 @@ if HAVE_NUMBA:
         o += 1
         frozen = vec[o]
         o += 1
+        k_f = vec[o]
+        o += 1
+        k_p = vec[o]
+        o += 1
         return OutputViews(tau, F_hat, F_T_hat, e_T, s_T, e_N_dot, g, y_a, sigma_min, x, xi_d, angle, f_hat,
-                           kappa, frozen)
+                           kappa, frozen, k_f, k_p)
 
     @overload(unpack_output, jit_options={"fastmath": False})
     def _unpack_output_typer(vec, n1, n2, m):
@@ -729,8 +762,12 @@ if HAVE_NUMBA:
         o += 1
         frozen = vec[o:o + 1]
         o += 1
+        k_f = vec[o:o + 1]
+        o += 1
+        k_p = vec[o:o + 1]
+        o += 1
         return OutputViews(tau, F_hat, F_T_hat, e_T, s_T, e_N_dot, g, y_a, sigma_min, x, xi_d, angle, f_hat,
-                           kappa, frozen)
+                           kappa, frozen, k_f, k_p)
 
     @overload(refs_output, jit_options={"fastmath": False})
     def _refs_output_typer(vec, n1, n2, m):

@@ -31,7 +31,11 @@ so (58) keeps its form. e_2 = x_s - r with the slave's reference
 r = hold + kappa K_p (x_m - anchor) (:func:`slave_reference_into`): a change of the
 clutch re-anchors it where the slave stands (hold, anchor in the state) so that e_2 does
 not jump, and the coupling kappa ramps between 1 (engaged) and 0 (released: the slave
-holds its pose while the master follows the operator alone).
+holds its pose while the master follows the operator alone). A live change of k_p
+(``RedundantTeleopController.set_motion_scale``) re-anchors the reference the same way
+and moves K_p to its new value along the clutch's C3 ramp, so that r, r_dot and the
+feedforward stay continuous; a live change of k_f (``set_reflection``) moves k_f along
+the same ramp.
 
 **Saturation and anti-windup.** tau is clipped to +-tau_max (the effort limits by
 default). The observer (32) must integrate the input the arm actually received, so
@@ -139,13 +143,24 @@ def saturate_into(tau, tau_cmd, tau_max):
 
 
 @jitable
-def slave_reference_into(r, r_dot, a_ff, x_m, x_m_dot, hold, anchor, kp, kappa, kappa_dot, kappa_ddot):
+def slave_reference_into(r, r_dot, a_ff, c, x_m, x_m_dot, hold, anchor, kp_from, kp_to, s, s_dot, s_ddot,
+                         kappa, kappa_dot, kappa_ddot):
     """The slave's reference r = hold + kappa K_p (x_m - anchor) of the clutch, its rate
     and the part of its acceleration that is not kappa K_p x_m_ddot (a feedforward), into
-    r, r_dot, a_ff. Engaged at the start (hold = anchor = 0, kappa = 1) it is K_p x_m, the
-    paper's coordination target (with K_p = 1, x_m exactly)."""
+    r, r_dot, a_ff, and the coupling c = kappa K_p (the lower-left block of S) into c.
+    K_p = kp_from + (kp_to - kp_from) s moves along the ramp s (with its rates s_dot,
+    s_ddot) after a live change of k_p, and is constant (kp_from == kp_to) otherwise.
+    Engaged at the start (hold = anchor = 0, kappa = 1) it is K_p x_m, the paper's
+    coordination target (with K_p = 1, x_m exactly)."""
     for i in range(x_m.shape[0]):
         d = x_m[i] - anchor[i]
-        r[i] = hold[i] + kappa * kp[i] * d
-        r_dot[i] = kappa_dot * kp[i] * d + kappa * kp[i] * x_m_dot[i]
-        a_ff[i] = kappa_ddot * kp[i] * d + 2.0 * kappa_dot * kp[i] * x_m_dot[i]
+        span = kp_to[i] - kp_from[i]
+        kp = kp_from[i] + span * s
+        kp_dot = span * s_dot
+        ci = kappa * kp
+        ci_dot = kappa_dot * kp + kappa * kp_dot
+        ci_ddot = kappa_ddot * kp + 2.0 * kappa_dot * kp_dot + kappa * (span * s_ddot)
+        c[i] = ci
+        r[i] = hold[i] + ci * d
+        r_dot[i] = ci_dot * d + ci * x_m_dot[i]
+        a_ff[i] = ci_ddot * d + 2.0 * ci_dot * x_m_dot[i]

@@ -41,7 +41,8 @@ from ._layouts import (inputs_at, refs_output, unpack_arm, unpack_arm_work, unpa
 from .algebra import all_finite, bmv_into, dot, matvec_into
 from .coordinates import frame_jacobians_into, task_coordinates_into
 from .dynamics import joint_space_into
-from .feedback import clutch_coupling, clutch_ramp, reflect_into, saturate_into, slave_reference_into, tool_force_into
+from .feedback import (clutch_coupling, clutch_ramp, reflect_into, saturate_into, septic, slave_reference_into,
+                       tool_force_into)
 from .jit import HAVE_NUMBA, jitable
 from .nullspace import null_control_into
 from .observers import rise_estimate_into, rise_estimate_rows_into, signum_into
@@ -142,19 +143,44 @@ def control_step(t, pose, c, commands, state, out, w, v, g_grav1, g_grav2, arm1,
         x[m + i] = c2.x[i]
     x_dot = w.x_dot
     bmv_into(x_dot, J1, J2, v)
-    # The clutch (redteleop.law.feedback): a change of its target re-anchors the slave's
-    # reference where it stands (no jump of e_2) and ramps the coupling kappa.
-    if cm.clutch_target != clutch[1]:
+    # The clutch and the motion scale (redteleop.law.feedback): a change of the clutch's
+    # target or of k_p re-anchors the slave's reference where it stands (no jump of e_2)
+    # and ramps the coupling kappa, or K_p, from its present value.
+    kp_from = st.kp_from
+    kp_to = st.kp_to
+    kp_moved = False
+    for i in range(m):
+        if kp[i] != kp_to[i]:
+            kp_moved = True
+    if cm.clutch_target != clutch[1] or kp_moved:
         kap, _, _ = clutch_coupling(t, clutch[0], clutch[1], clutch[2], clutch_ramp(c.clutch_ramp, clutch[1]))
+        rk, _, _ = septic(t, st.kp_switch[0], c.clutch_ramp)
         for i in range(m):
-            hold[i] += kap * kp[i] * (x[i] - anchor[i])
+            kp_now = kp_from[i] + (kp_to[i] - kp_from[i]) * rk
+            hold[i] += kap * kp_now * (x[i] - anchor[i])
             anchor[i] = x[i]
-        clutch[0] = kap
-        clutch[1] = cm.clutch_target
-        clutch[2] = t
+            if kp_moved:
+                kp_from[i] = kp_now
+                kp_to[i] = kp[i]
+        if kp_moved:
+            st.kp_switch[0] = t
+        if cm.clutch_target != clutch[1]:
+            clutch[0] = kap
+            clutch[1] = cm.clutch_target
+            clutch[2] = t
     kappa, kappa_dot, kappa_ddot = clutch_coupling(t, clutch[0], clutch[1], clutch[2],
                                                    clutch_ramp(c.clutch_ramp, clutch[1]))
-    slave_reference_into(w.r, w.r_dot, w.a_ff, c1.x, x_dot[:m], hold, anchor, kp, kappa, kappa_dot, kappa_ddot)
+    rk, rk_dot, rk_ddot = septic(t, st.kp_switch[0], c.clutch_ramp)
+    slave_reference_into(w.r, w.r_dot, w.a_ff, w.kpk, c1.x, x_dot[:m], hold, anchor, kp_from, kp_to,
+                         rk, rk_dot, rk_ddot, kappa, kappa_dot, kappa_ddot)
+    # k_f moves along the same ramp after a live change (the reflected force fades in or out)
+    refl = st.reflect
+    if cm.reflection != refl[1]:
+        k_now, _, _ = clutch_coupling(t, refl[0], refl[1], refl[2], c.clutch_ramp)
+        refl[0] = k_now
+        refl[1] = cm.reflection
+        refl[2] = t
+    k_f, _, _ = clutch_coupling(t, refl[0], refl[1], refl[2], c.clutch_ramp)
     xi_dot = w.xi_dot
     target_velocity_into(xi_dot, st.eta_d, gamma, phi)
     e_T = o.e_T
@@ -168,13 +194,11 @@ def control_step(t, pose, c, commands, state, out, w, v, g_grav1, g_grav2, arm1,
     tool_force_into(a1.A, a1.Ainv, f_h, a1.f_tmp, d1.Jf, J1, F_hat[:n1])
     tool_force_into(a2.A, a2.Ainv, f_e, a2.f_tmp, d2.Jf, J2, F_hat[n1:])
     f_ref = cm.f_e_in if cm.f_e_given != 0.0 else f_e
-    reflect_into(w.F_T_in, a1.f_tmp, F_T_hat, a1.A, f_ref, cm.reflection * kappa)
+    reflect_into(w.F_T_in, a1.f_tmp, F_T_hat, a1.A, f_ref, k_f * kappa)
     eta_dot = w.eta_dot
     target_acceleration_into(eta_dot, w.lam, st.xi_d, st.eta_d, st.Phi, w.F_T_in, G.B_T, G.C_T, gamma)
     matvec_into(w.phi_dot, dphi, xi_dot[:m])
     bmv_into(w.Jfd_tf, d1.Jf_dot, d2.Jf_dot, theta_f)
-    for i in range(m):
-        w.kpk[i] = kappa * kp[i]
     task_control_into(w.u_T, w.y_T, w.Jfd_tf, eta_dot, F_T_hat, w.phi_dot, gamma, e_T, s_T, w.kpk, w.a_ff)
 
     # Sub-task (77)-(83), started with a C2 ramp.
@@ -225,6 +249,8 @@ def control_step(t, pose, c, commands, state, out, w, v, g_grav1, g_grav2, arm1,
     o.sigma_min[0] = sigma
     o.angle[0] = angle
     o.kappa[0] = kappa
+    o.k_f[0] = k_f
+    o.k_p[0] = kp_from[0] + (kp_to[0] - kp_from[0]) * rk
     o.frozen[0] = 1.0 if frozen else 0.0
     K = 2 * m
     for i in range(K):

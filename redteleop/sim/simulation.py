@@ -65,12 +65,12 @@ def task_jacobians_into(J, pose, P, R, J6, p_home, R_home, coordinates):
 
 @jitable
 def apply_S_rows_into(out, y, kp, kappa):
-    """Per row k, out[k] = S y[k] with K_p = kappa[k] diag(kp) (the clutch's coupling): the
-    law's ``apply_S_into`` over every row of a log."""
-    kpk = np.empty(kp.shape[0])
+    """Per row k, out[k] = S y[k] with K_p = kappa[k] diag(kp[k]) (the clutch's coupling and
+    the motion scale of that step): the law's ``apply_S_into`` over every row of a log."""
+    kpk = np.empty(kp.shape[1])
     for k in range(y.shape[0]):
-        for i in range(kp.shape[0]):
-            kpk[i] = kappa[k] * kp[i]
+        for i in range(kp.shape[1]):
+            kpk[i] = kappa[k] * kp[k, i]
         apply_S_into(out[k], y[k], kpk)
 
 
@@ -190,8 +190,10 @@ class Log(Mapping):
             xdot[k0:k0 + n] = (J[:n] @ v[k0:k0 + n, :, None])[..., 0]
         # S with motion scaling and the clutch (redteleop.law.feedback): the lower half is
         # kappa K_p F_T,1 - F_T,2; K_p = I and kappa = 1 give the paper's S F_T exactly
-        kp = np.ones(m)
-        kp[:3] = float(self.meta.get("motion_scale", 1.0))
+        kp = np.ones((K, m))
+        kp[:, :3] = float(self.meta.get("motion_scale", 1.0))
+        if "k_p" in self._arrays:  # k_p of each step: it may have changed during the run
+            kp[:, :3] = self._arrays["k_p"][start:, None]
         kappa = np.ascontiguousarray(self._arrays["kappa"][start:]) if "kappa" in self._arrays else np.ones(K)
         F_T_bar = np.empty_like(F_T)
         _apply_S_rows_into(F_T_bar, F_T, kp, kappa)
