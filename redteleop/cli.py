@@ -1,4 +1,4 @@
-"""Command line: ``redteleop run``, ``summary``, ``plot``, ``tune``, ``sweep``, ``view``, ``list``.
+"""Command line: ``redteleop run``, ``summary``, ``plot``, ``tune``, ``sweep``, ``view``, ``list``, ``teleop``.
 
 Bad input (any RedteleopError) gets one line on stderr and exit status 2; a bug (any
 other exception) keeps its traceback.
@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import CacheWarning, RedteleopError, ReproducibilityWarning
+from .realtime import cli as teleop_cli
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -81,6 +82,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="results folder (Parquet parts + manifest); rerun with the same --out to finish a sweep")
     w.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
     w.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask cluster, e.g. tcp://host:8786")
+    teleop_cli.add_parser(sub)   # its arguments and body: redteleop/realtime/cli.py
     return p
 
 
@@ -379,7 +381,7 @@ def main(argv: list[str] | None = None) -> int:
         with warnings.catch_warnings():
             warnings.showwarning = _one_line_warning
             status = {"run": _run, "tune": _tune, "sweep": _sweep, "view": _view, "list": _list,
-                      "summary": _summary, "plot": _plot}[args.command](args)
+                      "summary": _summary, "plot": _plot, "teleop": teleop_cli.teleop}[args.command](args)
             sys.stdout.flush()  # a closed stdout shows here, not in the interpreter's exit
             return status
     except RedteleopError as err:

@@ -207,6 +207,14 @@ def valid_scenarios(draw) -> dict:
         sc[table] = {k: draw(valid_value(schema[k], m)) for k in keys}
     if "objects" in sc or "mujoco" in sc:  # the one rule across tables: they need the MuJoCo plant
         sc["plant"] = "mujoco"
+    op = sc.get("operator")
+    if op is not None:  # the recorded operator's keys go with its type, and it needs its file
+        if op.get("type") == "recorded":
+            op.setdefault("file", "session.npz")
+            sc.get("clutch", {}).pop("declutched", None)   # it brings its own clutch presses
+        else:
+            for key in ("file", "rotational_stiffness", "rotational_damping"):
+                op.pop(key, None)
     return sc
 
 

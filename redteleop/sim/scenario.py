@@ -33,6 +33,7 @@ from ..network import Channel, TwoSites
 from ..plants.objects import OBJECT_SIZES, solimp_ok
 from ..robot import Arm, find_robot_file
 from ..subtasks import JointLimits, Manipulability, NoSubTask, ObstacleDistance
+from .session import SessionSchedule, check_operator_keys, recorded_operator
 from .simulation import simulate, versions
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
@@ -59,7 +60,10 @@ SCHEMA: dict[str, dict[str, Any]] = {
                 "master_near_limit": "pairs", "slave_near_limit": "pairs", "xi_d0": "vec_or_current"},
     "operator": {"type": ("spring", "none"), "stiffness": "pos", "damping": "nonneg",
                  "offset": "vec3", "amplitude": "vec3", "frequency": "vec3", "phase": "vec3",
-                 "ramp": "nonneg"},
+                 "ramp": "nonneg",
+                 # type = "recorded": a session of redteleop teleop replayed through the
+                 # person's virtual coupling (redteleop.sim.session)
+                 "file": str, "rotational_stiffness": "pos", "rotational_damping": "nonneg"},
     "environment": {"type": ("wall", "none"), "point_offset": "vec3", "normal": "dir3",
                     "stiffness": "pos", "damping": "nonneg", "eps": "pos"},
     "subtask": {"type": ("joint-limits", "manipulability", "obstacle", "none"),
@@ -236,6 +240,7 @@ def validate(raw: dict) -> dict:
             if key in raw:
                 raise ScenarioError(f"scenario key {key}: needs plant = \"mujoco\" (the plant is "
                                     f"{raw.get('plant', 'pinocchio')!r})")
+    check_operator_keys(raw)
     # lengths fixed by the task dimension m
     m = TASKS[raw.get("task", "position")]
     for table, key in (("gains", "B_T"), ("gains", "C_T"), ("gains", "beta3"), ("gains", "beta4"),
@@ -338,6 +343,7 @@ class Setup:
     torque_factor: float = 5.0
     scene: dict = field(default_factory=dict)   # wall, obstacle, contour: for viewers and plots
     plant: Any = None   # plant = "mujoco": the MujocoPlant that owns operator and environment
+    session: Any = None   # [operator] type = "recorded": the session (redteleop.sim.session)
 
     def plant_args(self) -> dict:
         """``simulate``'s keywords for this setup's plant: the force models for the
@@ -442,7 +448,8 @@ def _circle(tele: Teleoperator, table: dict, scene: dict) -> Any:
 
 
 #: ``[operator] type`` -> builder (tele, table, scene) -> the master's force model.
-OPERATORS: dict[str, Callable[[Teleoperator, dict, dict], Any]] = {"spring": _spring_operator, "none": _no_force(0)}
+OPERATORS: dict[str, Callable[[Teleoperator, dict, dict], Any]] = {"spring": _spring_operator, "none": _no_force(0),
+                                                                   "recorded": recorded_operator}
 #: ``[environment] type`` -> builder (tele, table, scene) -> the slave's force model.
 ENVIRONMENTS: dict[str, Callable[[Teleoperator, dict, dict], Any]] = {"wall": _wall, "none": _no_force(1)}
 #: ``[subtask] type`` -> builder (arm, role, table, scene) -> that arm's sub-task; the arms
@@ -512,8 +519,13 @@ def build(scenario: dict, *, master: str | None = None, slave: str | None = None
     ch_t = dict(sc.get("channel", {}))
     passivity = bool(ch_t.pop("passivity", False))
     channel = Channel(**ch_t) if ch_t or passivity else None
+    duration = float(sc.get("duration", DEFAULT_DURATION))
+    session = getattr(operator, "session", None)
+    if session is not None:   # the person's hand is known for the session's length only
+        session.check_dt(step)
+        duration = min(duration, session.steps * step)
     return Setup(scenario=sc, tele=tele, controller=controller, operator=operator, environment=environment,
-                 q0=q0, duration=float(sc.get("duration", DEFAULT_DURATION)), dt=step,
+                 q0=q0, duration=duration, dt=step, session=session,
                  velocity_factor=float(limits.get("velocity_factor", 3.0)),
                  torque_factor=float(limits.get("torque_factor", 5.0)), scene=scene, plant=plant,
                  channel=channel, passivity=passivity)
@@ -579,7 +591,9 @@ def run(setup: Setup, progress: bool | None = None, monitor: Any = None, log_eve
         ctrl = TwoSites.around(setup.tele, ctrl, setup.channel, setup.passivity)
     scene_meta = {k: v for k, v in setup.scene.items() if k != "hand"}
     intervals = setup.scenario.get("clutch", {}).get("declutched", [])
-    if intervals:
+    if setup.session is not None:   # the recorded clutch, k_f and k_p of each step
+        monitor = SessionSchedule(ctrl, setup.session.command, monitor)
+    elif intervals:
         monitor = ClutchSchedule(ctrl, intervals, monitor)
         ctrl.clutch(monitor.engaged_at(0.0))
     return simulate(setup.tele, ctrl, setup.q0, None, setup.duration, setup.dt, **setup.plant_args(),
