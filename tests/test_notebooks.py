@@ -17,7 +17,7 @@ PATHS = sorted(NOTEBOOKS.glob("*.ipynb"))
 def test_the_notebooks_are_there():
     names = {p.stem for p in PATHS}
     for expected in ("01_model_and_projector", "02_closed_loop", "03_user_assist", "04_subtasks",
-                     "05_control_rate", "07_sweeps", "08_gains", "09_contact"):
+                     "05_control_rate", "07_sweeps", "08_gains", "09_contact", "10_teleoperate"):
         assert expected in names
 
 
