@@ -86,6 +86,7 @@ class ReferenceController:
         self.subtask = subtask
         self.data = [a.create_data() for a in tele.arms]
         self.last: dict = {}
+        self.tau_in = None   # a known torque added to the law's (add_torque)
         m = tele.m
         I = np.eye(m)
         K_p = np.eye(m)
@@ -292,6 +293,9 @@ class ReferenceController:
             tau_out = np.clip(tau, -self.tau_max, self.tau_max)
             u = u + (tau_out - tau)
             tau = tau_out
+        if self.tau_in is not None:  # a known torque on top of the law's: applied, and in (32)
+            tau = tau + self.tau_in
+            u = u + self.tau_in
         frozen = clipped or float(np.linalg.norm(f_hat[m:])) > self.f_max
         # anti-windup: no row of (64) whose integration grows |F_T_hat| advances
         advance = (F_T_hat * s_T >= 0.0).astype(float) if frozen else np.ones(2 * m)
@@ -311,6 +315,11 @@ class ReferenceController:
         self.int_sT = self.int_sT + dt * advance * s_T
         self.int_sgn_sT = self.int_sgn_sT + dt * advance * _sgn(s_T, eps)
         return tau
+
+    def add_torque(self, tau=None) -> None:
+        """A torque (2n values) added to (30) from the next step on, known to (32)
+        (``RedundantTeleopController.add_torque``); None: none."""
+        self.tau_in = None if tau is None else np.array(tau, dtype=float)
 
     def signals(self) -> dict:
         return self.last

@@ -306,7 +306,7 @@ def test_kernel_inputs_are_checked_by_name():
               "R_joint1": np.eye(3, order="F"), "p_joint1": np.zeros(3), "sub1": np.zeros(2 * n1 + 1),
               "R_joint2": np.eye(3, order="F"), "p_joint2": np.zeros(3), "sub2": np.zeros(2 * n2 + 1),
               "phi": np.zeros(3), "dphi": np.zeros((3, 3)), "work": WORK.zeros(n1, n2, 3),
-              "state": STATE.zeros(n1, n2, 3), "commands": COMMANDS.zeros(3),
+              "state": STATE.zeros(n1, n2, 3), "commands": COMMANDS.zeros(n1, n2, 3),
               "consts": CONSTANTS.zeros(n1, n2, 3, 4, 0, 0)}
     dims = (n1, n2, 3, 4, 0, 0)
     check = lambda a, *d: INPUTS.check(a, *d, error=rt.ShapeError)  # noqa: E731

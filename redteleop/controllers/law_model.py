@@ -7,7 +7,7 @@ evaluated, the constants vector the kernel reads, and the step itself (numpy, or
 once per process and cached on disk). :meth:`LawModel.create_data` gives a
 :class:`LawData`, which owns everything one running controller writes: the state (every
 integral of the paper), the commands (clutch, reflection gain, motion scale, a received
-environment force), the work buffer, its own Pinocchio ``Data`` and the addresses the
+environment force, a known added torque), the work buffer, its own Pinocchio ``Data`` and the addresses the
 compiled step reads. The compiled step makes views only of memory a data owns, at
 addresses taken when the data is made: a data never replaces those buffers (it writes into
 them), so the views stay valid as long as the data lives.
@@ -174,7 +174,8 @@ class LawModel:
                                      field=plan.params[2], **values)
         self.consts.setflags(write=False)
         commands = {k.split(".", 1)[1]: v for k, v in teleop.kernel_values(m).items() if k.startswith("commands.")}
-        self.commands0 = COMMANDS.pack(m, clutch_target=1.0, f_e_given=0.0, f_e_in=np.zeros(m), **commands)
+        self.commands0 = COMMANDS.pack(n1, n2, m, clutch_target=1.0, f_e_given=0.0, f_e_in=np.zeros(m),
+                                       tau_given=0.0, tau_in=np.zeros(n1 + n2), **commands)
         self.commands0.setflags(write=False)
         self.flags = FLAGS.pack(pose=int(tele.task == "pose"), n1=n1, n2=n2, p1=self.lengths[0], p2=self.lengths[1],
                                 pf=self.lengths[2], subtask1=plan.subtasks[0], subtask2=plan.subtasks[1],
@@ -303,12 +304,12 @@ class LawData:
         gamma = 0.0 if model.assist is None else 1.0
         # the slave's coordination target r through the law's own function: K_p x_m while
         # engaged; released, the slave holds where it starts (hold = x_s, anchor = x_m)
-        engaged = float(self.commands[COMMANDS.slices(m)["clutch_target"]])
+        engaged = float(self.commands[COMMANDS.slices(*model.sizes)["clutch_target"]])
         st.clutch[:] = (engaged, engaged, float(t0))
         if not engaged:
             st.hold[:] = snap.x[m:]
             st.anchor[:] = snap.x[:m]
-        kp = self.commands[COMMANDS.slices(m)["motion_scale"]]
+        kp = self.commands[COMMANDS.slices(*model.sizes)["motion_scale"]]
         r, r_dot, a_ff, xi_dot = np.empty(m), np.empty(m), np.empty(m), np.empty(2 * m)
         slave_reference_into(r, r_dot, a_ff, snap.x[:m], snap.xdot[:m], st.hold, st.anchor, kp, engaged, 0.0, 0.0)
         target_velocity_into(xi_dot, st.eta_d, gamma, phi)

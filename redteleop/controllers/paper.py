@@ -62,10 +62,11 @@ class RedundantTeleopController:
     def _bind(self, model: LawModel, data: LawData) -> None:
         self.model, self.data = model, data
         self._last: dict[str, np.ndarray] | None = None
-        m = model.tele.m
-        where = COMMANDS.slices(m)
+        where = COMMANDS.slices(*model.sizes)
         self._clutch_at, self._given_at = where["clutch_target"], where["f_e_given"]
         self._f_e_in = data.commands[where["f_e_in"]]
+        self._torque_at = where["tau_given"]
+        self._tau_in = data.commands[where["tau_in"]]
 
     @classmethod
     def from_model(cls, model: LawModel, data: LawData | None = None) -> "RedundantTeleopController":
@@ -162,6 +163,18 @@ class RedundantTeleopController:
             return
         self._f_e_in[:] = as_array(f_e, self._f_e_in.shape, "reflect_force: f_e")
         self.data.commands[self._given_at] = 1.0
+
+    def add_torque(self, tau: Any = None) -> None:
+        """A torque (2n values, N m) added to the law's torque (30) from the next step on,
+        and known to the observer (32), which integrates u + tau: F_hat keeps estimating
+        the external forces only, instead of taking this torque for one of them (and
+        cancelling it). None: no torque added. The network's passivity controller applies
+        its damping this way (``redteleop.network.compensation``)."""
+        if tau is None:
+            self.data.commands[self._torque_at] = 0.0
+            return
+        self._tau_in[:] = as_array(tau, self._tau_in.shape, "add_torque: tau")
+        self.data.commands[self._torque_at] = 1.0
 
     @property
     def last(self) -> dict[str, np.ndarray]:

@@ -738,17 +738,19 @@ if HAVE_NUMBA:
 
 
 CommandsViews = namedtuple('CommandsViews', ('reflection', 'motion_scale', 'clutch_target', 'f_e_given',
-                                             'f_e_in'))
+                                             'f_e_in', 'tau_given', 'tau_in'))
 
 
 @jitable
-def commands_size(m):
+def commands_size(n1, n2, m):
     """Length of the commands vector."""
-    return (1 + (m) + 1 + 1 + (m))
+    N = n1 + n2
+    return (1 + (m) + 1 + 1 + (m) + 1 + (N))
 
 
-def unpack_commands(vec, m):
+def unpack_commands(vec, n1, n2, m):
     """Named views of the commands vector."""
+    N = n1 + n2
     o = 0
     reflection = vec[o]
     o += 1
@@ -760,12 +762,17 @@ def unpack_commands(vec, m):
     o += 1
     f_e_in = vec[o:o + (m)]
     o += (m)
-    return CommandsViews(reflection, motion_scale, clutch_target, f_e_given, f_e_in)
+    tau_given = vec[o]
+    o += 1
+    tau_in = vec[o:o + (N)]
+    o += (N)
+    return CommandsViews(reflection, motion_scale, clutch_target, f_e_given, f_e_in, tau_given, tau_in)
 
 
 if HAVE_NUMBA:
     @jitable
-    def _unpack_commands_at(vec, m):
+    def _unpack_commands_at(vec, n1, n2, m):
+        N = n1 + n2
         o = 0
         base = vec.ctypes.data
         reflection = vec[o]
@@ -778,10 +785,14 @@ if HAVE_NUMBA:
         o += 1
         f_e_in = numba.carray(address_as_voidptr(base + 8 * o), (m,), np.float64)
         o += (m)
-        return CommandsViews(reflection, motion_scale, clutch_target, f_e_given, f_e_in)
+        tau_given = vec[o]
+        o += 1
+        tau_in = numba.carray(address_as_voidptr(base + 8 * o), (N,), np.float64)
+        o += (N)
+        return CommandsViews(reflection, motion_scale, clutch_target, f_e_given, f_e_in, tau_given, tau_in)
 
     @overload(unpack_commands, jit_options={"fastmath": False})
-    def _unpack_commands_typer(vec, m):
+    def _unpack_commands_typer(vec, n1, n2, m):
         return _unpack_commands_at
 
 
@@ -1138,7 +1149,7 @@ if HAVE_NUMBA:
         dphi = numba.carray(address_as_voidptr(a[11]), (m, m,), np.float64)
         work = numba.carray(address_as_voidptr(a[12]), (work_size(n1, n2, m),), np.float64)
         state = numba.carray(address_as_voidptr(a[13]), (state_size(n1, n2, m),), np.float64)
-        commands = numba.carray(address_as_voidptr(a[14]), (commands_size(m),), np.float64)
+        commands = numba.carray(address_as_voidptr(a[14]), (commands_size(n1, n2, m),), np.float64)
         consts = numba.carray(address_as_voidptr(a[15]), (constants_size(n1, n2, m, p1, p2, pf),), np.float64)
         return KernelInputs(C, J, dJ, Ag, R_joint1, p_joint1, sub1, R_joint2, p_joint2, sub2, phi, dphi,
                             work, state, commands, consts)

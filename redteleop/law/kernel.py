@@ -87,7 +87,7 @@ def control_step(t, pose, c, commands, state, out, w, v, g_grav1, g_grav2, arm1,
     ``OUTPUT``); the state (``STATE``) advanced by dt in place. ``c`` is the model's
     constants (``CONSTANTS``, unpacked: dt, gamma, the gains vector ``GAINS``, the clutch's
     ramp, the limits), ``commands`` the data's ``COMMANDS`` (reflection k_f, K_p, the
-    clutch's target, a received environment force); ``w`` is the step's ``WORK`` data,
+    clutch's target, a received environment force, a known added torque); ``w`` is the step's ``WORK`` data,
     where every intermediate goes (layouts: ``redteleop.law.layouts``). Returns
     (sigma_min, angle).
 
@@ -105,7 +105,7 @@ def control_step(t, pose, c, commands, state, out, w, v, g_grav1, g_grav2, arm1,
     m = phi.shape[0]
     dt = c.dt
     G = unpack_gains(c.gains, m)
-    cm = unpack_commands(commands, m)
+    cm = unpack_commands(commands, n1, n2, m)
     st = unpack_state(state, n1, n2, m)
     o = refs_output(out, n1, n2, m)
     hold = st.hold
@@ -217,6 +217,10 @@ def control_step(t, pose, c, commands, state, out, w, v, g_grav1, g_grav2, arm1,
     if clipped:  # the observer (32) integrates the input the arms received
         for i in range(N):
             u[i] = u[i] + (tau[i] - tau_cmd[i])
+    if cm.tau_given != 0.0:  # a known torque on top of the law's: applied, and in (32)
+        for i in range(N):
+            tau[i] += cm.tau_in[i]
+            u[i] += cm.tau_in[i]
     frozen = clipped or dot(f_e, f_e) > c.f_max * c.f_max
 
     # The step's scalar signals and xi_d, then the controller's integrals advanced by dt

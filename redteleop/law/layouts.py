@@ -61,11 +61,14 @@ INTERNAL_OUTPUTS = ("angle",)
 GAINS = gains_layout(Gains)
 #: What may change between steps of one controller (its data's, not its model's): the
 #: teleoperation parameters read here (:class:`~redteleop.law.params.Teleop`: the reflection
-#: gain k_f, K_p's diagonal), the clutch's target (1 engaged, 0 released), and an environment
+#: gain k_f, K_p's diagonal), the clutch's target (1 engaged, 0 released), an environment
 #: force to reflect that comes from elsewhere (``f_e_given`` = 1: the slave site's estimate
-#: received over the network).
-COMMANDS = Layout("commands", ("m",), [
-    *slot_fields(Teleop, "commands"), ("clutch_target", ()), ("f_e_given", ()), ("f_e_in", "m")])
+#: received over the network), and a torque added to the law's (``tau_given`` = 1), known to
+#: the observer (32) (the network's observed passivity controller,
+#: ``redteleop.network.compensation``).
+COMMANDS = Layout("commands", ("n1", "n2", "m"), [
+    *slot_fields(Teleop, "commands"), ("clutch_target", ()), ("f_e_given", ()), ("f_e_in", "m"),
+    ("tau_given", ()), ("tau_in", "N")])
 #: Per arm: the end-effector frame's placement on its joint, the home placement, the
 #: support mask (the Jacobian columns getFrameJacobian keeps), and for M(q) in the kernel
 #: (``redteleop.law.dynamics``) the kinematic tree (``ancestor``) and the rotor armature.
@@ -139,7 +142,7 @@ INPUTS = InputSpec(("n1", "n2", "m", "p1", "p2", "pf"), [
     ("R_joint1", ("3", "3"), True), ("p_joint1", "3", False), ("sub1", "2 * n1 + 1", False),
     ("R_joint2", ("3", "3"), True), ("p_joint2", "3", False), ("sub2", "2 * n2 + 1", False),
     ("phi", "m", False), ("dphi", ("m", "m"), False), ("work", "work_size(n1, n2, m)", False),
-    ("state", "state_size(n1, n2, m)", False), ("commands", "commands_size(m)", False),
+    ("state", "state_size(n1, n2, m)", False), ("commands", "commands_size(n1, n2, m)", False),
     ("consts", "constants_size(n1, n2, m, p1, p2, pf)", False)],
     parts=(WORK, STATE, COMMANDS, CONSTANTS))
 
