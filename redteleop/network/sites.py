@@ -11,8 +11,10 @@ arm's state as last received, and applies its own arm's rows of that copy's torq
   the operator's clutch (engaged or not), which the slave site applies on arrival;
 - slave -> master: θ_2 = q_s, θ̇_2 = v_s, E_in,s, and f̂_e, the slave site's own estimate
   of the environment force at its tool point (``redteleop.law.feedback``): a master site
-  with force reflection (k_f > 0) reflects that one, not its own copy's (below). The slave
-  site steps first, so with no delay the master reflects this very step's estimate.
+  with force reflection (k_f > 0) reflects that one, not its own copy's (below); and the
+  stamp of the master packet the slave site held when it computed f̂_e (the round trip
+  that force has made: ``redteleop.network.compensation``). The slave site steps first,
+  so with no delay the master reflects this very step's estimate.
 
 Nothing else crosses: every other signal of the paper (x, J_f, θ_f = M θ̇, e_T, s_T, F̂,
 F̂_T, ξ_d, η_d, y_a, g) is a function of (θ, θ̇) and of integrals of them, which each site
@@ -78,7 +80,16 @@ On the paper's law the damper is added outside the law, so the RISE observer (37
 site sees it as one more external force (θ̇_f = u + τ_pc + F while (32) integrates u + F̂)
 and the law compensates it: the controllers fight, and the passivity controller dissipates
 far more than the channel generated (``benchmarks/delay_study.py``). A passivity controller
-for the paper's law belongs inside (32): d/dt θ̂_f = u + τ_pc + F̂.
+for the paper's law belongs inside (32): d/dt θ̂_f = u + τ_pc + F̂, which
+``delay_compensation="observed-passivity"`` does (``redteleop.network.compensation``).
+
+Delay compensation (``delay_compensation``, ``redteleop.network.compensation``): what the
+master site reflects ("predictor": the received force advanced over its round trip) and
+the observed passivity controller. "auto" (default) is
+``redteleop.network.compensation.DEFAULT`` for a master site that reflects (k_f > 0)
+across a channel that is not ideal, without ``passivity=True``; "none" otherwise, so the
+zero-delay lossless split stays the centralised law exactly and ``passivity=True`` is the
+passivity controller as before.
 
 Logged per step (keys): ``E_channel`` the energy the network two-port has generated so far,
 Σ (P_m + P_s) dt including the passivity controller's damping (J; <= 0 for a network that
@@ -86,7 +97,11 @@ only dissipates); ``E_in``, ``E_out`` (2: master, slave) the observers' energies
 (2) the energy each passivity controller has dissipated; ``alpha_pc`` (2) its damping;
 ``q_recv``, ``v_recv`` (2n: the master's rows as the slave site holds them, the slave's
 rows as the master site holds them); ``age`` (2) how old that data is at each site (s);
-``lost`` (2) packets lost so far per direction (master -> slave, slave -> master).
+``lost`` (2) packets lost so far per direction (master -> slave, slave -> master); and the
+compensation's own (:data:`COMPENSATION_SIGNALS`): ``f_reflected`` (m) the force the
+master site reflected, ``w_contact`` its contact weight, ``round_trip`` (s) how old the
+master data behind that force was; with the observed passivity controller ``tau_pc``
+(2n) the damping torque each site gave its law.
 """
 
 from __future__ import annotations
@@ -102,10 +117,14 @@ from ..controllers.paper import RedundantTeleopController
 from ..errors import ChannelError, RedteleopError
 from ..law.layouts import OUTPUT
 from ..model import Teleoperator
+from . import compensation as _compensation
 from .channel import MASTER_TO_SLAVE, SLAVE_TO_MASTER, Channel
+from .compensation import DelayCompensation
 
 #: Signals the two sites add to the controller's (see the module docstring).
 CHANNEL_SIGNALS = ("E_channel", "E_in", "E_out", "E_pc", "alpha_pc", "q_recv", "v_recv", "age", "lost")
+#: Signals a reflection compensation (the "predictor") adds.
+COMPENSATION_SIGNALS = ("f_reflected", "w_contact", "round_trip")
 
 
 class JointPorts:
@@ -174,12 +193,15 @@ class TwoSites:
     ``lambda: RedundantTeleopController(tele, dt, **controller_kwargs)``; or use
     :meth:`around` / :meth:`paper`. ``passivity``: the time-domain passivity controller at
     both sites (module docstring). ``ports``: how a site's coupling torque is read
-    (default :func:`default_ports`). The result is a controller (``reset``/``step``/
-    ``signals``) for :func:`redteleop.simulate`.
+    (default :func:`default_ports`). ``delay_compensation``: "auto", a name of
+    ``redteleop.network.compensation.NAMES`` or a
+    :class:`~redteleop.network.compensation.DelayCompensation` (module docstring). The
+    result is a controller (``reset``/``step``/``signals``) for :func:`redteleop.simulate`.
     """
 
     def __init__(self, tele: Teleoperator, make: Callable[[], Any], channel: Channel | None = None,
-                 passivity: bool = False, ports: Any = None, initial_energy: float = 0.0) -> None:
+                 passivity: bool = False, ports: Any = None, initial_energy: float = 0.0,
+                 delay_compensation: str | DelayCompensation = "auto") -> None:
         if channel is None:
             channel = Channel()
         if not isinstance(channel, Channel):
@@ -205,6 +227,26 @@ class TwoSites:
         self._ready = False
         self._clutchable = all(callable(getattr(c, "clutch", None)) for c in self.sites)
         self._engaged = True
+        self.compensation = self._compensation(delay_compensation)
+
+    def _compensation(self, choice: Any) -> DelayCompensation:
+        """The compensation ``choice`` names ("auto": module docstring)."""
+        if isinstance(choice, DelayCompensation):
+            compensation = choice
+        elif isinstance(choice, str) and choice == "auto":
+            master = self.sites[0]
+            reflects = callable(getattr(master, "reflect_force", None)) and getattr(master, "reflection", 0.0) > 0.0
+            auto = reflects and not self.channel.ideal and not self.passivity
+            compensation = _compensation.make(_compensation.DEFAULT if auto else "none")
+        elif isinstance(choice, str):
+            compensation = _compensation.make(choice)
+        else:
+            raise RedteleopError(f"TwoSites: delay_compensation must be 'auto', one of "
+                                 f"{list(_compensation.NAMES)} or a DelayCompensation, got {choice!r}")
+        if compensation.passivity is not None and self.passivity:
+            raise RedteleopError(f"TwoSites: delay_compensation={compensation.name!r} has its own passivity "
+                                 "controller; passivity=True adds another: choose one")
+        return compensation
 
     def clutch(self, engaged: bool) -> None:
         """The operator's clutch, pressed at the master site: the master's copy applies it
@@ -221,20 +263,21 @@ class TwoSites:
 
     @classmethod
     def around(cls, tele: Teleoperator, controller, channel: Channel | None = None, passivity: bool = False,
-               ports=None, initial_energy: float = 0.0) -> "TwoSites":
+               ports=None, initial_energy: float = 0.0,
+               delay_compensation: str | DelayCompensation = "auto") -> "TwoSites":
         """The two sites of an existing controller: it runs at the master site, a copy
         (:func:`copy_controller`) at the slave site."""
         copies = iter((controller, copy_controller(controller)))
-        return cls(tele, lambda: next(copies), channel, passivity, ports, initial_energy)
+        return cls(tele, lambda: next(copies), channel, passivity, ports, initial_energy, delay_compensation)
 
     @classmethod
     def paper(cls, tele: Teleoperator, dt: float, channel: Channel | None = None, passivity: bool = False,
-              **controller_kwargs) -> "TwoSites":
+              delay_compensation: str | DelayCompensation = "auto", **controller_kwargs) -> "TwoSites":
         """The paper's law at both sites: ``RedundantTeleopController(tele, dt,
         **controller_kwargs)`` at the master site and a second data of its model at the
         slave site (gains, subtask, assist, backend, reflection...)."""
         master = RedundantTeleopController(tele, dt, **controller_kwargs)
-        return cls.around(tele, master, channel, passivity)
+        return cls.around(tele, master, channel, passivity, delay_compensation=delay_compensation)
 
     # the controller attributes simulate records
     @property
@@ -252,7 +295,7 @@ class TwoSites:
         own = site.log_meta() if callable(getattr(site, "log_meta", None)) else {}
         return {**own, "controller": type(self).__name__, "channel": self.channel.to_dict(),
                 "passivity": self.passivity, "initial_energy": self.initial_energy,
-                "site_controller": type(site).__name__}
+                "site_controller": type(site).__name__, "delay_compensation": self.compensation.name}
 
     def reset(self, q0: Any, v0: Any = None, t0: float = 0.0, **kwargs: Any) -> None:
         """Both copies start at (q0, v0) (``kwargs``, e.g. ``xi_d0``, passed to both); the
@@ -270,7 +313,7 @@ class TwoSites:
         # theta_s_dot, E_in,s, f_e_hat), the slave site's own estimate of the environment
         # force, which a master site with force reflection feeds back
         self.channel.reset(t0, self.dt, np.concatenate([q0[s1], v0[s1], [0.0], [float(self._engaged)]]),
-                           np.concatenate([q0[s2], v0[s2], [0.0], np.zeros(self._m)]))
+                           np.concatenate([q0[s2], v0[s2], [0.0], np.zeros(self._m), [t0]]))
         self._reflects = callable(getattr(self.sites[0], "reflect_force", None)) and \
             getattr(self.sites[0], "reflection", 0.0) > 0.0
         self._E_in = np.zeros(2)
@@ -280,6 +323,13 @@ class TwoSites:
         # the passivity controller's damping cap: M_jj / dt at q0 (explicit-step bound)
         data = tele.model.createData()
         self._cap = np.diag(pin.crba(tele.model, data, q0)).copy() / self.dt
+        self.compensation.reset(self, q0, v0, t0)
+        self._observed = self.compensation.passivity
+        self._tau_pc = np.zeros(tele.nv)
+        if self._observed is not None:
+            self._observed.reset(self)
+            for site in self.sites:
+                site.add_torque(None)
         self._ready = True
 
     def _slave_force(self) -> np.ndarray:
@@ -301,7 +351,10 @@ class TwoSites:
     def step(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         if not self._ready:
             raise RedteleopError("call reset(q0, v0, t0) before step()")
-        ch, s1, s2 = self.channel, self._s1, self._s2
+        ch, s1, s2, m = self.channel, self._s1, self._s2, self._m
+        dt, cap = self.dt, self._cap
+        assert dt is not None and cap is not None  # reset() refuses a site without dt
+        observed = self._observed
         # each site sends its fresh state (and the energy its arm has put in so far), then
         # reads what has arrived: with no delay, the packet of this very step
         # (the slave site steps first, so its packet carries this step's estimate of the
@@ -313,21 +366,39 @@ class TwoSites:
             engaged = bool(at_slave.payload[2 * n1 + 1])
             if engaged != self.sites[1].engaged:
                 self.sites[1].clutch(engaged)
+        received_E = [0.0, at_slave.payload[2 * n1]]   # E_in of the other site
+        alpha = np.zeros(2)
+        damping: list[Any] = [None, None]
+        if observed is not None:   # the slave site's damping, given to its law before its step
+            damping[1] = self._observed_damping(1, v, received_E[1], self._slave_force(), alpha)
         tau_s, qs_site, vs_site = self._site_step(1, t, q, v, at_slave)
         f_e = self._slave_force()
-        ch.send(SLAVE_TO_MASTER, t, np.concatenate([q[s2], v[s2], [self._E_in[1]], f_e]))
+        ch.send(SLAVE_TO_MASTER, t, np.concatenate([q[s2], v[s2], [self._E_in[1]], f_e, [at_slave.stamp]]))
         at_master = ch.receive(SLAVE_TO_MASTER, t)
+        received_E[0] = at_master.payload[2 * n2]
+        f_received = at_master.payload[2 * n2 + 1:2 * n2 + 1 + m]
         if self._reflects:
-            self.sites[0].reflect_force(at_master.payload[2 * n2 + 1:])
+            self.sites[0].reflect_force(self.compensation.reflect(self, t, q[s1], v[s1], f_received,
+                                                                  at_master.payload[:n2], at_master.payload[n2:2 * n2],
+                                                                  at_master.payload[2 * n2 + 1 + m]))
+        if observed is not None:
+            damping[0] = self._observed_damping(0, v, received_E[0], f_received, alpha)
         tau_m, qm_site, vm_site = self._site_step(0, t, q, v, at_master)
         taus = (tau_m, tau_s)
-        received_E = (at_master.payload[2 * n2], at_slave.payload[2 * n1])   # E_in of the other site
-        alpha = np.zeros(2)
-        dt, cap = self.dt, self._cap
-        assert dt is not None and cap is not None  # reset() refuses a site without dt
         power = 0.0
         for i, (s, tau_i) in enumerate(zip((s1, s2), taus)):
             vi = v[s]
+            if observed is not None:
+                # the site's torque holds its damping: the ports see the law's torque, the
+                # damping's dissipation is E_pc
+                dissipated = -float(damping[i] @ vi) * dt
+                P = float(self.ports.coupling(i, self.sites[i], q[s], vi, tau_i - damping[i]) @ vi)
+                w = observed.w[i]
+                self._E_in[i] += w * max(-P, 0.0) * dt
+                self._E_out[i] += w * max(P, 0.0) * dt
+                self._E_pc[i] += dissipated
+                power += P - dissipated / dt
+                continue
             P = float(self.ports.coupling(i, self.sites[i], q[s], vi, tau_i) @ vi)
             self._E_in[i] += max(-P, 0.0) * dt
             self._E_out[i] += max(P, 0.0) * dt
@@ -347,6 +418,32 @@ class TwoSites:
         tau = np.concatenate(taus)
         self._record(t, tau, at_master, at_slave, alpha, qm_site, vm_site, qs_site, vs_site)
         return tau
+
+    def _observed_damping(self, i: int, v: np.ndarray, received_E: float, f: np.ndarray,
+                          alpha: np.ndarray) -> np.ndarray:
+        """The observed passivity controller's damping of site i for this step, given to
+        that site's law (``add_torque``) before it steps: the excess of the energies up to
+        the last step (E_out,i - E_pc,i over the received E_in,j and the credited E_0 / 2)
+        dissipated by -alpha v_i, alpha capped per joint at M_jj / dt as for
+        ``passivity=True``; nothing while the site's contact weight is 0
+        (``contact_only``). Returns the damping torque of arm i (n_i values)."""
+        s = (self._s1, self._s2)[i]
+        dt, cap, observed = self.dt, self._cap, self._observed
+        assert dt is not None and cap is not None and observed is not None
+        vi = v[s]
+        tau_pc = np.zeros(vi.shape[0])
+        w = observed.weight(i, f, dt)
+        excess = self._E_out[i] - self._E_pc[i] - received_E - 0.5 * self.initial_energy
+        vv = float(vi @ vi)
+        if w > 0.0 and excess > 0.0 and vv > 1e-12:
+            damp = np.minimum(excess / (dt * vv), cap[s])
+            tau_pc = -damp * vi
+            alpha[i] = float(np.max(damp))
+        full = np.zeros(self.tele.nv)
+        full[s] = tau_pc
+        self.sites[i].add_torque(full)
+        self._tau_pc[s] = tau_pc
+        return tau_pc
 
     def _record(self, t, tau, at_master, at_slave, alpha, qm_site, vm_site, qs_site, vs_site) -> None:
         """The signals of the step: each row block from the site that owns it (module
@@ -376,6 +473,9 @@ class TwoSites:
                    E_pc=self._E_pc.copy(), alpha_pc=alpha, q_recv=q_recv, v_recv=v_recv,
                    age=np.array([t - at_slave.stamp, t - at_master.stamp]),
                    lost=np.array([ch.counts(MASTER_TO_SLAVE).lost, ch.counts(SLAVE_TO_MASTER).lost], dtype=float))
+        out.update(self.compensation.signals())
+        if self._observed is not None:
+            out["tau_pc"] = self._tau_pc.copy()
         self._signals = out
 
     def signals(self) -> dict:
