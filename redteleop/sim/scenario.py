@@ -30,6 +30,7 @@ from ..forces import FreeSpace, SoftWall, SpringOperator
 from ..law.params import Gains, SafetyLimits, Teleop
 from ..model import TASKS, Teleoperator
 from ..network import Channel, TwoSites
+from ..network.compensation import NAMES as COMPENSATIONS
 from ..plants.objects import OBJECT_SIZES, solimp_ok
 from ..robot import Arm, find_robot_file
 from ..subtasks import JointLimits, Manipulability, NoSubTask, ObstacleDistance
@@ -67,9 +68,10 @@ SCHEMA: dict[str, dict[str, Any]] = {
                 "radius": "pos"},
     "assist": {"type": ("circle", "none"), "center": "vec3", "normal": "dir3", "radius": "pos",
                "speed": "num", "gain": "pos", "length": "pos"},
-    # the network between the sites (redteleop.Channel); passivity: the TDPA controller
+    # the network between the sites (redteleop.Channel); passivity: the TDPA controller;
+    # compensation: TwoSites' delay_compensation (redteleop.network.compensation)
     "channel": {"delay": "nonneg_or_pair", "jitter": "nonneg", "loss": "fraction", "rate": "pos", "seed": int,
-                "passivity": "bool"},
+                "passivity": "bool", "compensation": ("auto", *COMPENSATIONS)},
     "limits": {"velocity_factor": "pos", "torque_factor": "pos", "delta": "nonneg"},
     # the law's parameters: one key per declared field (redteleop.law.params)
     "gains": Gains.schema()["gains"],
@@ -347,6 +349,7 @@ class Setup:
         return {"plant": self.plant}
     channel: Any = None       # a redteleop.Channel: the law runs split at two sites ([channel])
     passivity: bool = False   # the time-domain passivity controller at both sites
+    compensation: str = "auto"   # TwoSites' delay_compensation
 
 
 def _offset(value, arm, key) -> np.ndarray:
@@ -511,12 +514,13 @@ def build(scenario: dict, *, master: str | None = None, slave: str | None = None
     plant = _mujoco_plant(sc, tele, operator, environment, scene) if sc.get("plant") == "mujoco" else None
     ch_t = dict(sc.get("channel", {}))
     passivity = bool(ch_t.pop("passivity", False))
-    channel = Channel(**ch_t) if ch_t or passivity else None
+    compensation = ch_t.pop("compensation", "auto")
+    channel = Channel(**ch_t) if ch_t or passivity or compensation != "auto" else None
     return Setup(scenario=sc, tele=tele, controller=controller, operator=operator, environment=environment,
                  q0=q0, duration=float(sc.get("duration", DEFAULT_DURATION)), dt=step,
                  velocity_factor=float(limits.get("velocity_factor", 3.0)),
                  torque_factor=float(limits.get("torque_factor", 5.0)), scene=scene, plant=plant,
-                 channel=channel, passivity=passivity)
+                 channel=channel, passivity=passivity, compensation=compensation)
 
 
 def _mujoco_plant(sc: dict, tele: Teleoperator, operator, environment, scene: dict):
@@ -576,7 +580,8 @@ def run(setup: Setup, progress: bool | None = None, monitor: Any = None, log_eve
     every K-th step (``simulate``)."""
     ctrl: Any = setup.controller
     if setup.channel is not None:   # the law split at two sites joined by the channel
-        ctrl = TwoSites.around(setup.tele, ctrl, setup.channel, setup.passivity)
+        ctrl = TwoSites.around(setup.tele, ctrl, setup.channel, setup.passivity,
+                               delay_compensation=setup.compensation)
     scene_meta = {k: v for k, v in setup.scene.items() if k != "hand"}
     intervals = setup.scenario.get("clutch", {}).get("declutched", [])
     if intervals:
