@@ -138,5 +138,5 @@ def test_live_gains_are_commands_of_the_data():
     twin = ctrl.copy()
     assert (twin.reflection, twin.motion_scale) == (ctrl.reflection, ctrl.motion_scale) == (1.0, 0.5)
     assert ctrl.model.teleop.reflection == 0.5 and ctrl.log_meta()["reflection"] == 0.5
-    kp = ctrl.data.commands[COMMANDS.slices(6)["motion_scale"]]
+    kp = ctrl.data.commands[COMMANDS.slices(*ctrl.model.sizes)["motion_scale"]]
     assert np.array_equal(kp, [0.5, 0.5, 0.5, 1.0, 1.0, 1.0])

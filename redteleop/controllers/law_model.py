@@ -7,7 +7,7 @@ evaluated, the constants vector the kernel reads, and the step itself (numpy, or
 once per process and cached on disk). :meth:`LawModel.create_data` gives a
 :class:`LawData`, which owns everything one running controller writes: the state (every
 integral of the paper), the commands (clutch, reflection gain, motion scale, a received
-environment force), the work buffer, its own Pinocchio ``Data`` and the addresses the
+environment force, a known added torque), the work buffer, its own Pinocchio ``Data`` and the addresses the
 compiled step reads. The compiled step makes views only of memory a data owns, at
 addresses taken when the data is made: a data never replaces those buffers (it writes into
 them), so the views stay valid as long as the data lives.
@@ -174,7 +174,8 @@ class LawModel:
                                      field=plan.params[2], **values)
         self.consts.setflags(write=False)
         commands = {k.split(".", 1)[1]: v for k, v in teleop.kernel_values(m).items() if k.startswith("commands.")}
-        self.commands0 = COMMANDS.pack(m, clutch_target=1.0, f_e_given=0.0, f_e_in=np.zeros(m), **commands)
+        self.commands0 = COMMANDS.pack(n1, n2, m, clutch_target=1.0, f_e_given=0.0, f_e_in=np.zeros(m),
+                                       tau_given=0.0, tau_in=np.zeros(n1 + n2), **commands)
         self.commands0.setflags(write=False)
         self.flags = FLAGS.pack(pose=int(tele.task == "pose"), n1=n1, n2=n2, p1=self.lengths[0], p2=self.lengths[1],
                                 pf=self.lengths[2], subtask1=plan.subtasks[0], subtask2=plan.subtasks[1],
@@ -291,7 +292,7 @@ class LawData:
             values = self.model.teleop.replace(**change).kernel_values(m)
         except RedteleopError as err:
             raise RedteleopError(f"{what}: {err}") from None
-        where = COMMANDS.slices(m)
+        where = COMMANDS.slices(*self.model.sizes)
         for name in change:
             slot = specs[name].slot
             self.commands[where[slot.split(".", 1)[1]]] = values[slot]
@@ -299,7 +300,7 @@ class LawData:
     def command(self, name: str) -> float:
         """The commanded value of a live Teleop field (``motion_scale``: k_p, K_p's first
         diagonal entry)."""
-        value = self.commands[COMMANDS.slices(self.model.tele.m)[Teleop.specs()[name].slot.split(".", 1)[1]]]
+        value = self.commands[COMMANDS.slices(*self.model.sizes)[Teleop.specs()[name].slot.split(".", 1)[1]]]
         return float(np.ravel(value)[0])
 
     # -- initial conditions ------------------------------------------------------------
@@ -337,12 +338,12 @@ class LawData:
         gamma = 0.0 if model.assist is None else 1.0
         # the slave's coordination target r through the law's own function: K_p x_m while
         # engaged; released, the slave holds where it starts (hold = x_s, anchor = x_m)
-        engaged = float(self.commands[COMMANDS.slices(m)["clutch_target"]])
+        engaged = float(self.commands[COMMANDS.slices(*model.sizes)["clutch_target"]])
         st.clutch[:] = (engaged, engaged, float(t0))
         if not engaged:
             st.hold[:] = snap.x[m:]
             st.anchor[:] = snap.x[:m]
-        where = COMMANDS.slices(m)
+        where = COMMANDS.slices(*model.sizes)
         kp = self.commands[where["motion_scale"]]
         # k_p and k_f start at their present values, not ramping
         st.kp_from[:] = kp
