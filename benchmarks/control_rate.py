@@ -317,7 +317,7 @@ def allocations() -> list[dict]:
             for task in ("position", "pose") for gamma in (0, 1)]
 
 
-#: issue 13's targets: (b)/(a) and (e)/(a) per task, panda/panda (both gamma), and the
+#: the targets of the loop-rate work: (b)/(a) and (e)/(a) per task, panda/panda (both gamma), and the
 #: no-change subclass over the shipped class
 TARGETS = {"b_over_a": {"position": 1.3, "pose": 1.8}, "e_over_a": {"position": 2.5, "pose": 3.3}, "subclass": 1.1}
 
@@ -404,7 +404,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"fresh process: import {fresh['import_s']:.2f} s, construction {fresh['construct_s']:.2f} s, "
           f"first step {fresh['first_step_s']:.3f} s, second step {1e6 * fresh['second_step_s']:.0f} us "
           f"({fresh['backend']})")
-    print("\ntargets (issue 13), panda/panda:")
+    print("\ntargets, panda/panda:")
     for g in goals:
         print(f"  {g['what']:42s} {g['value']:5.2f}  target <= {g['target']:g}  {'met' if g['met'] else 'MISSED'}")
     if allocs:

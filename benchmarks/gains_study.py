@@ -1,4 +1,4 @@
-"""Issue 16: the task observer's gains in both tasks. e_1 and e_2 (position and
+"""The task observer's gains in both tasks. e_1 and e_2 (position and
 orientation parts, late RMS and final) with the old defaults (beta3 = 2, beta4 = 0.5 on
 every row, beta1 = 2) and the new ones, under smooth persistent forces of our own (a
 sinusoidal hand on the master, a sinusoidal push on the slave's tool point), for
@@ -26,7 +26,7 @@ from redteleop.sim import scenario as scn
 from redteleop.analysis.conditions import condition_report, format_conditions, measure_bounds
 from redteleop.analysis.metrics import error_parts, summary
 
-#: The defaults before issue 16.
+#: The defaults before the per-row task defaults (README: "The sgn gains must beat the force rates").
 OLD_GAINS = dict(beta1=2.0, beta3=2.0, beta4=0.5)
 
 

@@ -1,8 +1,8 @@
 """``redteleop robot new``: a robot TOML for a URDF, with a home pose chosen for the user.
 
-The home is where the law's task coordinates start (pitfall 1), so it is chosen for the
-pre-flight check (``redteleop.preflight``): a small bounded optimisation over the joint
-angles of
+The home is where the law's task coordinates start (README: "The target system rests at
+the task origin"), so it is chosen for the pre-flight check (``redteleop.preflight``): a
+small bounded optimisation over the joint angles of
 
     log cond(J) - 0.3 log sigma_min(J)                       (well conditioned, not folded)
     + 20 max(0, max_j |g_j| / tau_max,j - 0.5)^2              (gravity headroom)

@@ -1,7 +1,8 @@
 """Pre-flight check of an arm's home pose: will the controller be able to work there?
 
-The law's coordinates are measured from the home pose (pitfall 1), so the home is where
-the arm must be able to move in every task direction and to hold itself against gravity.
+The law's coordinates are measured from the home pose (README: "The target system rests at
+the task origin"), so the home is where the arm must be able to move in every task
+direction and to hold itself against gravity.
 Four numbers at q_home, per arm:
 
 - cond(J), J the position rows of the tool frame's Jacobian (the rows both tasks share;
