@@ -233,10 +233,14 @@ def test_quit_and_stop_end_at_once():
     assert np.all(log["command"][:, 0] == 1.0)
     setup, runner = _live(duration=5.0)
     runner.start()
-    time.sleep(1.0)
+    # stop once it has stepped (a loaded machine may take a while to start the loop), well
+    # before its 5000 steps
+    deadline = time.monotonic() + 60
+    while runner.latest < 100 and time.monotonic() < deadline:
+        time.sleep(0.01)
     runner.stop()
     log = runner.join(timeout=10)
-    assert log.meta["stop"]["kind"] == "quit" and 0 < log.steps < 5000
+    assert log.meta["stop"]["kind"] == "quit" and 100 <= log.steps < 5000
 
 
 def test_widgets_move_the_target():

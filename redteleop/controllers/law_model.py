@@ -297,6 +297,14 @@ class LawData:
             slot = specs[name].slot
             self.commands[where[slot.split(".", 1)[1]]] = values[slot]
 
+    def give(self, flag: str, vector: str, value: Any, what: str) -> None:
+        """Write a value the kernel takes from outside (``vector``, e.g. ``f_e_in``) and set its
+        ``flag`` (e.g. ``f_e_given``); None clears the flag (the kernel's own value again)."""
+        where = COMMANDS.slices(*self.model.sizes)
+        if value is not None:
+            self.commands[where[vector]] = as_array(value, self.commands[where[vector]].shape, what)
+        self.commands[where[flag]] = 0.0 if value is None else 1.0
+
     def command(self, name: str) -> float:
         """The commanded value of a live Teleop field (``motion_scale``: k_p, K_p's first
         diagonal entry)."""

@@ -16,7 +16,6 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import as_array
 from ..errors import RedteleopError
 from ..law.layouts import COMMANDS
 from ..law.params import TASK_OBSERVER_DEFAULTS, Gains, SafetyLimits, Teleop, check_gains, task_rows
@@ -62,11 +61,7 @@ class RedundantTeleopController:
     def _bind(self, model: LawModel, data: LawData) -> None:
         self.model, self.data = model, data
         self._last: dict[str, np.ndarray] | None = None
-        where = COMMANDS.slices(*model.sizes)
-        self._clutch_at, self._given_at = where["clutch_target"], where["f_e_given"]
-        self._f_e_in = data.commands[where["f_e_in"]]
-        self._torque_at = where["tau_given"]
-        self._tau_in = data.commands[where["tau_in"]]
+        self._clutch_at = COMMANDS.slices(*model.sizes)["clutch_target"]
 
     @classmethod
     def from_model(cls, model: LawModel, data: LawData | None = None) -> "RedundantTeleopController":
@@ -171,11 +166,7 @@ class RedundantTeleopController:
         """The environment force (m values, N at the slave's tool point) that reflection feeds
         back from the next step on, instead of this controller's own estimate; None: the own
         estimate again (a master site reflects the slave site's, ``redteleop.network``)."""
-        if f_e is None:
-            self.data.commands[self._given_at] = 0.0
-            return
-        self._f_e_in[:] = as_array(f_e, self._f_e_in.shape, "reflect_force: f_e")
-        self.data.commands[self._given_at] = 1.0
+        self.data.give("f_e_given", "f_e_in", f_e, "reflect_force: f_e")
 
     def add_torque(self, tau: Any = None) -> None:
         """A torque (2n values, N m) added to the law's torque (30) from the next step on,
@@ -183,11 +174,7 @@ class RedundantTeleopController:
         the external forces only, instead of taking this torque for one of them (and
         cancelling it). None: no torque added. The network's passivity controller applies
         its damping this way (``redteleop.network.compensation``)."""
-        if tau is None:
-            self.data.commands[self._torque_at] = 0.0
-            return
-        self._tau_in[:] = as_array(tau, self._tau_in.shape, "add_torque: tau")
-        self.data.commands[self._torque_at] = 1.0
+        self.data.give("tau_given", "tau_in", tau, "add_torque: tau")
 
     @property
     def last(self) -> dict[str, np.ndarray]:
