@@ -171,24 +171,14 @@ def _run(args) -> int:
     # the files first: a closed stdout (``| head``) must not cost the log
     if args.out is not None:
         _save(log, args.out, args.compress)
-    if args.plot is not None:
-        _write_figure(log, setup.tele, args.plot, setup.scene)
+    written = _write_figure(log, setup.tele, args.plot) if args.plot is not None else []
     title = _title(setup.scenario.get("name"), setup.tele, setup.dt, setup.duration,
                    setup.controller.gains.sign_epsilon, setup.controller.backend)
     _print_summary(log, setup.tele, title, setup.controller.gains)
     if args.out is not None:
         print(f"log saved to {args.out}")
-    if args.plot is not None:
-        print(f"figure saved to {args.plot}")
-        if "E_channel" in log:   # split at two sites: the channel's own figure next to it
-            from .plots import plot_network
-
-            net = args.plot.with_name(f"{args.plot.stem}_network{args.plot.suffix}")
-            try:
-                plot_network(log, setup.tele, net)
-            except OSError as err:
-                raise RedteleopError(f"cannot write the figure to {net}: {err.strerror or err}") from err
-            print(f"figure saved to {net}")
+    for path in written:
+        print(f"figure saved to {path}")
     return 0
 
 
@@ -270,8 +260,8 @@ def _arms_lines(tele, urdfs: dict) -> str:
 
 def _plot(args) -> int:
     log, tele = _load_with_tele(args.log)
-    _write_figure(log, tele, args.out)
-    print(f"figure saved to {args.out}")
+    for path in _write_figure(log, tele, args.out):
+        print(f"figure saved to {path}")
     return 0
 
 
@@ -285,14 +275,15 @@ def _check_figure_path(path: Path) -> None:
                              f"{', '.join(_FIGURE_SUFFIXES)}")
 
 
-def _write_figure(log, tele, path: Path, scene=None) -> None:
-    from .plots import plot_run
+def _write_figure(log, tele, path: Path) -> list[Path]:
+    """The figures of a run, from its log alone: ``run --plot`` and ``plot`` draw the same."""
+    from .plots import figures
 
     _check_figure_path(path)
     try:
-        plot_run(log, tele, path, scene=scene)
+        return figures(log, tele, path)
     except OSError as err:
-        raise RedteleopError(f"cannot write the figure to {path}: {err.strerror or err}") from err
+        raise RedteleopError(f"cannot write the figure to {err.filename or path}: {err.strerror or err}") from err
 
 
 def _view(args) -> int:

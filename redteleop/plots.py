@@ -15,9 +15,12 @@ from typing import Mapping
 
 import numpy as np
 
+from .analysis.labels import axis_label, describe
 from .analysis.metrics import error_norms, joint_margins
 from .errors import RedteleopError
 from .model import Teleoperator
+from .plot_layout import BACKGROUND, legend, settle
+from .sim.scenario import OPERATORS
 
 #: Panel key -> title; ``plot_run`` draws them in this order (two columns).
 PANELS: dict[str, str] = {
@@ -112,7 +115,7 @@ def panel_errors(ax, log: Mapping, tele: Teleoperator) -> None:
     _log_floor(ax, np.concatenate([e1[np.isfinite(e1)], e2]))
     ax.set_xlabel("time t (s)")
     ax.set_ylabel("error (m)" if tele.task == "position" else "error (m, rad)")
-    ax.legend(loc="upper right", fontsize=8)
+    legend(ax)
     ax.grid(True, alpha=0.3)
 
 
@@ -138,7 +141,7 @@ def panel_e_N_dot(ax, log: Mapping, tele: Teleoperator) -> None:
     _log_floor(ax, total, decades=3.0)
     ax.set_xlabel("time t (s)")
     ax.set_ylabel("||e_N_dot|| = ||P (g - theta_f)|| (N m s)")
-    ax.legend(loc="best", fontsize=8)
+    legend(ax)
     ax.grid(True, alpha=0.3)
 
 
@@ -162,6 +165,45 @@ def _running_mean(y: np.ndarray, width: int) -> np.ndarray:
 #: Window of the running mean drawn over the chattering F_hat, s: many sgn
 #: periods, short against the forces' own variation.
 FORCE_MEAN_WINDOW = 0.05
+
+
+def _on_intervals(t: np.ndarray, on: np.ndarray, gap: float) -> list[tuple[float, float]]:
+    """The [start, end] times where ``on`` holds, intervals closer than ``gap`` merged."""
+    if not on.any():
+        return []
+    edges = np.flatnonzero(np.diff(np.r_[0, on.astype(np.int8), 0]))
+    out: list[list[float]] = []
+    for a, b in zip(edges[::2], edges[1::2]):
+        t0, t1 = float(t[a]), float(t[min(b, len(t) - 1)])
+        if out and t0 - out[-1][1] <= gap:
+            out[-1][1] = t1
+        else:
+            out.append([t0, t1])
+    return [(a, b) for a, b in out]
+
+
+#: Colours of the passivity controller's spans, per site (master, slave).
+DAMPER_COLORS = ("#bcbd22", "#17becf")
+
+
+def _damper_spans(ax, log: Mapping, site: int) -> list:
+    """Shade the times the passivity controller of ``site`` (0 master, 1 slave) damps its
+    arm (from every step, not the thinned rows): that site's observer (37) sees the damper
+    as one more external force, so its F_hat moves there while the true F does not.
+    Returns the legend handle it drew (none when the damper never acted)."""
+    full = getattr(log, "full", log)
+    if "alpha_pc" not in full:
+        return []
+    t = np.asarray(full["t"])
+    spans = _on_intervals(t, np.asarray(full["alpha_pc"])[:, site] > 0, 0.005 * float(t[-1] - t[0]))
+    out = []
+    for k, (a, b) in enumerate(spans):
+        art = ax.axvspan(a, b, color=DAMPER_COLORS[site], alpha=0.25, lw=0,
+                         label="passivity damper on" if k == 0 else None)
+        art.set_gid(BACKGROUND)
+        if k == 0:
+            out.append(art)
+    return out
 
 
 def panel_forces(ax, log: Mapping, tele: Teleoperator, arm: int) -> None:
@@ -190,10 +232,12 @@ def panel_forces(ax, log: Mapping, tele: Teleoperator, arm: int) -> None:
     handles, labels = ax.get_legend_handles_labels()
     handles += [Line2D([], [], color="k", ls="--", lw=1.6), Line2D([], [], color="k", lw=1.0),
                 Line2D([], [], color="k", lw=0.5, alpha=0.2)]
-    labels += ["F (true, hidden from the controller)",
-               f"F_hat, {FORCE_MEAN_WINDOW * 1e3:.0f} ms mean" if has_hat else "F_hat: not in this log",
-               "F_hat (observer), every step"]
-    ax.legend(handles, labels, loc="best", fontsize=7, ncol=3)
+    labels += ["F true (hidden)", f"F_hat {FORCE_MEAN_WINDOW * 1e3:.0f} ms mean" if has_hat else "F_hat: not in log",
+               "F_hat every step"]
+    spans = _damper_spans(ax, log, arm)
+    handles += spans
+    labels += [a.get_label() for a in spans]
+    legend(ax, handles, labels, where="below", ncol=5)
     ax.set_xlabel("time t (s)")
     ax.set_ylabel("joint force (N m)")
     ax.grid(True, alpha=0.3)
@@ -219,7 +263,11 @@ def panel_task_forces(ax, log: Mapping, tele: Teleoperator) -> None:
     handles, labels = ax.get_legend_handles_labels()
     handles += [Line2D([], [], color="k", ls="--", lw=1.6), Line2D([], [], color="k", lw=0.6, alpha=0.55)]
     labels += ["F_T_bar (true)", "F_T_hat (observer)"]
-    ax.legend(handles, labels, loc="best", fontsize=7, ncol=2)
+    for site in (0, 1):
+        spans = _damper_spans(ax, log, site)
+        handles += spans
+        labels += [f"{('master', 'slave')[site]} site's damper on" for a in spans]
+    legend(ax, handles, labels, where="below", ncol=4 if m == 3 else 5)
     ax.set_xlabel("time t (s)")
     ax.set_ylabel("task force J_f F (m/s^2)" if m == 3 else "task force J_f F (m/s^2, rad/s^2)")
     ax.grid(True, alpha=0.3)
@@ -237,16 +285,39 @@ def panel_subtask(ax, log: Mapping, tele: Teleoperator) -> None:
         ax.text(0.02, 0.9, "no y_a in this log", transform=ax.transAxes, color="0.4")
         ax.set_yticks([])
     ax2 = ax.twinx()
+    # the master wide and pale under the slave's dashed line: two arms with the same
+    # margin (a symmetric start) both stay visible
+    styles = {"master": {"lw": 4.0, "alpha": 0.45}, "slave": {"lw": 1.4, "ls": "--"}}
     for role, s in zip(("master", "slave"), tele.slices):
         mm = margins[:, s]
         worst = int(np.argmin(mm.min(axis=0)))
-        lines += ax2.plot(t, mm.min(axis=1), color=ROLE_COLORS[role], lw=1.2,
-                          label=f"{role}: min joint-limit margin (closest: joint {worst + 1}) (right axis)")
+        lines += ax2.plot(t, mm.min(axis=1), color=ROLE_COLORS[role], **styles[role],
+                          label=f"{role}: min joint-limit margin, closest joint {worst + 1} (right axis)")
     ax2.set_ylabel("margin to nearest limit (fraction of range)")
     ax2.set_ylim(0.0, 0.5)
     ax.set_xlabel("time t (s)")
-    ax.legend(lines, [ln.get_label() for ln in lines], loc="upper right", fontsize=8)
+    # on the twin, drawn last: a legend of the first axes would sit under the twin's lines
+    legend(ax2, lines, [ln.get_label() for ln in lines])
     ax.grid(True, alpha=0.3)
+
+
+def run_scene(log: Mapping, tele: Teleoperator, scene: Mapping | None = None) -> dict:
+    """The scene a run's figure draws: ``scene`` (a Setup's) or the log's recorded
+    ``meta["scene"]`` (wall, contour, obstacles, MuJoCo objects), and the operator whose
+    hand target the path panels draw. A saved log cannot hold the operator object: it is
+    rebuilt from the scenario the log records, so a figure of the saved log is the figure
+    of the run."""
+    meta = getattr(log, "meta", {}) or {}
+    out = dict(scene if scene is not None else meta.get("scene") or {})
+    if out.get("hand") is None:
+        table = (meta.get("scenario") or {}).get("operator", {"type": "none"})
+        build = OPERATORS.get(table.get("type", "spring"))
+        if build is not None:
+            built: dict = {}
+            build(tele, table, built)
+            if built.get("hand") is not None:
+                out["hand"] = built["hand"]
+    return out
 
 
 def _scene_rel(scene: Mapping | None, tele: Teleoperator, log: Mapping) -> dict:
@@ -264,6 +335,10 @@ def _scene_rel(scene: Mapping | None, tele: Teleoperator, log: Mapping) -> dict:
     for o in scene.get("obstacles", []) or []:
         home = home_m if o.get("arm") == "master" else home_s
         out.setdefault("obstacles", []).append((np.asarray(o["center"], dtype=float) - home, float(o["radius"])))
+    for o in scene.get("objects", []) or []:   # MuJoCo's rigid objects, touched by the slave
+        out.setdefault("objects", []).append({"type": o["type"], "position": np.asarray(o["position"], dtype=float)
+                                              - home_s, "size": np.asarray(o.get("size", []), dtype=float),
+                                              "normal": np.asarray(o.get("normal", [0.0, 0.0, 1.0]), dtype=float)})
     hand = scene.get("hand")
     if hand is not None and hasattr(hand, "hand"):
         t = np.asarray(log["t"])
@@ -285,11 +360,68 @@ def _clip_halfplane(poly: np.ndarray, point: np.ndarray, normal: np.ndarray) -> 
     return np.array(out)
 
 
+#: Smallest side of a path panel's square view, m: a run that hardly moves in a plane (a
+#: push straight down, seen from above) shows a still point, not a magnified smear.
+MIN_PATH_SPAN = 0.05
+
+
+def _halfspace(ax, point: np.ndarray, normal: np.ndarray, a: int, b: int, view: np.ndarray, label: str) -> list:
+    """The trace of the plane through ``point`` (normal ``normal``) in the panel's plane
+    and the shaded inside (normal . (p - point) < 0) within ``view`` (4 corners); nothing
+    when the plane is nearly parallel to the panel (it has no line there)."""
+    nn = np.array([normal[a], normal[b]])
+    if np.linalg.norm(nn) <= 0.3 * np.linalg.norm(normal):
+        return []
+    nn = nn / np.linalg.norm(nn)
+    p = np.array([point[a], point[b]])
+    line = ax.axline(tuple(p), tuple(p + np.array([-nn[1], nn[0]])), color=ROLE_COLORS["wall"], lw=4, alpha=0.5,
+                     label=f"{label} surface (slave side)")
+    line.set_gid(BACKGROUND)
+    out = [line]
+    inside = _clip_halfplane(view, p, nn)
+    if len(inside) >= 3:
+        fill, = ax.fill(inside[:, 0], inside[:, 1], color=ROLE_COLORS["wall"], alpha=0.15, lw=0,
+                        label=f"inside the {label}")
+        fill.set_gid(BACKGROUND)
+        out.append(fill)
+    return out
+
+
+def _objects(ax, objects: list, a: int, b: int, view: np.ndarray) -> list:
+    """MuJoCo's objects in the panel's plane: a box as its outline projected on the plane,
+    a sphere as its outline circle, a plane as a half-space; drawn behind the paths."""
+    from matplotlib.patches import Circle, Rectangle
+
+    out = []
+    for o in objects:
+        c = o["position"]
+        if o["type"] == "box":
+            size = o["size"]
+            patch = Rectangle((c[a] - size[a] / 2, c[b] - size[b] / 2), size[a], size[b], facecolor=ROLE_COLORS["wall"],
+                              alpha=0.25, edgecolor="0.3", lw=1.0, label=f"box {' x '.join(f'{1e2 * v:g}' for v in size)}"
+                              " cm (MuJoCo, slave side)")
+        elif o["type"] == "sphere":
+            patch = Circle((c[a], c[b]), float(o["size"][0]), facecolor=ROLE_COLORS["wall"], alpha=0.25,
+                           edgecolor="0.3", lw=1.0, label=f"sphere r = {1e2 * float(o['size'][0]):g} cm (MuJoCo, slave side)")
+        else:
+            out += _halfspace(ax, c, o["normal"], a, b, view, "MuJoCo plane")
+            continue
+        patch.set_gid(BACKGROUND)
+        patch.set_zorder(0.5)
+        ax.add_patch(patch)
+        out.append(patch)
+    return out
+
+
 def panel_paths(ax, log: Mapping, tele: Teleoperator, plane: str = "xy", scene: Mapping | None = None) -> None:
     """Both end-effectors in task coordinates (each relative to its home position, so the
     slave's path lies on the master's when they are coordinated), the target xi_1, the
-    operator's hand target, the assist contour, the wall (a line where it cuts the plane)."""
+    operator's hand target, the assist contour, the wall and MuJoCo's objects (where they
+    cut or project on the plane), the obstacles. A square view of at least
+    :data:`MIN_PATH_SPAN`, equal aspect; the legend beside the axes."""
+    from matplotlib.lines import Line2D
     from matplotlib.patches import Circle
+    from matplotlib.ticker import MaxNLocator
 
     a, b = (_AXES.index(c) for c in plane)
     x = np.asarray(log["x"])
@@ -297,7 +429,7 @@ def panel_paths(ax, log: Mapping, tele: Teleoperator, plane: str = "xy", scene: 
     xs = {"master": x[:, :3], "slave": x[:, m:m + 3]}
     extra = _scene_rel(scene, tele, log)
     if "hand" in extra:
-        ax.plot(extra["hand"][:, a], extra["hand"][:, b], color=ROLE_COLORS["hand"], lw=1, ls=":",
+        ax.plot(extra["hand"][:, a], extra["hand"][:, b], color=ROLE_COLORS["hand"], lw=1.2, ls=":",
                 label="operator's hand target")
     if "contour" in extra:
         c = np.vstack([extra["contour"], extra["contour"][:1]])
@@ -308,45 +440,36 @@ def panel_paths(ax, log: Mapping, tele: Teleoperator, plane: str = "xy", scene: 
     ax.plot(xs["master"][:, a], xs["master"][:, b], color=ROLE_COLORS["master"], lw=1.8, label="master x_m")
     ax.plot(xs["slave"][:, a], xs["slave"][:, b], color=ROLE_COLORS["slave"], lw=1.2, label="slave x_s")
     for role in ("master", "slave"):
-        ax.plot(*xs[role][0, [a, b]], "o", color=ROLE_COLORS[role], ms=5)
-        ax.plot(*xs[role][-1, [a, b]], "s", color=ROLE_COLORS[role], ms=5)
+        ax.plot(*xs[role][0, [a, b]], "o", color=ROLE_COLORS[role], ms=6)
+        ax.plot(*xs[role][-1, [a, b]], "s", color=ROLE_COLORS[role], ms=6)
     for center, radius in extra.get("obstacles", []):
         ax.add_patch(Circle((center[a], center[b]), radius, color="#d62728", alpha=0.2, label="obstacle"))
     shown = [xs["master"][:, [a, b]], xs["slave"][:, [a, b]]]
     shown += [extra[k][:, [a, b]] for k in ("hand", "contour") if k in extra]
-    wall_line = None
     if "wall" in extra:
-        point, normal = extra["wall"]
-        nn = np.array([normal[a], normal[b]])
-        if np.linalg.norm(nn) > 0.3 * np.linalg.norm(normal):
-            # the wall's trace in this plane: the line through point, normal to nn (axline
-            # leaves the limits to the paths)
-            nn = nn / np.linalg.norm(nn)
-            p = np.array([point[a], point[b]])
-            ax.axline(tuple(p), tuple(p + np.array([-nn[1], nn[0]])), color=ROLE_COLORS["wall"], lw=4, alpha=0.5,
-                      label="wall surface (slave side)")
-            shown.append(p[None, :])
-            wall_line = (p, nn)
+        shown.append(extra["wall"][0][None, [a, b]])
     # limits from what was drawn (axline and patches do not set them), equal aspect
     pts = np.vstack(shown)
+    pts = pts[np.isfinite(pts).all(axis=1)]
     lo, hi = pts.min(axis=0), pts.max(axis=0)
-    mid, half = (lo + hi) / 2, max(float((hi - lo).max()) / 2 * 1.15, 0.01)
+    mid, half = (lo + hi) / 2, max(float((hi - lo).max()) / 2 * 1.15, MIN_PATH_SPAN / 2)
     ax.set_xlim(mid[0] - half, mid[0] + half)
     ax.set_ylim(mid[1] - half, mid[1] + half)
     ax.set_aspect("equal", adjustable="box")
-    if wall_line is not None:
-        # shade the inside of the wall (n . (p - point) < 0) within the view
-        p, nn = wall_line
-        box = np.array([[mid[0] - half, mid[1] - half], [mid[0] + half, mid[1] - half],
-                        [mid[0] + half, mid[1] + half], [mid[0] - half, mid[1] + half]])
-        inside = _clip_halfplane(box, p, nn)
-        if len(inside) >= 3:
-            ax.fill(inside[:, 0], inside[:, 1], color=ROLE_COLORS["wall"], alpha=0.15, lw=0, label="inside the wall")
+    view = np.array([[mid[0] - half, mid[1] - half], [mid[0] + half, mid[1] - half],
+                     [mid[0] + half, mid[1] + half], [mid[0] - half, mid[1] + half]])
+    if "wall" in extra:
+        _halfspace(ax, extra["wall"][0], extra["wall"][1], a, b, view, "wall")
+    _objects(ax, extra.get("objects", []), a, b, view)
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_locator(MaxNLocator(5))
     ax.set_xlabel(f"{plane[0]} relative to home (m)")
     ax.set_ylabel(f"{plane[1]} relative to home (m)")
-    ax.legend(loc="best", fontsize=7)
+    handles, labels = ax.get_legend_handles_labels()
+    handles += [Line2D([], [], marker="o", ls="", color="0.35", ms=6), Line2D([], [], marker="s", ls="", color="0.35", ms=6)]
+    labels += ["start (each arm's colour)", "end"]
+    legend(ax, handles, labels, where="right")
     ax.grid(True, alpha=0.3)
-    ax.text(0.01, 0.01, "o start, s end", transform=ax.transAxes, fontsize=7, color="0.4")
 
 
 def panel_contact(ax, log: Mapping, tele: Teleoperator) -> None:
@@ -375,21 +498,58 @@ def panel_contact(ax, log: Mapping, tele: Teleoperator) -> None:
                 label=f"|f_e_hat| estimate ({FORCE_MEAN_WINDOW * 1e3:.0f} ms mean)")
     kf = (getattr(log, "meta", {}) or {}).get("reflection")
     if kf:
-        ax.text(0.01, 0.97, f"reflection k_f = {kf:g}", transform=ax.transAxes, fontsize=8, va="top")
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("N")
-    ax.legend(loc="best", fontsize=7)
+        ax.text(0.01, 0.97, f"reflection k_f = {kf:g}", transform=ax.transAxes, fontsize=9, va="top")
+    ax.set_xlabel("time t (s)")
+    ax.set_ylabel("force at the tool point (N)")
+    legend(ax)
     ax.grid(True, alpha=0.3)
+
+
+#: Rows of :func:`plot_run`'s panels (a key twice: the panel spans the row).
+LAYOUT = (("errors", "e_N_dot"), ("F_master", "F_slave"), ("F_T", "subtask"), ("paths_xy", "paths_yz"),
+          ("contact", "contact"))
+
+
+def channel_text(meta: Mapping) -> str:
+    """The channel of a run split at two sites, in words: delays, jitter, loss (with the
+    packets lost), the passivity controller; "" for a run in one process."""
+    ch = meta.get("channel")
+    if not ch:
+        return ""
+    counts = ch.get("counts", {})
+    lost = sum(c["lost"] for c in counts.values())
+    sent = sum(c["sent"] for c in counts.values())
+    d = ch["delay"]
+    delay = (f"delay {1e3 * d[0]:g} ms each way" if d[0] == d[1]
+             else f"delay {1e3 * d[0]:g} / {1e3 * d[1]:g} ms (m->s / s->m)")
+    return (f"two sites: {delay}, jitter {1e3 * ch['jitter']:g} ms, loss {100 * ch['loss']:g} %"
+            + (f" ({lost} of {sent} packets lost)" if sent else "")
+            + f", passivity controller {'on' if meta.get('passivity') else 'off'}")
+
+
+#: Whose site each panel's estimates are, in a run split at two sites (``TwoSites`` takes
+#: each arm's joint rows from its own site, each half of a task signal from its own site).
+SITE_NOTES = {
+    "errors": "e1: xi_1 of the master site; x_m, x_s: each arm's own",
+    "F_master": "F_hat: the master site's observer (shaded: its passivity damper, which the observer takes for a force)",
+    "F_slave": "F_hat: the slave site's observer (shaded: its passivity damper, which the observer takes for a force)",
+    "F_T": "F_T_hat: upper half the master site's, lower half the slave site's (shaded: passivity dampers)",
+    "contact": "f_e_hat: the slave site's",
+}
 
 
 def plot_run(log: Mapping, tele: Teleoperator | None, path: str | Path | None = None, scene: Mapping | None = None,
              title: str | None = None):
-    """The multi-panel figure of a run (``redteleop run ... --plot run.png``).
+    """The multi-panel figure of a run: ``redteleop run ... --plot run.png`` and
+    ``redteleop plot run.npz`` both draw it (:func:`figures`).
 
     ``tele``: None for a :class:`~redteleop.Log` that records its teleoperator (a saved one).
-    ``scene``: the Setup's scene or ``log.meta["scene"]`` (wall, contour, obstacles, hand),
-    drawn in the path panels. Returns the ``matplotlib.figure.Figure``; with ``path`` it is
-    also written (PNG, PDF, SVG: by the suffix) through the Agg canvas.
+    ``scene``: the Setup's scene; by default the log's (:func:`run_scene`: wall, contour,
+    obstacles, MuJoCo objects and the operator's hand target rebuilt from the recorded
+    scenario), drawn in the path panels. A run split at two sites gives its channel in the
+    title and, in the panels' titles, whose site each estimate is. Returns the
+    ``matplotlib.figure.Figure``; with ``path`` it is also written (PNG, PDF, SVG: by the
+    suffix) through the Agg canvas.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -398,12 +558,16 @@ def plot_run(log: Mapping, tele: Teleoperator | None, path: str | Path | None = 
         if not callable(getattr(log, "teleoperator", None)):
             raise RedteleopError("plot_run: give tele (this log is not a redteleop Log)")
         tele = log.teleoperator()  # type: ignore[attr-defined]
-    if scene is None:
-        scene = (getattr(log, "meta", {}) or {}).get("scene")
+    scene = run_scene(log, tele, scene)
     full, log = log, _Thinned(log)
-    fig = Figure(figsize=(15, 22), layout="constrained")
+    meta = getattr(full, "meta", {}) or {}
+    fig = Figure(figsize=(15, 27), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots((len(PANELS) + 1) // 2, 2)
+    # a sub-figure per row: each row's legends and twin axes set its own margins, not
+    # the whole column's
+    axes: dict = {}
+    for sub, row in zip(fig.subfigures(len(LAYOUT), 1, height_ratios=[1.0, 1.0, 1.0, 1.2, 0.8]), LAYOUT):
+        axes.update(sub.subplot_mosaic([list(row)]))
     draw = {
         "errors": lambda ax: panel_errors(ax, log, tele),
         "e_N_dot": lambda ax: panel_e_N_dot(ax, log, tele),
@@ -415,24 +579,47 @@ def plot_run(log: Mapping, tele: Teleoperator | None, path: str | Path | None = 
         "paths_yz": lambda ax: panel_paths(ax, log, tele, "yz", scene),
         "contact": lambda ax: panel_contact(ax, full, tele),
     }
-    for ax, (key, label) in zip(axes.flat, PANELS.items()):
+    two_sites = bool(meta.get("channel"))
+    for key, label in PANELS.items():
+        ax = axes[key]
         draw[key](ax)
+        if two_sites and key in SITE_NOTES:
+            label = f"{label}\n{SITE_NOTES[key]}"
         ax.set_title(label, fontsize=10, loc="left")
         ax.set_gid(key)
-    for ax in list(axes.flat)[len(PANELS):]:
-        ax.set_axis_off()
-    meta = getattr(full, "meta", {}) or {}
     if title is None:
         sc = (meta.get("scenario") or {}).get("name", "run")
         title = (f"{sc}: {tele.master.name} / {tele.slave.name}, task = {tele.task}, "
                  f"dt = {meta.get('dt', float(np.diff(np.asarray(full['t'][:2]))[0]) if len(full['t']) > 1 else 0):g} s, "
                  f"{meta.get('controller', '')}")
+        if two_sites:
+            title += "\n" + channel_text(meta)
     fig.suptitle(title, fontsize=12)
     return _saved(fig, path)
 
 
+def figures(log: Mapping, tele: Teleoperator | None, path: str | Path) -> list[Path]:
+    """Every figure of a run: :func:`plot_run` at ``path`` and, for a run split at two
+    sites, :func:`plot_network` at ``<stem>_network<suffix>``. ``redteleop run --plot``
+    and ``redteleop plot`` both call it, with the log alone. Returns the files written."""
+    path = Path(path)
+    if tele is None:
+        if not callable(getattr(log, "teleoperator", None)):
+            raise RedteleopError("figures: give tele (this log is not a redteleop Log)")
+        tele = log.teleoperator()  # type: ignore[attr-defined]
+    plot_run(log, tele, path)
+    out = [path]
+    if "E_channel" in log:
+        net = path.with_name(f"{path.stem}_network{path.suffix}")
+        plot_network(log, tele, net)
+        out.append(net)
+    return out
+
+
 def _saved(fig, path: str | Path | None):
-    """``fig``, also written to ``path`` (PNG, PDF, SVG: by the suffix) when one is given."""
+    """``fig`` with its legends settled (moved off the data they would cover), also written
+    to ``path`` (PNG, PDF, SVG: by the suffix) when one is given."""
+    settle(fig)
     if path is not None:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -449,8 +636,10 @@ def panel_titles(fig) -> dict[str, str]:
 
 #: Panel key -> title of :func:`plot_network`.
 NETWORK_PANELS: dict[str, str] = {
-    "channel_energy": "Energy the channel two-port generated, and the passivity controller's (J)",
-    "received": "Sent vs received: the most-moving joint of each arm, and the age of the data held",
+    "channel_energy": "Energy the channel two-port generated, and the passivity controller's (J): "
+                      "each site's E_in, E_out, E_pc at its own arm's port",
+    "received": "Sent vs received: the most-moving joint of each arm as the other site holds it, "
+                "and the age of that data",
 }
 
 
@@ -462,15 +651,18 @@ def panel_channel_energy(ax, log: Mapping, tele: Teleoperator) -> None:
     ax.plot(t, log["E_channel"], color="k", label="E_channel: generated by the network (> 0: active)")
     for i, role in enumerate(("master", "slave")):
         c = ROLE_COLORS[role]
-        ax.plot(t, np.asarray(log["E_in"])[:, i], color=c, ls="--", lw=1, label=f"E_in {role}")
-        ax.plot(t, np.asarray(log["E_out"])[:, i], color=c, ls=":", lw=1, label=f"E_out {role}")
+        ax.plot(t, np.asarray(log["E_in"])[:, i], color=c, ls="--", lw=1, label=f"E_in {role} site")
+        ax.plot(t, np.asarray(log["E_out"])[:, i], color=c, ls=":", lw=1.2, label=f"E_out {role} site")
         if np.any(np.asarray(log["E_pc"])[:, i] > 0):
-            ax.plot(t, np.asarray(log["E_pc"])[:, i], color=c, lw=2, alpha=0.5,
-                    label=f"E_pc {role} (dissipated by the passivity controller)")
+            ax.plot(t, np.asarray(log["E_pc"])[:, i], color=c, lw=2.5, alpha=0.5,
+                    label=f"E_pc {role} site (dissipated by its passivity controller)")
+    for site in (0, 1):
+        for span in _damper_spans(ax, log, site):
+            span.set_label(f"{('master', 'slave')[site]} site's passivity damper on")
     ax.axhline(0.0, color="0.5", lw=0.5)
     ax.set_xlabel("time t (s)")
     ax.set_ylabel("energy (J)")
-    ax.legend(loc="upper left", fontsize=7)
+    legend(ax, where="below", ncol=3)
     ax.grid(True, alpha=0.3)
 
 
@@ -480,30 +672,36 @@ def panel_received(ax, log: Mapping, tele: Teleoperator) -> None:
         return
     t = np.asarray(log["t"])
     q, q_recv = np.asarray(log["q"]), np.asarray(log["q_recv"])
+    lines = []
     for role, s in zip(("master", "slave"), tele.slices):
         j = s.start + int(np.argmax(np.ptp(q[:, s], axis=0)))
         c = ROLE_COLORS[role]
-        ax.plot(t, q[:, j], color=c, label=f"{role} q[{j - s.start}] sent")
-        ax.plot(t, q_recv[:, j], color=c, ls="--", label=f"{role} q[{j - s.start}] as received at the other site")
+        other = "slave" if role == "master" else "master"
+        lines += ax.plot(t, q[:, j], color=c, label=f"{role} joint {j - s.start + 1}, sent")
+        lines += ax.plot(t, q_recv[:, j], color=c, ls="--", label=f"{role} joint {j - s.start + 1}, as the {other} "
+                         "site holds it")
     ax.set_xlabel("time t (s)")
     ax.set_ylabel("joint position (rad)")
-    ax.legend(loc="upper left", fontsize=7)
     ax.grid(True, alpha=0.3)
     age = ax.twinx()
     a = 1e3 * np.asarray(log["age"])
-    age.plot(t, a[:, 0], color=ROLE_COLORS["master"], lw=0.6, alpha=0.4)
-    age.plot(t, a[:, 1], color=ROLE_COLORS["slave"], lw=0.6, alpha=0.4)
-    age.set_ylabel("age of the data held (ms, thin)")
+    lines += age.plot(t, a[:, 0], color=ROLE_COLORS["master"], lw=0.6, alpha=0.4,
+                      label="age of the slave's data at the master site (right axis)")
+    lines += age.plot(t, a[:, 1], color=ROLE_COLORS["slave"], lw=0.6, alpha=0.4,
+                      label="age of the master's data at the slave site (right axis)")
+    age.set_ylabel("age of the data held (ms)")
     age.set_ylim(0.0, max(1.0, 1.2 * float(a.max())))
+    legend(age, lines, [ln.get_label() for ln in lines], where="below", ncol=3)
 
 
 def plot_network(log: Mapping, tele: Teleoperator, path: str | Path | None = None):
-    """The channel's figure of a run split at two sites: :data:`NETWORK_PANELS`."""
+    """The channel's figure of a run split at two sites: :data:`NETWORK_PANELS`, titled
+    with the channel (delay, jitter, loss, the passivity controller)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     full, log = log, _Thinned(log)
-    fig = Figure(figsize=(12, 8), layout="constrained")
+    fig = Figure(figsize=(12, 10), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(2, 1)
     draw = {"channel_energy": panel_channel_energy, "received": panel_received}
@@ -511,14 +709,10 @@ def plot_network(log: Mapping, tele: Teleoperator, path: str | Path | None = Non
         draw[key](ax, log, tele)
         ax.set_title(label, fontsize=10, loc="left")
         ax.set_gid(key)
-    ch = (getattr(full, "meta", {}) or {}).get("channel")
-    if ch:
-        counts = ch.get("counts", {})
-        lost = sum(c["lost"] for c in counts.values())
-        sent = sum(c["sent"] for c in counts.values())
-        fig.suptitle(f"channel: delay {1e3 * ch['delay'][0]:g} / {1e3 * ch['delay'][1]:g} ms (m->s / s->m), "
-                     f"jitter {1e3 * ch['jitter']:g} ms, loss {100 * ch['loss']:g} % ({lost} of {sent} packets lost)",
-                     fontsize=11)
+    meta = getattr(full, "meta", {}) or {}
+    sc = (meta.get("scenario") or {}).get("name", "run")
+    fig.suptitle(f"{sc}: {tele.master.name} / {tele.slave.name}, " + (channel_text(meta) or "one site (no channel)"),
+                 fontsize=11)
     return _saved(fig, path)
 
 
@@ -527,6 +721,28 @@ def plot_network(log: Mapping, tele: Teleoperator, path: str | Path | None = Non
 SWEEP_KINDS = ("auto", "line", "heatmap", "hist")
 #: A heatmap whose cells differ by less than this fraction is drawn in one colour.
 FLAT_SPREAD = 1e-3
+
+
+#: A line panel whose values vary by less than this fraction of their size starts its
+#: axis at zero: run-to-run noise of a flat metric is not drawn as a zig-zag.
+FLAT_LINE = 0.2
+
+
+def _sweep_limits(ax, values: np.ndarray, logy: bool) -> None:
+    """Limits of a line panel: a non-negative metric whose spread is small against its
+    size from 0 (linear) or over at least a decade around it (log), so the axis shows how
+    much the metric changes, not its noise magnified."""
+    v = values[np.isfinite(values)]
+    if not v.size:
+        return
+    lo, hi = float(v.min()), float(v.max())
+    if logy:
+        if lo > 0 and hi / lo < 10.0:
+            mid = np.sqrt(lo * hi)
+            ax.set_ylim(mid / np.sqrt(10.0), mid * np.sqrt(10.0))
+        return
+    if lo >= 0 and hi > 0 and (hi - lo) < FLAT_LINE * hi:
+        ax.set_ylim(0.0, 1.15 * hi)
 
 
 def plot_sweep(df, x: str, y: str | list[str] | None = None, hue: str | None = None, *, kind: str = "auto",
@@ -570,18 +786,20 @@ def plot_sweep(df, x: str, y: str | list[str] | None = None, hue: str | None = N
             edges = np.histogram_bin_edges(values[np.isfinite(values)], bins=bins)
             for value, g in groups:
                 ax.hist(g[x].to_numpy(float), bins=edges, alpha=0.6 if hue else 0.9, edgecolor="white",
-                        label=None if hue is None else f"{hue} = {value:g}")
-            ax.set_xlabel(x)
+                        label=None if hue is None else f"{describe(hue)[0]} = {value:g}")
+            ax.set_xlabel(axis_label(x))
             ax.set_ylabel("runs")
         elif kind == "line":
             for value, g in groups:
                 stats = g.groupby(x, sort=True)[metric].agg(["median", "min", "max"])
                 xs = stats.index.to_numpy(float)
-                line, = ax.plot(xs, stats["median"], "o-", label=None if hue is None else f"{hue} = {value:g}")
+                line, = ax.plot(xs, stats["median"], "o-",
+                                label=None if hue is None else f"{describe(hue)[0]} = {value:g}")
                 if (stats["max"] > stats["min"]).any():
                     ax.fill_between(xs, stats["min"], stats["max"], color=line.get_color(), alpha=0.2)
-            ax.set_xlabel(x)
-            ax.set_ylabel(metric)
+            ax.set_xlabel(axis_label(x))
+            ax.set_ylabel(axis_label(metric))
+            _sweep_limits(ax, ok[metric].to_numpy(float), logy)
         else:
             cells = ok.pivot_table(index=hue, columns=x, values=metric, aggfunc="median")
             data = cells.to_numpy(float)
@@ -590,7 +808,7 @@ def plot_sweep(df, x: str, y: str | list[str] | None = None, hue: str | None = N
             flat = np.nanmax(data) - np.nanmin(data) <= FLAT_SPREAD * np.nanmax(np.abs(data))
             if flat:  # colours would only show rounding: one colour, said in the title
                 lo, hi = lo - 1.0, hi + 1.0
-                metric_title = f"{metric} (the same in every cell to {100 * FLAT_SPREAD:g} %)"
+                metric_title = f"{describe(metric)[0]} (the same in every cell to {100 * FLAT_SPREAD:g} %)"
             im = ax.imshow(shown, origin="lower", aspect="auto", cmap="viridis", vmin=lo, vmax=hi)
             ax.set_xticks(range(cells.shape[1]), [f"{v:g}" for v in cells.columns])
             ax.set_yticks(range(cells.shape[0]), [f"{v:g}" for v in cells.index])
@@ -599,18 +817,18 @@ def plot_sweep(df, x: str, y: str | list[str] | None = None, hue: str | None = N
                 ax.text(j, i, "-" if not np.isfinite(v) else f"{v:.3g}", ha="center", va="center", fontsize=8,
                         color="w" if dark else "k")
             if not flat:
-                bar = fig.colorbar(im, ax=ax, label=f"log10 {metric}" if logy else metric)
+                bar = fig.colorbar(im, ax=ax, label=f"log10 of {axis_label(metric)}" if logy else axis_label(metric))
                 bar.formatter.set_useOffset(False)  # type: ignore[attr-defined]
             ax.grid(False)
-            ax.set_xlabel(x)
-            ax.set_ylabel(hue)
+            ax.set_xlabel(axis_label(x))
+            ax.set_ylabel(axis_label(hue))
         if logy and kind == "line":
             ax.set_yscale("log")
         if hue is not None and kind != "heatmap":
-            ax.legend(fontsize=8)
+            legend(ax)
         if kind != "heatmap":
             ax.grid(True, alpha=0.3)
-        ax.set_title(metric_title if kind == "heatmap" and flat else (metric or x), fontsize=10, loc="left")
+        ax.set_title(metric_title if kind == "heatmap" and flat else describe(metric or x)[0], fontsize=10, loc="left")
     if title is None:
         title = f"{len(ok)} runs" + (f" ({left_out} diverged or failed, not drawn)" if left_out else "")
     fig.suptitle(title, fontsize=11)
