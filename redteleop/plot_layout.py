@@ -166,8 +166,10 @@ def _under_labels(fig) -> None:
     renderer = fig.canvas.get_renderer()
     for leg in below:
         ax = leg.axes
-        bb = ax.xaxis.get_tightbbox(renderer)
-        drop = 0.0 if bb is None else max(ax.bbox.y0 - bb.y0, 0.0) * 72.0 / fig.dpi + _PAD
+        # the lowest x-axis decoration of the axes and its twins (a twin's own x axis is hidden)
+        boxes = [a.xaxis.get_tightbbox(renderer) for a in twins(ax)]
+        low = min((bb.y0 for bb in boxes if bb is not None), default=ax.bbox.y0)
+        drop = max(ax.bbox.y0 - low, 0.0) * 72.0 / fig.dpi + _PAD
         leg.set_bbox_to_anchor((0.0, 0.0, 1.0, 0.0), transform=offset_copy(ax.transAxes, fig=fig, x=0.0, y=-drop,
                                                                             units="points"))
     fig.canvas.draw()
