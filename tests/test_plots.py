@@ -34,7 +34,9 @@ def test_figure_has_every_panel_and_writes_a_png(run, tmp_path):
     axes = _axes(fig)
     for key, ax in axes.items():
         assert ax.get_xlabel() and ax.get_ylabel(), f"panel {key} has no axis labels"
-        assert ax.get_legend() is not None, f"panel {key} has no legend"
+        # the legend on the panel or on its twin (the sub-task panel's right axis)
+        twins = [a for a in fig.axes if a.get_position().bounds == ax.get_position().bounds]
+        assert any(a.get_legend() is not None for a in twins), f"panel {key} has no legend"
     assert axes["errors"].get_yscale() == "log" and axes["e_N_dot"].get_yscale() == "log"
 
 
