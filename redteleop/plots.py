@@ -817,7 +817,10 @@ def plot_sweep(df, x: str, y: str | list[str] | None = None, hue: str | None = N
                 ax.text(j, i, "-" if not np.isfinite(v) else f"{v:.3g}", ha="center", va="center", fontsize=8,
                         color="w" if dark else "k")
             if not flat:
-                bar = fig.colorbar(im, ax=ax, label=f"log10 of {axis_label(metric)}" if logy else axis_label(metric))
+                unit = describe(metric)[1]
+                # the title says what the colour is; the bar its scale
+                bar = fig.colorbar(im, ax=ax, label=("log10 of the value" + (f" in {unit}" if unit else "")) if logy
+                                   else (unit or "value"))
                 bar.formatter.set_useOffset(False)  # type: ignore[attr-defined]
             ax.grid(False)
             ax.set_xlabel(axis_label(x))
