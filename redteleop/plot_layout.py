@@ -78,7 +78,7 @@ def _segments_hit(xy: np.ndarray, box) -> bool:
     return bool((lo <= hi).any())
 
 
-def _artist_paths(artist) -> list[tuple[np.ndarray, bool]]:
+def _artist_paths(artist) -> list[tuple[Any, bool]]:
     """(display vertices, filled) of what ``artist`` draws."""
     from matplotlib.collections import Collection, PathCollection
     from matplotlib.lines import Line2D

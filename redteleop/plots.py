@@ -11,7 +11,7 @@ and saved through the Agg canvas.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Mapping
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -287,7 +287,7 @@ def panel_subtask(ax, log: Mapping, tele: Teleoperator) -> None:
     ax2 = ax.twinx()
     # the master wide and pale under the slave's dashed line: two arms with the same
     # margin (a symmetric start) both stay visible
-    styles = {"master": {"lw": 4.0, "alpha": 0.45}, "slave": {"lw": 1.4, "ls": "--"}}
+    styles: dict[str, dict[str, Any]] = {"master": {"lw": 4.0, "alpha": 0.45}, "slave": {"lw": 1.4, "ls": "--"}}
     for role, s in zip(("master", "slave"), tele.slices):
         mm = margins[:, s]
         worst = int(np.argmin(mm.min(axis=0)))
@@ -395,6 +395,7 @@ def _objects(ax, objects: list, a: int, b: int, view: np.ndarray) -> list:
     out = []
     for o in objects:
         c = o["position"]
+        patch: Any
         if o["type"] == "box":
             size = o["size"]
             patch = Rectangle((c[a] - size[a] / 2, c[b] - size[b] / 2), size[a], size[b], facecolor=ROLE_COLORS["wall"],
@@ -566,7 +567,8 @@ def plot_run(log: Mapping, tele: Teleoperator | None, path: str | Path | None = 
     # a sub-figure per row: each row's legends and twin axes set its own margins, not
     # the whole column's
     axes: dict = {}
-    for sub, row in zip(fig.subfigures(len(LAYOUT), 1, height_ratios=[1.0, 1.0, 1.0, 1.2, 0.8]), LAYOUT):
+    rows: Any = fig.subfigures(len(LAYOUT), 1, height_ratios=[1.0, 1.0, 1.0, 1.2, 0.8])
+    for sub, row in zip(rows, LAYOUT):
         axes.update(sub.subplot_mosaic([list(row)]))
     draw = {
         "errors": lambda ax: panel_errors(ax, log, tele),
@@ -798,7 +800,7 @@ def plot_sweep(df, x: str, y: str | list[str] | None = None, hue: str | None = N
                 if (stats["max"] > stats["min"]).any():
                     ax.fill_between(xs, stats["min"], stats["max"], color=line.get_color(), alpha=0.2)
             ax.set_xlabel(axis_label(x))
-            ax.set_ylabel(axis_label(metric))
+            ax.set_ylabel(axis_label(str(metric)))
             _sweep_limits(ax, ok[metric].to_numpy(float), logy)
         else:
             cells = ok.pivot_table(index=hue, columns=x, values=metric, aggfunc="median")
@@ -808,7 +810,7 @@ def plot_sweep(df, x: str, y: str | list[str] | None = None, hue: str | None = N
             flat = np.nanmax(data) - np.nanmin(data) <= FLAT_SPREAD * np.nanmax(np.abs(data))
             if flat:  # colours would only show rounding: one colour, said in the title
                 lo, hi = lo - 1.0, hi + 1.0
-                metric_title = f"{describe(metric)[0]} (the same in every cell to {100 * FLAT_SPREAD:g} %)"
+                metric_title = f"{describe(str(metric))[0]} (the same in every cell to {100 * FLAT_SPREAD:g} %)"
             im = ax.imshow(shown, origin="lower", aspect="auto", cmap="viridis", vmin=lo, vmax=hi)
             ax.set_xticks(range(cells.shape[1]), [f"{v:g}" for v in cells.columns])
             ax.set_yticks(range(cells.shape[0]), [f"{v:g}" for v in cells.index])
@@ -817,14 +819,14 @@ def plot_sweep(df, x: str, y: str | list[str] | None = None, hue: str | None = N
                 ax.text(j, i, "-" if not np.isfinite(v) else f"{v:.3g}", ha="center", va="center", fontsize=8,
                         color="w" if dark else "k")
             if not flat:
-                unit = describe(metric)[1]
+                unit = describe(str(metric))[1]
                 # the title says what the colour is; the bar its scale
                 bar = fig.colorbar(im, ax=ax, label=("log10 of the value" + (f" in {unit}" if unit else "")) if logy
                                    else (unit or "value"))
                 bar.formatter.set_useOffset(False)  # type: ignore[attr-defined]
             ax.grid(False)
             ax.set_xlabel(axis_label(x))
-            ax.set_ylabel(axis_label(hue))
+            ax.set_ylabel(axis_label(str(hue)))
         if logy and kind == "line":
             ax.set_yscale("log")
         if hue is not None and kind != "heatmap":
