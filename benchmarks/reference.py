@@ -37,6 +37,23 @@ def _sgn(e, eps):
     return np.tanh(e / eps) if eps > 0.0 else np.sign(e)
 
 
+def _set_valued_sgn(p, a, b):
+    """The solution (x, sigma) of x = p - a x - b sigma with sigma in Sgn(x) (sgn, and the
+    whole of [-1, 1] at x = 0), a > -1, b >= 0, per component, by its cases: x = 0 if
+    |p| <= b (sigma = p / b), else sigma = sgn(p) and x = (p - b sigma) / (1 + a). This is
+    the backward-Euler step of a sliding mode (Acary and Brogliato, 2010)."""
+    p = np.asarray(p, dtype=float)
+    b = np.broadcast_to(np.asarray(b, dtype=float), p.shape)
+    x, sigma = np.zeros_like(p), np.zeros_like(p)
+    for i in range(p.size):
+        if b[i] > 0.0 and abs(p[i]) <= b[i]:      # on the sliding set
+            sigma[i] = p[i] / b[i]
+        else:
+            sigma[i] = np.sign(p[i]) if b[i] > 0.0 else 0.0
+            x[i] = (p[i] - b[i] * sigma[i]) / (1.0 + a)
+    return x, sigma
+
+
 def _quintic(t, t0, T):
     """C2 ramp of the sub-task over [t0, t0 + T] and its rate (Gains.subtask_ramp)."""
     if T <= 0.0:
@@ -217,6 +234,10 @@ class ReferenceController:
         x_bar = S @ x + np.concatenate([np.zeros(m), self.xi_d[m:]])
         x_bar_dot = S @ (J @ v0) + np.concatenate([np.zeros(m), xi_d_dot[m:]])
         self.s_T0 = (xi_d_dot - x_bar_dot) + (self.xi_d - x_bar)   # F_T_hat(t0) = 0
+        # Gains.observer = "implicit": the last step's s_T and F_T_hat (no force implied
+        # before the first step); theta_f_hat then holds theta_f_hat + dt u of the last step
+        self.s_T_prev = self.s_T0.copy()
+        self.F_T_hat_prev = np.zeros(K)
 
     def load_state(self, state) -> None:
         """Take the integrators of a library controller (its ``ControllerState``), so that
@@ -239,6 +260,16 @@ class ReferenceController:
         self.hold, self.anchor = np.array(state.hold), np.array(state.anchor)
         self.kp_from, self.kp_to, self.kp_switch = np.array(state.kp_from), np.array(state.kp_to), float(state.kp_switch[0])
         self.kf_from, self.kf_to, self.kf_switch = (float(e) for e in state.reflect)
+        self.s_T_prev = np.array(state.s_T_prev)
+        self.F_T_hat_prev = np.array(state.F_T_hat_prev)
+
+    def state_dict(self) -> dict:
+        """The integrals under the names of the library's ``ControllerState``."""
+        return {"theta_f_hat": self.theta_f_hat, "int_theta_f_tilde": self.int_tf,
+                "int_sgn_theta_f_tilde": self.int_sgn_tf, "theta_f_tilde0": self.theta_f_tilde0,
+                "xi_d": self.xi_d, "eta_d": self.eta_d, "Phi": self.Phi, "int_s_T": self.int_sT,
+                "int_sgn_s_T": self.int_sgn_sT, "s_T0": self.s_T0, "s_T_prev": self.s_T_prev,
+                "F_T_hat_prev": self.F_T_hat_prev}
 
     def set_reflection(self, k_f: float) -> None:
         """k_f from the next step on, reached along the C3 ramp."""
@@ -293,7 +324,20 @@ class ReferenceController:
         sigma_min = float(np.linalg.svd(J_f, compute_uv=False).min())
 
         # Joint-space observer (33), (37).
-        tf_tilde = self.theta_f_hat - theta_f
+        implicit = g.observer == "implicit"
+        K_s1, beta_f = on * (g.Ks + 1), on * (g.beta1 + g.beta2)
+        if implicit:
+            # Backward Euler of (32), (37): theta_f_hat(t_k) = (theta_f_hat + dt u, of the last
+            # step) + dt F_hat(t_k), F_hat(t_k) = -(Ks + 1)[tf - tf(t0) + int_tf + dt tf]
+            # - beta (int_sgn + dt sigma), sigma in Sgn(tf), tf = theta_f_hat(t_k) - theta_f:
+            # tf = p - dt (Ks + 1)(1 + dt) tf - dt^2 beta sigma, p the rest.
+            F_0 = -K_s1 * (-self.theta_f_tilde0 + self.int_tf) - beta_f * self.int_sgn_tf
+            p = self.theta_f_hat - theta_f + dt * F_0
+            tf_tilde, sigma_f = _set_valued_sgn(p, dt * K_s1 * (1.0 + dt), dt * dt * beta_f)
+            self.int_tf = self.int_tf + dt * tf_tilde
+            self.int_sgn_tf = self.int_sgn_tf + dt * sigma_f
+        else:
+            tf_tilde = self.theta_f_hat - theta_f
         F_hat = on * (-(g.Ks + 1) * (tf_tilde - self.theta_f_tilde0 + self.int_tf)
                       - (g.beta1 + g.beta2) * self.int_sgn_tf)
 
@@ -318,6 +362,12 @@ class ReferenceController:
         s_T = e_T_dot + e_T                                                        # (44)
         F_T_hat = on * (-(g.K_T + 1) * (s_T - self.s_T0 + self.int_sT)
                         - self.beta_T * self.int_sgn_sT)                           # (64)
+        if implicit:
+            # The multiplier sigma in Sgn(s_T one step on), predicted by (62) with F_bar_T
+            # at the value the last step implies: s_T' = s_T + dt (F_T_hat - dt beta sigma - F_bar)
+            F_bar_last = self.F_T_hat_prev - (s_T - self.s_T_prev) / dt
+            _, sigma_T = _set_valued_sgn(s_T + dt * (F_T_hat - F_bar_last), 0.0, dt * dt * on * self.beta_T)
+            F_T_hat = F_T_hat - dt * on * self.beta_T * sigma_T
         # Tool-point forces from F_hat (dynamically consistent inverse), reflection (52').
         A = J @ M_inv @ J.T
         f_hat = np.linalg.inv(A) @ J @ M_inv @ F_hat
@@ -365,14 +415,19 @@ class ReferenceController:
 
         # Explicit Euler of every integral, with the plant's step.
         eps = g.sign_epsilon
-        self.theta_f_hat = self.theta_f_hat + dt * (u + F_hat)                    # (32)
-        self.int_tf = self.int_tf + dt * tf_tilde
-        self.int_sgn_tf = self.int_sgn_tf + dt * _sgn(tf_tilde, eps)
+        if implicit:  # F_hat enters (32) at the next sample; the integrals include this step
+            self.theta_f_hat = theta_f + tf_tilde + dt * u
+        else:
+            self.theta_f_hat = self.theta_f_hat + dt * (u + F_hat)                # (32)
+            self.int_tf = self.int_tf + dt * tf_tilde
+            self.int_sgn_tf = self.int_sgn_tf + dt * _sgn(tf_tilde, eps)
         self.xi_d = self.xi_d + dt * xi_d_dot
         self.eta_d = self.eta_d + dt * eta_d_dot
         self.Phi = self.Phi + dt * phi
         self.int_sT = self.int_sT + dt * advance * s_T
-        self.int_sgn_sT = self.int_sgn_sT + dt * advance * _sgn(s_T, eps)
+        self.int_sgn_sT = self.int_sgn_sT + dt * advance * (sigma_T if implicit else _sgn(s_T, eps))
+        if implicit:
+            self.s_T_prev, self.F_T_hat_prev = s_T, F_T_hat
         return tau
 
     def add_torque(self, tau=None) -> None:

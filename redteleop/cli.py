@@ -29,7 +29,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--master", help="master robot (name from robots/ or TOML path)")
     r.add_argument("--slave", help="slave robot")
     r.add_argument("--task", choices=["position", "pose"], help="task coordinates")
-    r.add_argument("--sign-epsilon", type=float, help="smooth sgn: tanh(e/eps) (0 = exact sgn, the paper)")
+    r.add_argument("--sign-epsilon", type=float,
+                   help="the paper's explicit observer (gains.observer=paper) with its sgn smoothed: tanh(e/eps) "
+                        "(0 = exact sgn)")
     r.add_argument("--backend", choices=["auto", "numba", "numpy"],
                    help="law backend (default auto; with --from, the one the log records)")
     r.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
@@ -134,6 +136,8 @@ def _run(args) -> int:
     settings = [(key, value) for key, value in (("master", args.master), ("slave", args.slave),
                                                  ("task", args.task), ("dt", args.dt), ("duration", args.duration),
                                                  ("gains.sign_epsilon", args.sign_epsilon)) if value is not None]
+    if args.sign_epsilon is not None:  # the tanh option is the explicit observer's
+        settings.append(("gains.observer", "paper"))
     overrides: dict = {}
     settings += [scn.parse_setting(text) for text in args.settings]
     settings += [(f"channel.{key}", value) for key, value in (("delay", args.delay), ("jitter", args.jitter),
@@ -176,7 +180,7 @@ def _run(args) -> int:
     if args.plot is not None:
         _write_figure(log, setup.tele, args.plot, setup.scene)
     title = _title(setup.scenario.get("name"), setup.tele, setup.dt, setup.duration,
-                   setup.controller.gains.sign_epsilon, setup.controller.backend)
+                   setup.controller.gains.sign_epsilon, setup.controller.backend, setup.controller.gains.observer)
     _print_summary(log, setup.tele, title, setup.controller.gains)
     if args.out is not None:
         print(f"log saved to {args.out}")
@@ -212,10 +216,11 @@ def _tune(args) -> int:
     return 0
 
 
-def _title(name, tele, dt: float, duration: float, eps, backend) -> str:
+def _title(name, tele, dt: float, duration: float, eps, backend, observer="paper") -> str:
     """The summary table's title line."""
+    sgn = f", sgn={'tanh eps=' + str(eps) if eps else 'exact'}" if observer == "paper" else ""
     return (f"scenario {name}: {tele.master.name}/{tele.slave.name}, task={tele.task}, "
-            f"dt={dt:g} s, {duration:g} s, sgn={'tanh eps=' + str(eps) if eps else 'exact'}, backend={backend}")
+            f"dt={dt:g} s, {duration:g} s, observer={observer}{sgn}, backend={backend}")
 
 
 def _load_with_tele(path: Path):
@@ -236,7 +241,8 @@ def _summary(args) -> int:
     eps = (meta.get("gains") or {}).get("sign_epsilon")
     every = meta.get("log_every", 1)
     title = _title((meta.get("scenario") or {}).get("name", args.log.stem), tele, meta.get("dt", float("nan")),
-                   meta.get("duration", float("nan")), eps, meta.get("backend", "?"))
+                   meta.get("duration", float("nan")), eps, meta.get("backend", "?"),
+                   (meta.get("gains") or {}).get("observer", "paper"))  # older logs: the explicit law
     if every > 1:
         title += f", logged every {every} steps"
     if log.steps * every < meta.get("steps", 0):  # a run that stopped: say how far it got

@@ -11,7 +11,9 @@ declaration by :class:`Declared`:
   frozen dataclass);
 - the scenario schema and ``--set`` (``schema()``: TOML key -> kind, the same kinds the
   scenario validator reads), and ``from_toml`` (a scenario table -> the object);
-- the kernel's packing (``slots()``: slot -> value, read by the controller's model).
+- the kernel's packing (``slots()``: slot -> value, read by the controller's model);
+  a parameter declared ``compiled=True`` has no slot: its value picks which compiled
+  kernel the model runs (one kernel per value, e.g. the observers' discretisation).
 
 So a new parameter is one field here plus its use in the law.
 """
@@ -39,6 +41,8 @@ class Spec(NamedTuple):
     optional: bool = False
     toml_kind: Any = None
     shape: Any = None
+    choices: tuple[str, ...] = ()
+    compiled: bool = False
 
 
 #: The kinds of parameter values, and what each accepts (Python, and TOML unless a field
@@ -52,19 +56,26 @@ KINDS: dict[str, str] = {
     "force_limit": "a positive number of N, 'effort' or None",
     "torque_limit": "'effort', None or positive limits per joint",
     "subtask_model": "a name",
+    "choice": "one of its names",
 }
 
 
 def param(default: Any, *, kind: str, doc: str, unit: str = "", toml: str = "", slot: str = "",
-          optional: bool = False, toml_kind: Any = None, shape: Any = None) -> Any:
+          optional: bool = False, toml_kind: Any = None, shape: Any = None, choices: tuple[str, ...] = (),
+          compiled: bool = False) -> Any:
     """A declared parameter: a dataclass field whose metadata is its :class:`Spec`. ``slot``
     names where the kernel reads it ("vector.field"), ``shape`` that field's shape in the
     layout's size expressions when the kind does not say it (e.g. "m" for one value per
-    task row)."""
+    task row). Kind "choice" takes one of the names ``choices``. ``compiled``: the value is
+    no number the kernel reads but picks the kernel the model compiles (so no slot)."""
     if kind not in KINDS:
         raise ValueError(f"param: unknown kind {kind!r}; known: {sorted(KINDS)}")
+    if (kind == "choice") != bool(choices):
+        raise ValueError("param: kind 'choice' and choices go together")
+    if compiled and slot:
+        raise ValueError("param: a compiled choice has no kernel slot")
     return dataclasses.field(default=default, metadata={"spec": Spec(kind, doc, unit, toml, slot, optional,
-                                                                     toml_kind, shape)})
+                                                                     toml_kind, shape, tuple(choices), compiled)})
 
 
 def is_real(value: Any) -> bool:
@@ -143,6 +154,11 @@ class Declared:
         for f in dataclasses.fields(self):  # type: ignore[arg-type]
             spec: Spec = f.metadata["spec"]
             value = getattr(self, f.name)
+            if spec.kind == "choice":
+                if not (isinstance(value, str) and value in spec.choices):
+                    raise self.error(f"{self.label.format(name=f.name)} must be one of "
+                                     f"{', '.join(map(repr, spec.choices))}, got {_shown(value)}")
+                continue
             ok, norm = _normalise(spec.kind, value, spec.optional)
             if not ok:
                 raise self.error(f"{self.label.format(name=f.name)} must be {KINDS[spec.kind]}, "
@@ -162,7 +178,8 @@ class Declared:
         for spec in cls.specs().values():
             if spec.toml:
                 table, key = spec.toml.split(".")
-                out.setdefault(table, {})[key] = spec.kind if spec.toml_kind is None else spec.toml_kind
+                kind = spec.choices if spec.kind == "choice" else spec.kind
+                out.setdefault(table, {})[key] = kind if spec.toml_kind is None else spec.toml_kind
         return out
 
     @classmethod

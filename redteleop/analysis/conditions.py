@@ -14,6 +14,19 @@ component, so each component's bound must be beaten by its own gain):
   F_T_bar, per block of rows (e_1, e_2; position, orientation); also for beta_3 + beta_4.
 - Remark 2: min over the run of sigma_min(J_f) > delta.
 - The explicit-Euler limits ``check_gains`` enforces, with their margins.
+- The observers' discretisation (``Gains.observer``; the report records which ran).
+  "paper", explicit Euler: 2 > (K_s + 1) dt, 2 > (K_T + 1) dt (above). "implicit",
+  backward Euler of the same law (``redteleop.law.observers``): its linear part of (37)
+  is stable at any dt (no K_s row; ``check_gains`` still refuses (K_s + 1) dt >= 2 for
+  either observer), (64)'s stays explicit (the K_T row); the estimate stays on the
+  discrete sliding set (F_hat_k = F_k-1, the sgn term's equivalent value inside (-1, 1),
+  nothing switching) while the force changes by less than dt beta per step:
+  beta_1 + beta_2 > max|F_j,k - F_j,k-1| / dt per joint, and beta_3 + beta_4 >
+  max|F_bar_T,i,k - F_bar_T,i,k-1| / dt per row, on the raw logged truth (one step is
+  what the scheme sees, no smoothing). For smooth forces this is implied by Theorems 1
+  and 2's conditions (the rate per step is at most sup|F_dot|); a force that jumps (an
+  impact) leaves the set for a few steps, and the multiplier, saturated, brings the
+  estimate back at rate beta.
 
 The theorems are asymptotic: bounds that hold from some t_1 on give convergence from t_1
 (the proofs restarted at t_1; the run shows every signal bounded before it), so the bounds
@@ -68,11 +81,34 @@ class Condition(NamedTuple):
 
 class Bounds(NamedTuple):
     """Measured sup|x_dot| + sup|x_ddot| per component of the joint forces F (2n) and of
-    F_T_bar (2m), and the smallest sigma_min(J_f) of the run."""
+    F_T_bar (2m), the smallest sigma_min(J_f) of the run, and the largest raw rate per
+    step max|x_k - x_k-1| / dt of F and F_T_bar (the implicit observer's condition)."""
 
     F: np.ndarray
     F_T_bar: np.ndarray
     sigma_min: float
+    F_step: np.ndarray | None = None
+    F_T_bar_step: np.ndarray | None = None
+
+
+class Report(list):
+    """The conditions (a list of :class:`Condition`) and the observer's discretisation
+    they were evaluated for (``Gains.observer``)."""
+
+    def __init__(self, rows: Any = (), observer: str = "paper"):
+        super().__init__(rows)
+        self.observer = observer
+
+
+#: How each observer discretisation is named in the report.
+OBSERVER_LABELS = {"paper": "paper: explicit Euler of (37), (64), the law as written",
+                   "implicit": "implicit: backward Euler of (37), (64), the sgn solved at each sample"}
+
+
+def recorded_gains(record: dict[str, Any]) -> Gains:
+    """The :class:`Gains` a log's metadata records (``log.meta["gains"]``). A record without
+    ``observer`` was made before that option existed, by the explicit law: "paper"."""
+    return Gains.from_dict({"observer": "paper", **record})
 
 
 def _condition(name, theorem, lhs, rhs, where="") -> Condition:
@@ -95,6 +131,15 @@ def rate_bound(signal: np.ndarray, dt: float, smoothing: float = DEFAULT_SMOOTHI
     return np.max(np.abs(d1[start:]), axis=0) + np.max(np.abs(d2[start:]), axis=0)
 
 
+def step_rate(signal: np.ndarray, dt: float, start: int = 0) -> np.ndarray:
+    """max |x_k - x_k-1| / dt per column of ``signal`` over rows ``start:`` (raw: the rate
+    per step the implicit observer sees)."""
+    x = np.asarray(signal, dtype=float)[start:]
+    if len(x) < 2:
+        raise RedteleopError("step_rate: fewer than 2 rows")
+    return np.max(np.abs(np.diff(x, axis=0)), axis=0) / dt
+
+
 def measure_bounds(log, smoothing: float = DEFAULT_SMOOTHING, tail: float = DEFAULT_TAIL) -> Bounds:
     """The bounds (40), (67) measured on the last ``tail`` fraction of a run's logged truth
     (offline; see the module). sigma_min is the run's smallest, start included."""
@@ -109,8 +154,10 @@ def measure_bounds(log, smoothing: float = DEFAULT_SMOOTHING, tail: float = DEFA
     dt = float(t[1] - t[0])
     sigma = float(np.min(log["sigma_min"])) if "sigma_min" in log else float("nan")
     # the derivatives over the whole run (no edge effects at the tail's start), then the tail
-    k0 = min(int(round((1.0 - tail) * len(t))), len(t) - 1)
-    return Bounds(rate_bound(log["F"], dt, smoothing, k0), rate_bound(log["F_T_bar"], dt, smoothing, k0), sigma)
+    k0 = min(int(round((1.0 - tail) * len(t))), len(t) - 2)
+    F, F_T_bar = log["F"], log["F_T_bar"]
+    return Bounds(rate_bound(F, dt, smoothing, k0), rate_bound(F_T_bar, dt, smoothing, k0), sigma,
+                  step_rate(F, dt, k0), step_rate(F_T_bar, dt, k0))
 
 
 def row_labels(m: int) -> list[str]:
@@ -130,10 +177,11 @@ def row_blocks(m: int):
 
 
 def conditions(gains: Gains, bounds: Bounds, n: tuple[int, int], m: int, dt: float,
-               delta: float) -> list[Condition]:
+               delta: float) -> Report:
     """Every condition for ``gains`` against measured ``bounds`` (arms of n joints, task
-    dimension m, step dt, Remark 2's delta)."""
-    out = []
+    dimension m, step dt, Remark 2's delta), for the observer ``gains.observer``."""
+    implicit = gains.observer == "implicit"
+    out = Report(observer=gains.observer)
     # Theorem 1 (41), per joint; the worst joint of each arm is the binding one.
     for arm, s in (("master", slice(0, n[0])), ("slave", slice(n[0], n[0] + n[1]))):
         b = bounds.F[s]
@@ -151,10 +199,15 @@ def conditions(gains: Gains, bounds: Bounds, n: tuple[int, int], m: int, dt: flo
             out.append(_condition(f"{label} > sup|dF_T_bar| + sup|d2F_T_bar| ({block})",
                                   "Theorem 2 (70)" if label == "beta3" else "Theorem 2, sgn gain of (64)",
                                   beta[i], bounds.F_T_bar[i], labels[i]))
+    if implicit and bounds.F_step is not None:
+        out.extend(_sliding_set_conditions(gains, bounds, n, m))
     if np.isfinite(bounds.sigma_min):
         out.append(_condition("min sigma_min(J_f) > delta", "Remark 2", bounds.sigma_min, delta))
-    # Explicit Euler at dt: the margin to the limit check_gains enforces.
+    # Explicit Euler at dt: the margin to the limit check_gains enforces (the implicit joint
+    # observer's linear part is backward Euler, stable at any dt).
     for name, rate in (("Ks", gains.Ks + 1.0), ("K_T", gains.K_T + 1.0), ("K_N", gains.K_N)):
+        if implicit and name == "Ks":
+            continue
         plus = " + 1" if name != "K_N" else ""
         out.append(_condition(f"2 > ({name}{plus}) dt", "explicit Euler", 2.0, rate * dt))
     B, C = gains.diagonal("B_T", m), gains.diagonal("C_T", m)
@@ -163,8 +216,27 @@ def conditions(gains: Gains, bounds: Bounds, n: tuple[int, int], m: int, dt: flo
     return out
 
 
+def _sliding_set_conditions(gains: Gains, bounds: Bounds, n: tuple[int, int], m: int) -> list[Condition]:
+    """The implicit observers' discrete sliding set (module docstring), on the raw rates
+    per step: per arm, the worst joint; per block of rows, the row with the least margin."""
+    assert bounds.F_step is not None and bounds.F_T_bar_step is not None
+    out = []
+    for arm, s in (("master", slice(0, n[0])), ("slave", slice(n[0], n[0] + n[1]))):
+        b = bounds.F_step[s]
+        j = int(np.argmax(b))
+        out.append(_condition(f"beta1 + beta2 > max|F_k - F_k-1| / dt ({arm} joints)",
+                              "implicit (37), sliding set", gains.beta1 + gains.beta2, b[j], f"{arm} joint {j + 1}"))
+    beta = gains.diagonal("beta3", m) + gains.diagonal("beta4", m)
+    labels = row_labels(m)
+    for block, idx in row_blocks(m):
+        i = idx[int(np.argmin(beta[idx] - bounds.F_T_bar_step[idx]))]
+        out.append(_condition(f"beta3 + beta4 > max|dF_T_bar per step| / dt ({block})",
+                              "implicit (64), sliding set", beta[i], bounds.F_T_bar_step[i], labels[i]))
+    return out
+
+
 def condition_report(log: Any, tele: Any = None, gains: Gains | None = None, smoothing: float = DEFAULT_SMOOTHING,
-                     delta: float | None = None, tail: float = DEFAULT_TAIL) -> list[Condition]:
+                     delta: float | None = None, tail: float = DEFAULT_TAIL) -> Report:
     """The conditions of Theorems 1 and 2, Remark 2 and explicit Euler on a run's log.
 
     OFFLINE DIAGNOSTIC: it reads the true forces the plant logged, which the controller
@@ -176,7 +248,7 @@ def condition_report(log: Any, tele: Any = None, gains: Gains | None = None, smo
         recorded = log.meta.get("gains")
         if not isinstance(recorded, dict):
             raise RedteleopError("the log records no paper gains; pass gains=")
-        gains = Gains.from_dict(recorded)
+        gains = recorded_gains(recorded)
     if delta is None:  # the guard the run used (absolute or relative to the homes), as it recorded it
         delta = log.meta.get("teleoperator", {}).get("delta")
     if delta is None:  # an older log (a teleoperator rebuilt from it has delta 0): the scenario's
@@ -196,10 +268,14 @@ def format_conditions(report: list[Condition], title: str = "conditions (offline
                       "reads the logged true forces, which the controller never sees)") -> str:
     """The report as a plain-text table: one line per condition, held or VIOLATED."""
     lines = [title] if title else []
+    observer = getattr(report, "observer", None)
+    if observer is not None:
+        lines.append(f"observer {OBSERVER_LABELS.get(observer, observer)}")
     lines.append(f"{'':9s} {'condition':58s} {'lhs':>10s} {'rhs':>10s} {'margin':>10s}  {'theorem':30s} where")
     for c in report:
         flag = "held" if c.held else "VIOLATED"
         lines.append(f"{flag:9s} {c.name:58s} {c.lhs:10.4g} {c.rhs:10.4g} {c.margin:10.3g}  {c.theorem:30s} {c.where}")
     bad = sum(not c.held for c in report)
-    lines.append(f"{len(report) - bad} of {len(report)} held" + (f", {bad} violated" if bad else ""))
+    lines.append(f"{len(report) - bad} of {len(report)} held" + (f", {bad} violated" if bad else "")
+                 + (f" (observer {observer})" if observer is not None else ""))
     return "\n".join(lines)

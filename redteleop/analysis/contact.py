@@ -4,7 +4,8 @@ logged joint-space forces F (the plant's truth, never seen by the controller) th
 the dynamically consistent inverse f = (J M^-1 J^T)^-1 J M^-1 F_i (exact for a force
 applied at the tool point, F_i = J^T f), their ratio in contact, the coordination error
 in contact, the largest contact force and the energy the slave delivers to the
-environment."""
+environment; and the felt ripple in contact (``redteleop.analysis.ripple``): the
+high-frequency RMS of the master's torque and of the reflected force f_hat_e."""
 
 from __future__ import annotations
 
@@ -12,6 +13,8 @@ from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
+
+from .ripple import ripple_metrics
 
 #: A contact force below this (N) counts as no contact.
 CONTACT_THRESHOLD = 0.5
@@ -52,7 +55,9 @@ def contact_metrics(log, tele, late: float = 0.25, stride: int | None = None) ->
     contact force at its maximum and in the late window (the last ``late`` of the run),
     the operator's force there, their ratio |f_e| / |f_h| (the force the environment
     receives per newton of the operator's push), ||e_2|| in contact, and the energy the
-    slave delivers to the environment, -integral f_e . x_s_dot dt (J)."""
+    slave delivers to the environment, -integral f_e . x_s_dot dt (J), and the felt
+    ripple (:func:`redteleop.analysis.ripple.ripple_metrics`: master torque, N m; reflected
+    force f_hat_e, N)."""
     steps = len(log["t"]) if "t" in log else 0
     if "F" not in log or steps < 2:
         return {}
@@ -80,6 +85,7 @@ def contact_metrics(log, tele, late: float = 0.25, stride: int | None = None) ->
         "contact_energy": float(np.sum(power) * dt_row),
         "contact_fraction": float(np.mean(touching)),
     }
+    out.update(ripple_metrics(log, tele, late))  # what force feedback carries into the hand
     if late_contact.any():
         out["force_ratio_late"] = float(np.mean(fe[late_contact]) / max(np.mean(fh[late_contact]), 1e-9))
         out["e2_contact_late"] = float(np.sqrt(np.mean(e2[late_contact] ** 2)))

@@ -6,6 +6,7 @@ import numpy as np
 
 from ..model import Teleoperator
 from .contact import contact_metrics
+from .ripple import ripple_metrics
 
 
 def _rms(a: np.ndarray) -> float:
@@ -91,6 +92,7 @@ def summary(log, tele: Teleoperator, late: float = 0.25) -> dict[str, float]:
     out["tau_over_limit_max"] = float(np.max(np.abs(log["tau"]) / tele.effort_limit))
     out["v_over_limit_max"] = float(np.max(np.abs(log["v"]) / tele.velocity_limit))
     out["F_norm_max"] = float(np.max(np.linalg.norm(F, axis=1)))
+    out.update(ripple_metrics(log, tele, late))
     out.update(contact_metrics(log, tele, late))
     channel = getattr(log, "meta", {}).get("channel")
     if channel:   # a run split at two sites (redteleop.network)
@@ -156,6 +158,11 @@ def format_summary(s: dict[str, float], title: str = "") -> str:
     if "E_channel_final" in s:
         lines.append(f"{'channel energy generated (J) final/max':{L}s} {s['E_channel_final']:{W}.3e} "
                      f"{s['E_channel_max']:{W}.3e}")
+    if "tau_master_ripple" in s:  # redteleop.analysis.ripple: what the operator's hand feels of the chatter
+        row("master torque ripple, N m (HF RMS)", s["tau_master_ripple"])
+        row("slave torque ripple, N m (HF RMS)", s["tau_slave_ripple"])
+    if "f_hat_e_ripple" in s:
+        row("reflected force f_hat_e ripple, N", s["f_hat_e_ripple"])
     row("max |tau| / effort limit", s["tau_over_limit_max"], f"{{:{W}.3f}}")
     row("max |v| / velocity limit", s["v_over_limit_max"], f"{{:{W}.3f}}")
     lines.append(f"(late: the last {100 * s.get('late', 0.25):g} % of the run's rows)")

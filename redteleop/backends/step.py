@@ -137,15 +137,22 @@ def kernel_function(obj: Any, evaluation: str, kind: str) -> tuple[Callable[...,
     return (adapt_subtask if kind == "subtask" else adapt_field)(cls.jit_terms), params
 
 
-def specialise(hooks: Hooks, sizes: tuple[int, int, int] | None = None) -> tuple[Any, Any]:
+def specialise(hooks: Hooks, sizes: tuple[int, int, int] | None = None,
+               observer: int = _kernel.PAPER) -> tuple[Any, Any]:
     """(step_kernel, step_kernel_at) calling these kernel functions for the sub-tasks and
-    the field and, given ``sizes`` = (n1, n2, m), with those sizes fixed: the law's code
-    with other functions and constants bound to ``subtask_terms_1``, ``subtask_terms_2``,
-    ``field_terms`` and ``FIXED_*``, under a name of its own (:func:`_named`)."""
+    the field, with the observers' discretisation ``observer`` (``redteleop.law.observers``
+    PAPER or IMPLICIT) and, given ``sizes`` = (n1, n2, m), with those sizes fixed: the law's
+    code with other functions and constants bound to ``subtask_terms_1``,
+    ``subtask_terms_2``, ``field_terms`` and ``FIXED_*``, under a name of its own
+    (:func:`_named`)."""
+    if observer not in (_kernel.PAPER, _kernel.IMPLICIT):
+        raise ValueError(f"specialise: observer must be PAPER ({_kernel.PAPER}) or IMPLICIT ({_kernel.IMPLICIT}), "
+                         f"got {observer!r}")
     bound: dict[str, Any] = {
         "subtask_terms_1": hooks.subtask1 or _kernel.no_subtask_into,
         "subtask_terms_2": hooks.subtask2 or _kernel.no_subtask_into,
-        "field_terms": hooks.field or _kernel.no_field_into}
+        "field_terms": hooks.field or _kernel.no_field_into,
+        "FIXED_OBSERVER": int(observer)}
     if sizes is not None:
         n1, n2, m = (int(s) for s in sizes)
         if n1 < 1 or n2 < 1 or m not in (3, 6):
@@ -154,7 +161,8 @@ def specialise(hooks: Hooks, sizes: tuple[int, int, int] | None = None) -> tuple
     namespace = dict(vars(_kernel))
     namespace.update(bound)
     tag = "_".join([*(function_digest(bound[k]) for k in ("subtask_terms_1", "subtask_terms_2", "field_terms")),
-                    *(str(bound.get(k, 0)) for k in ("FIXED_N1", "FIXED_N2", "FIXED_M"))])
+                    *(str(bound.get(k, 0)) for k in ("FIXED_N1", "FIXED_N2", "FIXED_M")),
+                    f"obs{int(observer)}"])
     kernel = jitable(_named(types.FunctionType(_kernel.step_kernel.__code__, namespace), f"step_kernel_{tag}"))
     namespace["step_kernel"] = kernel
     at = _named(types.FunctionType(_kernel.step_kernel_at.__code__, namespace), f"step_kernel_at_{tag}") \
@@ -162,9 +170,9 @@ def specialise(hooks: Hooks, sizes: tuple[int, int, int] | None = None) -> tuple
     return kernel, at
 
 
-def numpy_step(hooks: Hooks) -> Law:
+def numpy_step(hooks: Hooks, observer: int = _kernel.PAPER) -> Law:
     """The numpy step: ``args`` = (consts, commands, state, work, per-arm inputs..., phi, dphi)."""
-    kernel, _ = specialise(hooks)
+    kernel, _ = specialise(hooks, observer=observer)
 
     def law(t: float, q: np.ndarray, v: np.ndarray, flags: np.ndarray, out: np.ndarray, args: Any) -> int:
         return int(kernel(t, q, v, args[0], args[1], flags, args[2], out, *args[3:]))
@@ -197,14 +205,16 @@ def _signature() -> tuple[Any, ...]:
     return (nt.float64, f64, f64, i64, f64, i64)
 
 
-def compiled_step(hooks: Hooks, sizes: tuple[int, int, int], what: str) -> Law:
-    """The step for these kernel functions and sizes (n1, n2, m), compiled by numba with the
-    law inlined, once per process and cached on disk in a folder keyed by the law's sources,
-    the kernel functions' sources and the sizes; compiled now, for the one signature a data
-    calls it with. ``what`` names it in the line a compile prints."""
-    key = (hooks, tuple(sizes))
+def compiled_step(hooks: Hooks, sizes: tuple[int, int, int], what: str, observer: int = _kernel.PAPER) -> Law:
+    """The step for these kernel functions, sizes (n1, n2, m) and observer discretisation,
+    compiled by numba with the law inlined, once per process and cached on disk in a folder
+    keyed by the law's sources, the kernel functions' sources, the sizes and the observer;
+    compiled now, for the one signature a data calls it with. ``what`` names it in the line
+    a compile prints."""
+    key = (hooks, tuple(sizes), int(observer))
     if key not in _COMPILED:
-        _, at = specialise(hooks, sizes)
-        extra = b"".join(_source_digest(f) for f in hooks if f is not None) + repr(tuple(sizes)).encode()
+        _, at = specialise(hooks, sizes, observer)
+        extra = (b"".join(_source_digest(f) for f in hooks if f is not None) + repr(tuple(sizes)).encode()
+                 + f"observer {int(observer)}".encode())
         _COMPILED[key] = compile_law(at, LAW_SOURCES, extra=extra, signature=_signature(), inline=True, what=what)
     return _COMPILED[key]

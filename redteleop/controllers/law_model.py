@@ -33,6 +33,7 @@ from ..law.dynamics import ancestors, joint_space_into
 from ..law.jit import HAVE_NUMBA, numba_disabled
 from ..law.kernel import (BAD_INPUT, FIELD_CALLER, FIELD_KERNEL, FIELD_NONE, ROTATION, SINGULAR, SUB_CALLER,
                           SUB_KERNEL, SUB_NONE)
+from ..law.observers import OBSERVERS
 from ..law.layouts import ARM, COMMANDS, CONSTANTS, FLAGS, INPUTS, INTERNAL_OUTPUTS, OUTPUT, STATE, WORK
 from ..law.params import Gains, SafetyLimits, Teleop
 from ..law.task_space import task_errors_into
@@ -200,9 +201,12 @@ class LawModel:
         # so that its torques stay the released law's bit for bit.
         self.one_call = self.backend == "numba"
         arms = "/".join(a.name for a in tele.arms)
-        what = f"the control step for {arms}, {tele.task} task (n = {n1}, {n2}; m = {m})"
-        self.law: Law = compiled_step(plan.hooks, self.sizes, what) if self.backend == "numba" \
-            else numpy_step(plan.hooks)
+        what = (f"the control step for {arms}, {tele.task} task (n = {n1}, {n2}; m = {m}), "
+                f"{gains.observer} observer")
+        # the observers' discretisation is compiled in (Gains.observer: a kernel per choice)
+        self.observer = OBSERVERS.index(gains.observer)
+        self.law: Law = compiled_step(plan.hooks, self.sizes, what, self.observer) if self.backend == "numba" \
+            else numpy_step(plan.hooks, self.observer)
         _check_pinocchio(self)
 
     @property
@@ -357,6 +361,7 @@ class LawData:
         target_velocity_into(xi_dot, st.eta_d, gamma, phi)
         e, e_dot = np.empty(2 * m), np.empty(2 * m)
         task_errors_into(e, e_dot, st.s_T0, snap.x, snap.xdot, st.xi_d, xi_dot, r, r_dot)
+        st.s_T_prev[:] = st.s_T0  # the implicit task observer's last step: no force implied yet
         st.t0[0] = float(t0)
         self.ready = True
 

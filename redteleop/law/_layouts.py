@@ -468,7 +468,7 @@ if HAVE_NUMBA:
 StateViews = namedtuple('StateViews', ('theta_f_hat', 'int_theta_f_tilde', 'int_sgn_theta_f_tilde',
                                        'theta_f_tilde0', 'xi_d', 'eta_d', 'Phi', 'int_s_T', 'int_sgn_s_T',
                                        's_T0', 't0', 'hold', 'anchor', 'clutch', 'kp_from', 'kp_to',
-                                       'kp_switch', 'reflect'))
+                                       'kp_switch', 'reflect', 's_T_prev', 'F_T_hat_prev'))
 
 
 @jitable
@@ -477,7 +477,7 @@ def state_size(n1, n2, m):
     N = n1 + n2
     K = 2 * m
     return ((N) + (N) + (N) + (N) + (K) + (K) + (m) + (K) + (K) + (K) + 1 + (m) + (m) + (3) + (m) + (m) +
-            (1) + (3))
+            (1) + (3) + (K) + (K))
 
 
 def unpack_state(vec, n1, n2, m):
@@ -521,9 +521,13 @@ def unpack_state(vec, n1, n2, m):
     o += (1)
     reflect = vec[o:o + (3)]
     o += (3)
+    s_T_prev = vec[o:o + (K)]
+    o += (K)
+    F_T_hat_prev = vec[o:o + (K)]
+    o += (K)
     return StateViews(theta_f_hat, int_theta_f_tilde, int_sgn_theta_f_tilde, theta_f_tilde0, xi_d, eta_d,
                       Phi, int_s_T, int_sgn_s_T, s_T0, t0, hold, anchor, clutch, kp_from, kp_to, kp_switch,
-                      reflect)
+                      reflect, s_T_prev, F_T_hat_prev)
 
 
 if HAVE_NUMBA:
@@ -569,9 +573,13 @@ if HAVE_NUMBA:
         o += (1)
         reflect = numba.carray(address_as_voidptr(base + 8 * o), (3,), np.float64)
         o += (3)
+        s_T_prev = numba.carray(address_as_voidptr(base + 8 * o), (K,), np.float64)
+        o += (K)
+        F_T_hat_prev = numba.carray(address_as_voidptr(base + 8 * o), (K,), np.float64)
+        o += (K)
         return StateViews(theta_f_hat, int_theta_f_tilde, int_sgn_theta_f_tilde, theta_f_tilde0, xi_d, eta_d,
                           Phi, int_s_T, int_sgn_s_T, s_T0, t0, hold, anchor, clutch, kp_from, kp_to,
-                          kp_switch, reflect)
+                          kp_switch, reflect, s_T_prev, F_T_hat_prev)
 
     @overload(unpack_state, jit_options={"fastmath": False})
     def _unpack_state_typer(vec, n1, n2, m):

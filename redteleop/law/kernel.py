@@ -45,7 +45,8 @@ from .feedback import (clutch_coupling, clutch_ramp, reflect_into, saturate_into
                        tool_force_into)
 from .jit import HAVE_NUMBA, jitable
 from .nullspace import null_control_into
-from .observers import rise_estimate_into, rise_estimate_rows_into, signum_into
+from .observers import (IMPLICIT, PAPER, rise_estimate_into, rise_estimate_rows_into, rise_implicit_into,
+                        rise_implicit_rows_into, signum_into)
 from .projector import arm_projector_into
 from .subtask_control import activation_into, smoothstep, subtask_control_into
 from .target import target_acceleration_into, target_velocity_into
@@ -61,6 +62,11 @@ OK, BAD_INPUT, SINGULAR, ROTATION, NONFINITE = 0, 1, 2, 3, 4
 #: The sizes (n1, n2, m) fixed at compile time; 0: read from the flags at run time (the
 #: numpy backend). ``redteleop.backends.step.specialise`` binds a controller's sizes.
 FIXED_N1, FIXED_N2, FIXED_M = 0, 0, 0
+#: The observers' discretisation (``redteleop.law.observers``: PAPER, IMPLICIT), a
+#: compile-time choice the backend binds per model (``Gains.observer``) for both backends:
+#: the other discretisation's code is then not in the step at all (a branch on a run-time
+#: code, never taken, cost the compiled pose step 15 %, code layout). Unbound: the paper's.
+FIXED_OBSERVER = PAPER
 
 
 class ArmInputs(NamedTuple):
@@ -83,7 +89,7 @@ class ArmInputs(NamedTuple):
 
 
 @jitable
-def control_step(t, pose, c, commands, state, out, w, v, g_grav1, g_grav2, arm1, arm2, phi, dphi):
+def control_step(t, pose, c, commands, state, out, w, v, g_grav1, g_grav2, arm1, arm2, phi, dphi, observer):
     """Torque (30) at (t, q, v) and the paper's signals, written into ``out`` (layout
     ``OUTPUT``); the state (``STATE``) advanced by dt in place. ``c`` is the model's
     constants (``CONSTANTS``, unpacked: dt, gamma, the gains vector ``GAINS``, the clutch's
@@ -95,8 +101,9 @@ def control_step(t, pose, c, commands, state, out, w, v, g_grav1, g_grav2, arm1,
     v is stacked over both arms, g_grav1, g_grav2 are the arms' gravity torques; arm1,
     arm2 are :class:`ArmInputs`. phi, dphi: velocity field and its Jacobian at xi_1. Every
     stacked matrix of the paper is block diagonal, blkdiag(A_1, A_2), and is applied as
-    such (``bmv_into``). At k_f = 0, k_p = 1, engaged and no limit reached the torque is
-    the paper's law bit for bit.
+    such (``bmv_into``). ``observer`` is the observers' discretisation (PAPER, IMPLICIT of
+    ``redteleop.law.observers``). At k_f = 0, k_p = 1, engaged, no limit reached and the
+    PAPER observer the torque is the paper's law bit for bit.
     """
     M1, C1, ph1, Rh1, rho1, grad1, hv1, c1, d1, a1 = arm1
     M2, C2, ph2, Rh2, rho2, grad2, hv2, c2, d2, a2 = arm2
@@ -132,6 +139,10 @@ def control_step(t, pose, c, commands, state, out, w, v, g_grav1, g_grav2, arm1,
     for i in range(N):
         tf_tilde[i] = st.theta_f_hat[i] - theta_f[i]
     F_hat = o.F_hat
+    implicit = observer == IMPLICIT
+    if implicit:  # backward Euler: theta_f_tilde at this sample and the integrals advanced
+        rise_implicit_into(tf_tilde, st.theta_f_tilde0, st.int_theta_f_tilde, st.int_sgn_theta_f_tilde,
+                           G.Ks, G.beta1 + G.beta2, on, dt)
     rise_estimate_into(F_hat, tf_tilde, st.theta_f_tilde0, st.int_theta_f_tilde, st.int_sgn_theta_f_tilde,
                        G.Ks, G.beta1 + G.beta2, on)
 
@@ -188,6 +199,8 @@ def control_step(t, pose, c, commands, state, out, w, v, g_grav1, g_grav2, arm1,
     task_errors_into(e_T, w.e_T_dot, s_T, x, x_dot, st.xi_d, xi_dot, w.r, w.r_dot)
     F_T_hat = o.F_T_hat
     rise_estimate_rows_into(F_T_hat, s_T, st.s_T0, st.int_s_T, st.int_sgn_s_T, G.K_T, G.beta3, G.beta4, on)
+    if implicit:  # the multiplier solved against s_T one step on; into sgn_K for the integral
+        rise_implicit_rows_into(F_T_hat, w.sgn_K, s_T, st.s_T_prev, st.F_T_hat_prev, G.beta3, G.beta4, on, dt)
     # The tool-point forces the joint-space estimate implies, and the reflection (52').
     f_h = o.f_hat[:m]
     f_e = o.f_hat[m:]
@@ -260,26 +273,35 @@ def control_step(t, pose, c, commands, state, out, w, v, g_grav1, g_grav2, arm1,
     for i in range(K):
         o.xi_d[i] = st.xi_d[i]
 
-    for i in range(N):
-        st.theta_f_hat[i] += dt * (u[i] + F_hat[i])                        # (32)
-        st.int_theta_f_tilde[i] += dt * tf_tilde[i]
-    sgn = w.sgn_N
-    signum_into(sgn, tf_tilde, eps)
-    for i in range(N):
-        st.int_sgn_theta_f_tilde[i] += dt * sgn[i]
+    if implicit:  # (32) to the next sample but for F_hat, which enters there; integrals advanced
+        for i in range(N):
+            st.theta_f_hat[i] = theta_f[i] + tf_tilde[i] + dt * u[i]
+    else:
+        for i in range(N):
+            st.theta_f_hat[i] += dt * (u[i] + F_hat[i])                        # (32)
+            st.int_theta_f_tilde[i] += dt * tf_tilde[i]
+        sgn = w.sgn_N
+        signum_into(sgn, tf_tilde, eps)
+        for i in range(N):
+            st.int_sgn_theta_f_tilde[i] += dt * sgn[i]
     for i in range(K):
         st.xi_d[i] += dt * xi_dot[i]
         st.eta_d[i] += dt * eta_dot[i]
     for i in range(m):
         st.Phi[i] += dt * phi[i]
     sgn = w.sgn_K
-    signum_into(sgn, s_T, eps)
+    if not implicit:  # (the implicit multipliers are in sgn_K already)
+        signum_into(sgn, s_T, eps)
     for i in range(K):
         # anti-windup: no row of (64) grows |F_T_hat| while a limit is reached
         if frozen and F_T_hat[i] * s_T[i] < 0.0:
             continue
         st.int_s_T[i] += dt * s_T[i]
         st.int_sgn_s_T[i] += dt * sgn[i]
+    if implicit:
+        for i in range(K):
+            st.s_T_prev[i] = s_T[i]
+            st.F_T_hat_prev[i] = F_T_hat[i]
     return sigma, angle
 
 
@@ -376,7 +398,7 @@ def step_kernel(t, q, v, consts, commands, flags, state, out, work,
         t, pose, c, commands, state, out, w, v, g1, g2,
         ArmInputs(M1, C1, b1.p_home, b1.R_home, rho1, grad1, hv1, c1, unpack_projector(aw1.projector, n1, m), aw1),
         ArmInputs(M2, C2, b2.p_home, b2.R_home, rho2, grad2, hv2, c2, unpack_projector(aw2.projector, n2, m), aw2),
-        phi, dphi)
+        phi, dphi, FIXED_OBSERVER)
     if sigma < c.delta:
         return SINGULAR
     if angle > c.angle_limit:

@@ -44,13 +44,17 @@ FIELD_WORK_SIZE = 64
 #: The controller's state: every integral of the paper, and the clutch's (the slave's
 #: reference r = hold + kappa K_p (x_m - anchor), the coupling's ramp kappa0, kappa1, t_switch);
 #: then the live changes of k_p and k_f (K_p ramps from kp_from to kp_to from kp_switch on,
-#: k_f from reflect[0] to reflect[1] from reflect[2] on, both C3 over the engaging ramp).
+#: k_f from reflect[0] to reflect[1] from reflect[2] on, both C3 over the engaging ramp);
+#: then the implicit observers' (``redteleop.law.observers``): s_T and F_T_hat of the last
+#: step, whose implied task force predicts s_T one step on (theta_f_hat then holds
+#: theta_f_hat_k + dt u_k, (32) without F_hat, which enters implicitly at the next sample).
 STATE = Layout("state", ("n1", "n2", "m"), [
     ("theta_f_hat", "N"), ("int_theta_f_tilde", "N"), ("int_sgn_theta_f_tilde", "N"),
     ("theta_f_tilde0", "N"), ("xi_d", "K"), ("eta_d", "K"), ("Phi", "m"), ("int_s_T", "K"),
     ("int_sgn_s_T", "K"), ("s_T0", "K"), ("t0", ()),
     ("hold", "m"), ("anchor", "m"), ("clutch", "3"),
-    ("kp_from", "m"), ("kp_to", "m"), ("kp_switch", "1"), ("reflect", "3")])
+    ("kp_from", "m"), ("kp_to", "m"), ("kp_switch", "1"), ("reflect", "3"),
+    ("s_T_prev", "K"), ("F_T_hat_prev", "K")])
 #: What one step writes: the torque, the paper's signals, the largest rotation angle, the
 #: estimated tool-point forces (master's operator, slave's environment), the clutch
 #: coupling, 1 while a limit froze the task observer, and the step's k_f and k_p (position

@@ -10,8 +10,11 @@ Tuning notes (the paper's law in discrete time):
   how fast the observers converge, not the tracking rate.
 - Explicit integration of the observer integrals needs (K + 1) dt < 2; :meth:`Gains.check`
   refuses gains and dt that violate it, and the same for K_N and the target system.
-- The sgn terms chatter in discrete time. ``sign_epsilon = 0`` is the paper's exact sgn;
-  ``sign_epsilon > 0`` replaces it with tanh(e / eps).
+- The sgn terms chatter in discrete time when (37), (64) are integrated explicitly
+  (``observer = "paper"``, the law as written; ``sign_epsilon > 0`` replaces its sgn with
+  tanh(e / eps)). The default ``observer = "implicit"`` integrates the same law by
+  backward Euler, the sgn solved at the sample: no chatter, same theorems
+  (``redteleop.law.observers``).
 - The sub-task enters through a C2 ramp of length ``subtask_ramp``: at t0 theta_f = 0 but
   g != 0, and K_N P g would kick the wrist.
 """
@@ -26,6 +29,7 @@ import numpy as np
 
 from ..errors import GainError, RedteleopError
 from ..params import Declared, param
+from .observers import OBSERVERS
 
 #: Default sgn gains (beta_3, beta_4) of the task-space observer (64) per kind of row of
 #: s_T (``Gains.beta3 = beta4 = None``). The tuning rule is in :class:`Gains`.
@@ -68,10 +72,19 @@ class Gains(Declared):
     measured on the shipped scenarios in both tasks (joints 5.7, position rows 2.9,
     orientation rows 9.7: ``python benchmarks/gains_study.py --shipped``); beta3 = 2 on
     the orientation rows stalled their coordination at ~1e-2 rad. Larger sgn gains are
-    not free: the chatter of the sgn terms grows with (beta_1 + beta_2) dt.
-    ``redteleop.analysis.conditions.condition_report`` checks a run against these bounds and
-    ``redteleop.tune`` proposes gains from them; beta_2, beta_4 add to the sgn gain the
-    law applies (beta_1 + beta_2, beta_3 + beta_4)."""
+    not free with the explicit sgn (``observer = "paper"``): its chatter grows with
+    (beta_1 + beta_2) dt. ``redteleop.analysis.conditions.condition_report`` checks a run
+    against these bounds and ``redteleop.tune`` proposes gains from them; beta_2, beta_4
+    add to the sgn gain the law applies (beta_1 + beta_2, beta_3 + beta_4).
+
+    ``observer``: how (37) and (64) are integrated in discrete time
+    (``redteleop.law.observers``). "implicit" (default): backward Euler with the sgn
+    solved at the sample (Acary and Brogliato's implicit sliding mode); the estimates do
+    not chatter, a constant force is estimated exactly after finitely many steps. "paper":
+    explicit Euler, the law as written, bit for bit (with ``sign_epsilon``'s tanh
+    option). Both are the same continuous-time law: Theorems 1 and 2 and their conditions
+    are the same. It is a compile-time choice: the model compiles one kernel per observer
+    (a run-time branch on it, never taken, cost the compiled pose step 15 %)."""
 
     error: ClassVar[type[RedteleopError]] = GainError
     label: ClassVar[str] = "gain {name}"
@@ -99,13 +112,16 @@ class Gains(Declared):
     k: tuple[float, float] = param((1.0, 1.0), kind="pos_pair", toml="gains.k", slot="gains.k",
                                    doc="(77) activation gains k_1, k_2")
     sign_epsilon: float = param(0.0, kind="nonneg", toml="gains.sign_epsilon", slot="gains.sign_epsilon",
-                                doc="0: the paper's exact sgn; > 0: tanh(e / eps) in (37), (64)")
+                                doc="observer 'paper': 0 the exact sgn, > 0 tanh(e / eps) in (37), (64)")
     subtask_ramp: float = param(1.0, kind="nonneg", unit="s", toml="gains.subtask_ramp", slot="gains.subtask_ramp",
                                 doc="C2 ramp-in of the sub-task control g; 0 = none")
     observers: bool = param(True, kind="bool", toml="gains.observers", slot="gains.observers",
                             doc="False: ablation with F_hat = F_T_hat = 0")
     jphi_term: bool = param(True, kind="bool", toml="gains.jphi_term", slot="gains.jphi_term",
                             doc="False: ablation without -J_phi (g - theta_f) in (75)")
+    observer: str = param("implicit", kind="choice", choices=OBSERVERS, compiled=True, toml="gains.observer",
+                          doc="(37), (64) in discrete time: 'implicit' (backward Euler) or 'paper' (explicit, "
+                              "the law as written); picks the compiled kernel")
 
     def diagonal(self, key: str, m: int) -> np.ndarray:
         """The 2m per-row values of ``key`` (B_T, C_T, beta3, beta4) in a task of dimension m."""
@@ -127,6 +143,10 @@ class Gains(Declared):
             raise GainError(f"dt must be a positive number of seconds, got {dt!r}")
         for key in PER_ROW:
             self.diagonal(key, m)
+        if self.observer != "paper" and self.sign_epsilon > 0.0:
+            raise GainError(f"gain sign_epsilon = {self.sign_epsilon:g} smooths the explicit sgn of "
+                            f"observer='paper'; observer={self.observer!r} solves the sgn at each sample and has "
+                            "none to smooth (set observer='paper' or sign_epsilon=0)")
         # discrete-time stability of the explicitly integrated parts: |1 + dt lambda| < 1
         for name, rate in (("Ks", self.Ks + 1.0), ("K_T", self.K_T + 1.0), ("K_N", self.K_N)):
             if rate * dt >= 2.0:

@@ -647,5 +647,8 @@ def from_log(log, *, backend: str | None = None, settings=(), **overrides) -> Se
     except ScenarioError as err:
         raise ScenarioError(f"the scenario this log records is not valid: {err}") from None
     _check_recorded(log)
+    if isinstance(log.meta.get("gains"), dict) and "observer" not in log.meta["gains"]:
+        # made before Gains.observer existed, by the explicit law: rerun that one
+        sc = {**sc, "gains": {**sc.get("gains", {}), "observer": "paper"}}
     backend = backend or log.meta.get("backend", "auto")
     return build(apply_settings(sc, settings), backend=backend, **overrides)

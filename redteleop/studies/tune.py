@@ -4,9 +4,10 @@ scenario, from bounds measured on runs of it (an offline diagnostic, like
 
 The rule: beta1 = margin x the largest measured sup|F_dot_j| + sup|F_ddot_j| over the
 joints of both arms; beta3 per block of rows of s_T (e_1 / e_2, position / orientation)
-= margin x the block's largest measured bound of F_T_bar. beta2 and beta4 are kept: the
-theorems ask nothing of them, and the chatter of the sgn terms grows with the whole sgn
-gain (beta1 + beta2, beta3 + beta4) times dt. Values are rounded up to two significant
+= margin x the block's largest measured bound of F_T_bar (with the implicit observer, the
+larger of each bound and the raw rate per step its sliding set needs beaten). beta2 and
+beta4 are kept: the theorems ask nothing of them, and the chatter of the explicit sgn
+terms grows with the whole sgn gain (beta1 + beta2, beta3 + beta4) times dt. Values are rounded up to two significant
 digits, so the printed ``--set`` flags are exactly the gains verified. The bounds depend
 on the gains (the forces depend on the arm's motion), so the advisor reruns the scenario
 with its gains and re-advises from the larger of the bounds until the report holds on the
@@ -56,11 +57,16 @@ def _round_up(x: float) -> float:
 
 
 def advise(gains: Gains, bounds: Bounds, m: int, margin: float = DEFAULT_MARGIN) -> Gains:
-    """``gains`` with beta1 and beta3 sized on ``bounds`` (the rule of the module docstring)."""
-    beta1 = _round_up(margin * float(np.max(bounds.F)))
+    """``gains`` with beta1 and beta3 sized on ``bounds`` (the rule of the module docstring);
+    for the implicit observer on the larger of each bound and the raw rate per step (its
+    sliding set's condition, ``redteleop.analysis.conditions``)."""
+    F, F_T_bar = bounds.F, bounds.F_T_bar
+    if gains.observer == "implicit" and bounds.F_step is not None and bounds.F_T_bar_step is not None:
+        F, F_T_bar = np.maximum(F, bounds.F_step), np.maximum(F_T_bar, bounds.F_T_bar_step)
+    beta1 = _round_up(margin * float(np.max(F)))
     beta3 = np.empty(2 * m)
     for _, idx in row_blocks(m):
-        beta3[idx] = _round_up(margin * float(np.max(bounds.F_T_bar[idx])))
+        beta3[idx] = _round_up(margin * float(np.max(F_T_bar[idx])))
     return gains.replace(beta1=beta1, beta3=tuple(beta3.tolist()))
 
 
@@ -90,8 +96,12 @@ def tune_runs(simulate_with: Callable[[Gains], object], gains: Gains, tele, dt: 
         if all(c.held for c in report):
             return Advice(gains, _flags(gains), measured, report, float(margin), k + 2)
         # the bounds grew with the gains: size the next round on the larger ones
+        steps = (None, None)
+        if bounds.F_step is not None and measured.F_step is not None \
+                and bounds.F_T_bar_step is not None and measured.F_T_bar_step is not None:
+            steps = (np.maximum(bounds.F_step, measured.F_step), np.maximum(bounds.F_T_bar_step, measured.F_T_bar_step))
         bounds = Bounds(np.maximum(bounds.F, measured.F), np.maximum(bounds.F_T_bar, measured.F_T_bar),
-                        min(bounds.sigma_min, measured.sigma_min))
+                        min(bounds.sigma_min, measured.sigma_min), *steps)
     raise RedteleopError(f"no gains met the conditions within {rounds} rounds (the measured bounds keep growing "
                          "with the gains, or sigma_min(J_f) fell below delta); try a smaller dt or a larger "
                          "smoothing window")

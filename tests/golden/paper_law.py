@@ -7,7 +7,8 @@ on, inactive here), against a spring operator and a soft wall.
     REDTELEOP_NUMBA=0 python tests/golden/paper_law.py OUT.npz
 
 The stored file was written by this script with the package at 79d01bd (before the
-parameters were declared once and the controller split into model and data);
+parameters were declared once and the controller split into model and data, when the
+explicit observer was the only one: today ``Gains(observer="paper")``);
 ``tests/test_kernel.py`` runs it again and compares every array bit for bit. Never rewrite
 the stored file to make that test pass: a difference is a change of the law.
 """
@@ -21,12 +22,16 @@ from redteleop.fields import CircleField
 from redteleop.forces import SoftWall, SpringOperator
 
 
+#: The paper's observer, integrated explicitly as written (the default is the implicit one).
+PAPER = "paper"
+
+
 def main(out: str) -> None:
     arrays = {}
     for task in ("position", "pose"):
         for assist in (False, True):
             tele = rt.Teleoperator("panda", "xarm7", task=task)
-            gains = rt.Gains(beta1=2.0, beta2=0.5, beta3=2.0, beta4=0.5)
+            gains = rt.Gains(beta1=2.0, beta2=0.5, beta3=2.0, beta4=0.5, observer=PAPER)
             c = rt.RedundantTeleopController(tele, 1e-3, gains, assist=CircleField(m=tele.m) if assist else None,
                                              backend="numpy")
             home = tele.home_placements[1].translation
@@ -37,7 +42,7 @@ def main(out: str) -> None:
     for slave in ("panda", "ur5"):
         for task in ("position", "pose"):
             tele = rt.Teleoperator("panda", slave, task=task)
-            c = rt.RedundantTeleopController(tele, 1e-3, backend="numpy")
+            c = rt.RedundantTeleopController(tele, 1e-3, rt.Gains(observer=PAPER), backend="numpy")
             home = tele.home_placements[1].translation
             log = rt.simulate(tele, c, tele.q_home + 0.03, duration=0.3, dt=1e-3,
                               operator=SpringOperator(tele.master),
