@@ -16,7 +16,9 @@ and summarised as the median:
      (it reads the frame Jacobians, M(q) and g(q) from the data that call fills,
      ``redteleop.law.dynamics``);
 (b)  ``RedundantTeleopController.step`` as shipped (default backend), and (b_np) with
-     backend="numpy";
+     backend="numpy"; (b_pp) the same step with the paper's explicit observer
+     (``Gains(observer="paper")``; the default is the implicit one): (b)/(b_pp) is what
+     the implicit observer costs;
 (c)  the literal reference of the law, ``benchmarks/reference.py`` (full 2n x 2n
      matrices, explicit inverses), checked equal to the library's torque to 1e-9 (relative
      to the torque scale) over the whole trajectory;
@@ -56,7 +58,7 @@ HERE = Path(__file__).resolve().parent
 from reference import ReferenceController  # noqa: E402 - the script's folder is on sys.path
 
 import redteleop  # noqa: E402
-from redteleop import RedundantTeleopController, Teleoperator, simulate  # noqa: E402
+from redteleop import Gains, RedundantTeleopController, Teleoperator, simulate  # noqa: E402
 from redteleop.sim import scenario as scn  # noqa: E402
 from redteleop.fields import CircleField  # noqa: E402
 from redteleop.forces import SpringOperator  # noqa: E402
@@ -181,7 +183,8 @@ def bench_config(master, slave, task, gamma, steps, repeat, ref_steps, numpy_ste
     lib_np = RedundantTeleopController(tele, DT, assist=assist, backend="numpy")
     err_ref, err_np = _synchronised_errors(lib, lib_np, ref, T, Q, V)
 
-    s = {key: [] for key in ("a", "a3", "a1", "b", "b_np", "c", "d", "e")}
+    lib_paper = RedundantTeleopController(tele, DT, Gains(observer="paper"), assist=assist)
+    s = {key: [] for key in ("a", "a3", "a1", "b", "b_pp", "b_np", "c", "d", "e")}
     r = min(ref_steps, steps)
     rn = min(numpy_steps, steps)
     for _ in range(repeat):
@@ -189,6 +192,7 @@ def bench_config(master, slave, task, gamma, steps, repeat, ref_steps, numpy_ste
         _floor(tele, T, Q, V, 3, s["a3"])
         _floor(tele, T, Q, V, 1, s["a1"])
         _steps(lib, T, Q, V, s["b"])
+        _steps(lib_paper, T, Q, V, s["b_pp"])
         _steps(ref, T[:r], Q[:r], V[:r], s["c"])
         _steps(lib_np, T[:rn], Q[:rn], V[:rn], s["b_np"])
         _plant(tele, operator, T, Q, V, TAU, s["d"])
@@ -199,7 +203,7 @@ def bench_config(master, slave, task, gamma, steps, repeat, ref_steps, numpy_ste
             "rate_hz": {key: 1e6 / val for key, val in med.items()},
             "ratio_b_over_a": med["b"] / med["a"], "ratio_b_over_a3": med["b"] / med["a3"],
             "ratio_b_over_a1": med["b"] / med["a1"],
-            "ratio_c_over_b": med["c"] / med["b"],
+            "ratio_c_over_b": med["c"] / med["b"], "ratio_b_over_b_paper": med["b"] / med["b_pp"],
             "max_rel_tau_diff_reference": err_ref, "max_rel_tau_diff_numpy": err_np}
 
 
@@ -379,7 +383,7 @@ def main(argv: list[str] | None = None) -> int:
     goals = targets(rows, subclasses)
 
     head = (f"{'pair':12s} {'task':8s} {'g':>1s} | {'(a)':>6s} {'(a3)':>6s} {'(a1)':>6s} {'(b)':>6s} {'(b_np)':>7s} "
-            f"{'(c)':>7s} {'(d)':>6s} {'(e)':>6s} | {'(b)/(a)':>7s} {'(b)/(a3)':>8s} {'(c)/(b)':>7s} | "
+            f"{'(c)':>7s} {'(d)':>6s} {'(e)':>6s} | {'(b)/(a)':>7s} {'(b)/(a3)':>8s} {'(c)/(b)':>7s} {'(b)/(b_pp)':>10s} | "
             f"{'(b) Hz':>7s} {'(e) Hz':>7s} | {'|dtau| ref':>10s} {'numpy':>8s}")
     print(f"Control-loop rate: medians of per-call wall times in us ({repeat} rounds x {steps} steps, "
           f"backend {rows[0]['backend']}, dt = {DT:g})")
@@ -393,7 +397,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{r['master'] + '/' + r['slave']:12s} {r['task']:8s} {r['gamma']:1d} | {m['a']:6.1f} {m['a3']:6.1f} "
               f"{m['a1']:6.1f} "
               f"{m['b']:6.1f} {m['b_np']:7.1f} {m['c']:7.1f} {m['d']:6.1f} {m['e']:6.1f} | "
-              f"{r['ratio_b_over_a']:7.2f} {r['ratio_b_over_a3']:8.2f} {r['ratio_c_over_b']:7.1f} | "
+              f"{r['ratio_b_over_a']:7.2f} {r['ratio_b_over_a3']:8.2f} {r['ratio_c_over_b']:7.1f} "
+              f"{r['ratio_b_over_b_paper']:10.3f} | "
               f"{r['rate_hz']['b']:7.0f} {r['rate_hz']['e']:7.0f} | {r['max_rel_tau_diff_reference']:10.1e} "
               f"{r['max_rel_tau_diff_numpy']:8.1e}{'' if good else '  FAIL'}")
     print()
@@ -411,7 +416,8 @@ def main(argv: list[str] | None = None) -> int:
         print("numba allocations per compiled step beyond the call's own (NUMBA_NRT_STATS): "
               + ", ".join(f"{a['task']} gamma={a['gamma']}: {a['allocations_per_step']:g}" for a in allocs))
     print("(a) Pinocchio floor, 5 calls per arm; (a3) the 3 calls (combined model) of the numpy backend's step; "
-          "(a1) the 1 call of the compiled step; (b) step; (b_np) step, numpy backend; (c) literal reference; "
+          "(a1) the 1 call of the compiled step; (b) step; (b_pp) step with observer='paper'; "
+          "(b_np) step, numpy backend; (c) literal reference; "
           "(d) plant (forces + Euler step); (e) closed-loop step "
           "of simulate")
 

@@ -18,7 +18,7 @@ ROBOTS = Path(__file__).resolve().parent.parent / "robots"
 
 DIVERGING_TOML = """name = "diverging"
 dt = 0.2
-duration = 2.0
+duration = 4.0
 [operator]
 type = "spring"
 [gains]
@@ -155,7 +155,7 @@ def test_process_divergence_saves_partial_log(tmp_path):
     assert "partial log" in line and str(out) in line
     log = redteleop.Log.load(out)
     step = int(line.split("(step ")[1].split(")")[0])
-    assert 0 < log.steps == step < round(2.0 / 0.2)
+    assert 0 < log.steps == step < round(4.0 / 0.2)
     assert np.isfinite(log["q"]).all() and np.isfinite(log["v"]).all()
     assert log.meta["scenario"]["name"] == "diverging" and log.meta["scenario"]["dt"] == 0.2
 

@@ -137,7 +137,9 @@ out = {}
 for task in ("position", "pose"):
     for assist in (False, True):
         tele = rt.Teleoperator("panda", "xarm7", task=task)
-        gains = rt.Gains(beta1=2.0, beta2=0.5, beta3=2.0, beta4=0.5)  # the defaults before issue 16
+        # the defaults before issue 16, and the paper's explicit observer where there is a choice
+        paper = {"observer": "paper"} if "observer" in rt.Gains.__dataclass_fields__ else {}
+        gains = rt.Gains(beta1=2.0, beta2=0.5, beta3=2.0, beta4=0.5, **paper)
         c = rt.RedundantTeleopController(tele, 1e-3, gains, assist=CircleField(m=tele.m) if assist else None,
                                          backend="numpy")
         home = tele.home_placements[1].translation
@@ -156,13 +158,15 @@ np.savez(sys.argv[1], **out)
         assert np.array_equal(a[key], b[key]), key
 
 
-def test_kernel_agrees_with_reference_with_everything_on():
+@pytest.mark.parametrize("observer", ["paper", "implicit"])
+def test_kernel_agrees_with_reference_with_everything_on(observer):
     """Reflection, motion scaling, a torque limit low enough to clip and a task-force
     limit low enough to freeze the task observer: from the same state at every step, both
-    backends and the literal reference (benchmarks/reference.py) give the same torques."""
+    backends and the literal reference (benchmarks/reference.py) give the same torques,
+    with either observer (Gains.observer)."""
     tele = rt.Teleoperator("panda", "panda")
     home = tele.home_placements[1].translation
-    kw = dict(reflection=0.8, motion_scale=0.7)
+    kw = dict(reflection=0.8, motion_scale=0.7, gains=rt.Gains(observer=observer))
     tau_max = 0.35 * tele.effort_limit
     limits = rt.SafetyLimits(torque="effort", torque_scale=0.35, task_force=3.0)
     lead = rt.RedundantTeleopController(tele, 1e-3, limits=limits, **kw)
@@ -221,9 +225,10 @@ def test_clutch_holds_then_resumes_without_a_torque_step():
     holds (moves < 1 mm from 2.25 s to 4 s while the master moves more than 3 cm, and less
     than a third of the master's motion during the ramp itself); re-engaged it follows the
     master's displacement since re-engagement (within 2 mm at the end); the largest per-step torque change in the 50 ms after
-    re-engagement is no larger than the largest one in engaged steady operation, and
-    without the ramp (clutch_ramp = 0) it is more than 10x larger: the ramp is what makes
-    the transfer bumpless."""
+    re-engagement continues that of the declutched operation in the 0.1 s before it
+    (within 1 %: the septic ramp's coupling is 35 s^4, 2e-4 of its span after 50 ms), and
+    without the ramp (clutch_ramp = 0) it is more than 10x the largest one in engaged
+    steady operation: the ramp is what makes the transfer bumpless."""
     out = {}
     for ramp in (1.0, 0.0):
         tele, log = _scaled_run(events={2.0: False, 4.0: True}, ramp=ramp)
@@ -232,14 +237,15 @@ def test_clutch_holds_then_resumes_without_a_torque_step():
         tt = t[1:]
         steady = ((tt > 1.2) & (tt < 1.95)) | (tt > 5.5)
         near = (tt >= 3.999) & (tt < 4.05)
-        out[ramp] = (d[near].max(), d[steady].max())
+        before = (tt >= 3.9) & (tt < 3.999)
+        out[ramp] = (d[near].max(), d[steady].max(), d[before].max())
         if ramp:
             i2, i_rest, i4, i_end = 2000, 2250, 4000, len(t) - 1
             assert np.max(np.linalg.norm(x[i_rest:i4, 3:] - x[i_rest, 3:], axis=1)) < 1e-3
             assert np.linalg.norm(x[i4, :3] - x[i2, :3]) > 0.03
             assert np.linalg.norm(x[i_rest, 3:] - x[i2, 3:]) < np.linalg.norm(x[i_rest, :3] - x[i2, :3]) / 3
             assert np.linalg.norm((x[i_end, 3:] - x[i4, 3:]) - (x[i_end, :3] - x[i4, :3])) < 2e-3
-    assert out[1.0][0] <= out[1.0][1]
+    assert out[1.0][0] <= 1.01 * out[1.0][2]
     assert out[0.0][0] > 10 * out[1.0][1]
 
 

@@ -62,16 +62,19 @@ def _rel(a, b):
     return float(np.max(np.abs(a - b))) / max(1.0, float(np.max(np.abs(b))))
 
 
-def test_backends_and_reference_agree_step_by_step(run):
+@pytest.mark.parametrize("observer", ["paper", "implicit"])
+def test_backends_and_reference_agree_step_by_step(run, observer):
     """Every step of a closed-loop run, from the same controller state: equal torques
-    and signals. (With the paper's exact sgn a free-running replay is not a fair
-    comparison: theta_f_tilde(t0) = 0 exactly, so some components start at rounding
-    level and their sign, hence beta dt of F_hat, is decided by the last bit.)"""
+    and signals, with either observer (Gains.observer). (With the paper's exact sgn a
+    free-running replay is not a fair comparison: theta_f_tilde(t0) = 0 exactly, so some
+    components start at rounding level and their sign, hence beta dt of F_hat, is decided
+    by the last bit.)"""
     _, tele, field, log = run
     T, Q, V = log["t"], log["q"], log["v"]
-    lead = RedundantTeleopController(tele, DT, assist=field)
-    others = [RedundantTeleopController(tele, DT, assist=field, backend=b) for b in BACKENDS]
-    ref = ReferenceController(tele, DT, assist=field)
+    gains = Gains(observer=observer)
+    lead = RedundantTeleopController(tele, DT, gains, assist=field)
+    others = [RedundantTeleopController(tele, DT, gains, assist=field, backend=b) for b in BACKENDS]
+    ref = ReferenceController(tele, DT, gains, assist=field)
     for c in (lead, *others, ref):
         c.reset(Q[0], V[0], T[0])
     worst = {name: 0.0 for name in ("tau", "F_hat", "F_T_hat", "e_N_dot", "g", "x", "xi_d", "sigma_min")}
@@ -81,7 +84,8 @@ def test_backends_and_reference_agree_step_by_step(run):
         ref.load_state(lead.state)
         tau = lead.step(T[k], Q[k], V[k])
         sig = lead.signals()
-        assert np.array_equal(tau, log["tau"][k])  # the logged torque is this step's
+        if observer == Gains().observer:  # the run's own law: the logged torque is this step's
+            assert np.array_equal(tau, log["tau"][k])
         for c in (*others, ref):
             worst["tau"] = max(worst["tau"], _rel(c.step(T[k], Q[k], V[k]), tau))
             for name in worst:
@@ -96,7 +100,7 @@ def test_free_running_replay_agrees_with_smooth_sign(case):
     """With the smooth sgn (sign_epsilon > 0) the law is continuous: fresh controllers of
     both backends and the reference, fed the logged (t, q, v), give the same torques over
     the whole run without any resynchronisation."""
-    gains = Gains(sign_epsilon=0.05)
+    gains = Gains(sign_epsilon=0.05, observer="paper")
     tele, field, log = _run(case, steps=300, gains=gains)
     T, Q, V = log["t"], log["q"], log["v"]
     ctrls = [RedundantTeleopController(tele, DT, gains=gains, assist=field, backend=b) for b in BACKENDS]

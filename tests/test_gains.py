@@ -139,14 +139,16 @@ def test_cli_run_prints_the_conditions_and_tune_prints_the_flags(capsys):
     assert "conditions: not evaluated" in capsys.readouterr().out
     assert cli.main(["tune", "joint-limit", "--duration", "2", "--task", "pose"]) == 0
     out = capsys.readouterr().out
-    assert "VIOLATED" not in out and "17 of 17 held" in out
+    # the pose task's 17 conditions, less the implicit joint observer's explicit-Euler one,
+    # plus its sliding set's: 2 arms and 4 blocks of rows
+    assert "VIOLATED" not in out and "22 of 22 held (observer implicit)" in out
     command = shlex.split(out.strip().splitlines()[-1])
     assert command[:3] == ["redteleop", "run", "joint-limit"]
     flags = command[4::2]
     assert flags[:2] == ["task=pose", "duration=2"] and flags[2].startswith("gains.beta1=")
     assert flags[3].startswith("gains.beta3=[")
     assert cli.main(command[1:]) == 0
-    assert "17 of 17 held" in capsys.readouterr().out
+    assert "22 of 22 held (observer implicit)" in capsys.readouterr().out
     assert cli.main(["tune", "joint-limit", "--margin", "0.5"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "margin must be a number > 1" in err[0]

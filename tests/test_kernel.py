@@ -1,6 +1,8 @@
 """The compiled and numpy steps of the paper's law (``redteleop.law.kernel`` through
-``redteleop.backends``): the paper's torques bit for bit against a stored golden file, and
-the compiled step's views only ever over memory a controller data owns."""
+``redteleop.backends``): the paper's torques bit for bit against a stored golden file (the
+paper's observer, ``Gains(observer="paper")``), the default implicit observer against the
+literal reference in lock-step, and the compiled step's views only ever over memory a
+controller data owns."""
 
 from __future__ import annotations
 
@@ -15,6 +17,8 @@ import pytest
 import redteleop as rt
 from redteleop.forces import SoftWall, SpringOperator
 from redteleop.law.jit import HAVE_NUMBA, numba_disabled
+
+from benchmarks.reference import ReferenceController
 
 GOLDEN = Path(__file__).parent / "golden"
 numba_only = pytest.mark.skipif(not HAVE_NUMBA or numba_disabled(), reason="numba not available")
@@ -41,6 +45,34 @@ def test_the_paper_law_is_the_stored_golden_bit_for_bit(tmp_path):
             assert np.array_equal(stored[key], now[key][:stored[key].size]), key
         else:
             assert np.array_equal(stored[key], now[key]), key
+
+
+@pytest.mark.parametrize("task", ["position", "pose"])
+def test_the_implicit_observer_is_the_reference_in_lock_step(task):
+    """The default observer (``Gains.observer = "implicit"``) on the golden file's default
+    runs (panda/ur5, spring operator, soft wall), numpy step: from the same state at every
+    step, the literal reference (``benchmarks/reference.py``, which solves the implicit
+    sgn by its cases) gives the same torque to 1e-9 N m and, after the step, the same
+    stored state to 1e-12 relative (rounding): every integral, the last s_T and F_T_hat."""
+    assert rt.Gains().observer == "implicit"
+    tele = rt.Teleoperator("panda", "ur5", task=task)
+    home = tele.home_placements[1].translation
+    lead = rt.RedundantTeleopController(tele, 1e-3, backend="numpy")
+    log = rt.simulate(tele, lead, tele.q_home + 0.03, duration=0.3, dt=1e-3, operator=SpringOperator(tele.master),
+                      environment=SoftWall(tele.slave, home + [0.01, 0, 0], [-1, 0, 0], stiffness=2000.0))
+    assert log["frozen"].sum() == 0  # the limits stayed inactive: the reference has none
+    ctrl, ref = rt.RedundantTeleopController(tele, 1e-3, backend="numpy"), ReferenceController(tele, 1e-3)
+    T, Q, V = log["t"], log["q"], log["v"]
+    ctrl.reset(Q[0], V[0], T[0])
+    worst_tau = worst_state = 0.0
+    for k in range(len(T)):
+        ref.load_state(ctrl.state)
+        tau = ctrl.step(T[k], Q[k], V[k])
+        worst_tau = max(worst_tau, float(np.max(np.abs(ref.step(T[k], Q[k], V[k]) - tau))))
+        for name, value in ref.state_dict().items():
+            mine = getattr(ctrl.state, name)
+            worst_state = max(worst_state, float(np.max(np.abs(value - mine))) / (1.0 + float(np.max(np.abs(mine)))))
+    assert worst_tau < 1e-9 and worst_state < 1e-12, (worst_tau, worst_state)
 
 
 def _contact_run(ctrl, tele, steps=200):

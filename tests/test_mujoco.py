@@ -34,7 +34,8 @@ def test_equals_builtin_plant_without_contact():
     sc = scn.load_scenario("free-motion")
     runs = []
     for plant in ("pinocchio", "mujoco"):
-        setup = scn.build({**sc, "plant": plant, "gains": {**(sc.get("gains") or {}), "sign_epsilon": 1e-3}},
+        setup = scn.build({**sc, "plant": plant, "gains": {**(sc.get("gains") or {}), "sign_epsilon": 1e-3,
+                                                                          "observer": "paper"}},
                           duration=2.0)
         assert (setup.plant is None) == (plant == "pinocchio")
         runs.append(scn.run(setup, progress=False))

@@ -52,7 +52,8 @@ def test_same_setup_twice_is_bit_identical():
 
 def test_log_records_what_made_it(tmp_path):
     sc = scn.load_scenario("wall-contact")
-    setup = scn.build(sc, dt=2e-3, duration=0.1, gains={"sign_epsilon": 0.01, "Ks": 20.0}, backend="numpy")
+    setup = scn.build(sc, dt=2e-3, duration=0.1, gains={"sign_epsilon": 0.01, "Ks": 20.0, "observer": "paper"},
+                      backend="numpy")
     log = scn.run(setup)
     path = log.save(tmp_path / "run.npz")
     meta = redteleop.Log.load(path).meta
@@ -83,7 +84,7 @@ def test_save_load_keeps_every_array(tmp_path):
 
 def test_from_log_rebuilds_the_run():
     sc = scn.load_scenario("joint-limit")
-    log = scn.run(scn.build(sc, dt=2e-3, duration=0.1, gains={"sign_epsilon": 0.02}))
+    log = scn.run(scn.build(sc, dt=2e-3, duration=0.1, gains={"sign_epsilon": 0.02, "observer": "paper"}))
     setup = scn.from_log(log)
     assert setup.dt == 2e-3 and setup.duration == 0.1
     assert setup.controller.gains.sign_epsilon == 0.02

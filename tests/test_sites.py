@@ -24,7 +24,7 @@ CASES = {
         "master": "panda", "slave": "xarm7", "task": "pose", "teleop.reflection": 0.7,
         "teleop.motion_scale": 0.5, "safety.torque_scale": 0.3, "safety.task_force": 2.0,
         "clutch.declutched": [[0.12, 0.24]], "clutch.ramp": 0.08, "assist.type": "circle",
-        "initial.xi_d0": "current", "gains.sign_epsilon": 0.01},
+        "initial.xi_d0": "current", "gains.sign_epsilon": 0.01, "gains.observer": "paper"},
 }
 
 

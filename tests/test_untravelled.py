@@ -53,7 +53,7 @@ class LoggedJointLimits(JointLimits):
 def _gains(m, **kw):
     base = dict(Ks=40.0, beta1=1.5, beta2=0.3, K_T=30.0, beta3=1.0, beta4=0.7,
                 B_T=np.linspace(6.0, 9.0, 2 * m), C_T=np.linspace(12.0, 20.0, 2 * m), K_N=7.0, K_g=1.5,
-                k=(0.7, 1.6), sign_epsilon=0.05, subtask_ramp=0.2)
+                k=(0.7, 1.6), sign_epsilon=0.05, subtask_ramp=0.2, observer="paper")
     base.update(kw)
     return Gains(**base)
 
@@ -139,7 +139,7 @@ def test_sign_integrals_on_the_fast_path(eps):
     (37) and (64), e = s_T of the step's output and e = theta_f_hat - M v recomputed from
     Pinocchio (compared where |e| is clear of rounding)."""
     tele = Teleoperator("panda", "panda")
-    ctrl = RedundantTeleopController(tele, DT, gains=Gains(sign_epsilon=eps))
+    ctrl = RedundantTeleopController(tele, DT, gains=Gains(sign_epsilon=eps, observer="paper"))
     st = ctrl.state
     q, v = _q0(tele), np.zeros(tele.nv)
     ctrl.reset(q, v)
