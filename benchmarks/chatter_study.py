@@ -9,7 +9,7 @@ task) and whether every condition of the report held.
     python benchmarks/chatter_study.py [--scenarios rigid-contact-feedback free-motion]
         [--pairs panda/panda panda/xarm7] [--tasks position pose]
         [--variants paper paper-previous implicit] [--duration 10] [--dt 1e-3]
-        [--out benchmarks/results/chatter_study.json] [--no-conditions]
+        [--out benchmarks/results/chatter_study.json] [--no-conditions] [--backend auto]
     python benchmarks/chatter_study.py --shipped      # every shipped scenario, both tasks, own duration
     python benchmarks/chatter_study.py --figure       # results/chatter_reflected_force.png
     python benchmarks/chatter_study.py --table benchmarks/results/chatter_study.json
@@ -58,10 +58,10 @@ def step_rate(signal, dt: float, start: int) -> np.ndarray:
 
 
 def measure(scenario: str, pair: str, task: str, variant: str, duration: float, dt: float,
-            conditions: bool = True) -> dict:
+            conditions: bool = True, backend: str = "auto") -> dict:
     master, slave = pair.split("/")
     setup = scn.build(scn.load_scenario(scenario), master=master, slave=slave, task=task, dt=dt,
-                      duration=duration, gains=dict(VARIANTS[variant]))
+                      duration=duration, gains=dict(VARIANTS[variant]), backend=backend)
     t0 = time.perf_counter()
     log = scn.run(setup, progress=False)
     wall = time.perf_counter() - t0
@@ -74,6 +74,7 @@ def measure(scenario: str, pair: str, task: str, variant: str, duration: float, 
     report = condition_report(log, tele) if conditions else []
     row = {
         "scenario": scenario, "pair": pair, "task": task, "variant": variant, "dt": dt, "duration": duration,
+        "backend": setup.controller.backend,
         "tau_master_hf": float(ripple_rms(tau[:, :n1], dt, k0).max()),
         "tau_slave_hf": float(ripple_rms(tau[:, n1:], dt, k0).max()),
         "f_hat_e_hf": float(ripple_rms(log["f_hat"][:, m:m + 3], dt, k0).max()),
@@ -115,7 +116,7 @@ def print_table(rows) -> None:
             print(f"    VIOLATED {v}")
 
 
-def figure(path: Path, duration: float, dt: float) -> None:
+def figure(path: Path, duration: float, dt: float, backend: str = "auto") -> None:
     """The reflected force f_hat_e (the slave half of the logged f_hat, z: the table's
     normal) in rigid-contact-feedback, panda/panda, position task, with the paper's
     observer (today's gains) and the implicit one, on one time axis: the whole run, and
@@ -126,7 +127,7 @@ def figure(path: Path, duration: float, dt: float) -> None:
     logs = {}
     for variant in ("paper", "implicit"):
         setup = scn.build(scn.load_scenario("rigid-contact-feedback"), task="position", dt=dt, duration=duration,
-                          gains=dict(VARIANTS[variant]))
+                          gains=dict(VARIANTS[variant]), backend=backend)
         logs[variant] = (scn.run(setup, progress=False), setup.tele)
     fig = Figure(figsize=(11, 7), layout="constrained")
     FigureCanvasAgg(fig)
@@ -152,16 +153,16 @@ def figure(path: Path, duration: float, dt: float) -> None:
     print(f"figure saved to {path}")
 
 
-def shipped(variants, out: Path) -> None:
-    """Every shipped scenario in both tasks at its own duration and dt, per variant: the
+def shipped(variants, out: Path, backend: str = "auto", tasks=("position", "pose")) -> None:
+    """Every shipped scenario in each task at its own duration and dt, per variant: the
     conditions held (the report's count), the ripple and the estimate error."""
     rows = []
     print(f"{'scenario':23s} {'task':8s} {'variant':15s} {'held':>6s} {'tau_m HF':>9s} {'f_e HF N':>9s} "
           f"{'F rel':>7s} {'e2 pos':>9s} {'e2 rot':>9s}  violated", flush=True)
     for name in scn.available_scenarios():
-        for task in ("position", "pose"):
+        for task in tasks:
             for variant in variants:
-                setup = scn.build(scn.load_scenario(name), task=task, gains=dict(VARIANTS[variant]))
+                setup = scn.build(scn.load_scenario(name), task=task, gains=dict(VARIANTS[variant]), backend=backend)
                 log = scn.run(setup, progress=False)
                 tele = setup.tele
                 s = summary(log, tele)
@@ -194,6 +195,8 @@ def main() -> None:
     p.add_argument("--dt", type=float, default=1e-3, help="s (default 1e-3)")
     p.add_argument("--no-conditions", action="store_true", help="skip the condition report (faster)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    p.add_argument("--backend", default="auto", choices=["auto", "numba", "numpy"],
+                   help="the law's backend (numpy: the same law without compiling a kernel per pair, task and observer)")
     p.add_argument("--shipped", action="store_true",
                    help="instead: every shipped scenario, both tasks, at its own duration (conditions held)")
     p.add_argument("--figure", type=Path, nargs="?", const=DEFAULT_OUT.with_name("chatter_reflected_force.png"),
@@ -204,10 +207,11 @@ def main() -> None:
         print_table(json.loads(args.table.read_text()))
         return
     if args.figure is not None:
-        figure(args.figure, args.duration, args.dt)
+        figure(args.figure, args.duration, args.dt, args.backend)
         return
     if args.shipped:
-        shipped(args.variants, args.out if args.out != DEFAULT_OUT else DEFAULT_OUT.with_name("chatter_shipped.json"))
+        shipped(args.variants, args.out if args.out != DEFAULT_OUT else DEFAULT_OUT.with_name("chatter_shipped.json"),
+                args.backend, args.tasks)
         return
     rows = []
     print(HEADER, flush=True)
@@ -215,7 +219,8 @@ def main() -> None:
         for pair in args.pairs:
             for task in args.tasks:
                 for variant in args.variants:
-                    r = measure(scenario, pair, task, variant, args.duration, args.dt, not args.no_conditions)
+                    r = measure(scenario, pair, task, variant, args.duration, args.dt, not args.no_conditions,
+                                args.backend)
                     rows.append(r)
                     print(line(r), flush=True)
                     for v in r["violated"]:

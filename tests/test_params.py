@@ -120,3 +120,28 @@ def test_variant_routes_each_change_to_the_declaration_that_owns_it():
     assert base.reflection == 0.0 and base.gains.observers is True  # the original is unchanged
     with pytest.raises(RedteleopError, match=r"variant: unknown parameter\(s\) \['Kss'\]"):
         base.variant(Kss=1.0)
+
+
+def test_a_compiled_choice_picks_the_kernel_and_has_no_slot():
+    """``Gains.observer`` is a choice the model compiles in, not a number the kernel reads:
+    declared so (kind "choice", ``compiled``, no slot), absent from the gains vector, in
+    the schema as its names; two models that differ only in it pack the same constants and
+    step differently."""
+    spec = Gains.specs()["observer"]
+    assert spec.kind == "choice" and spec.compiled and not spec.slot
+    assert "observer" not in GAINS.names and Gains.schema()["gains"]["observer"] == ("paper", "implicit")
+    with pytest.raises(ValueError, match="choice"):
+        param("a", kind="choice", doc="no names")
+    with pytest.raises(ValueError, match="no kernel slot"):
+        param("a", kind="choice", choices=("a", "b"), compiled=True, slot="gains.a", doc="x")
+    tele = rt.Teleoperator("panda", "panda")
+    ctrls = [rt.RedundantTeleopController(tele, 1e-3, Gains(observer=o), backend="numpy") for o in ("paper", "implicit")]
+    assert np.array_equal(ctrls[0].model.consts, ctrls[1].model.consts)
+    assert ctrls[0].model.observer != ctrls[1].model.observer
+    q, v = tele.q_home + 0.03, np.full(tele.nv, 0.1)
+    taus = []
+    for c in ctrls:
+        c.reset(q, np.zeros(tele.nv))
+        c.step(0.0, q, np.zeros(tele.nv))
+        taus.append(c.step(1e-3, q, v).copy())  # the second step: the observers' states differ
+    assert np.max(np.abs(taus[0] - taus[1])) > 1e-9
