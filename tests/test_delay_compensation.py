@@ -252,8 +252,10 @@ from redteleop.network import TwoSites
 from redteleop.sim import scenario as scn
 grip = {"operator.stiffness": 30.0, "operator.damping": 1.0, "operator.ramp": 0.3,
         "operator.amplitude": [0.0, 0.0, 0.0]}
+# the paper's explicit observer where there is a choice (the law of the split as it was)
+paper = {"gains.observer": "paper"} if "observer" in rt.Gains.__dataclass_fields__ else {}
 sc = scn.apply_settings(scn.load_scenario("wall-contact"),
-                        {**grip, "environment.stiffness": 2e4, "environment.point_offset": [0.02, 0.0, 0.0]})
+                        {**grip, "environment.stiffness": 2e4, "environment.point_offset": [0.02, 0.0, 0.0], **paper})
 s = scn.build(sc, duration=3.0)
 # the keyword exists once the compensation does; "none" is the split as it was
 extra = {"delay_compensation": "none"} if "delay_compensation" in inspect.signature(TwoSites.paper).parameters else {}
