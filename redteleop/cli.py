@@ -1,4 +1,5 @@
-"""Command line: ``redteleop run``, ``summary``, ``plot``, ``tune``, ``sweep``, ``view``, ``list``, ``robot``, ``teleop``.
+"""Command line: ``redteleop run``, ``summary``, ``plot``, ``tune``, ``sweep``, ``view``, ``list``, ``robot``, ``teleop``,
+``site``, ``keygen``, ``merge``.
 
 Bad input (any RedteleopError) gets one line on stderr and exit status 2; a bug (any
 other exception) keeps its traceback.
@@ -17,6 +18,7 @@ from typing import Any
 
 from .errors import ArmWarning, CacheWarning, RedteleopError, ReproducibilityWarning, RobotConfigError, ScenarioWarning
 from .realtime import cli as teleop_cli
+from .realtime import site_cli
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -97,6 +99,7 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
     w.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask cluster, e.g. tcp://host:8786")
     teleop_cli.add_parser(sub)   # its arguments and body: redteleop/realtime/cli.py
+    site_cli.add_parsers(sub)    # site, keygen, merge: redteleop/realtime/site_cli.py
     return p
 
 
@@ -428,7 +431,7 @@ def main(argv: list[str] | None = None) -> int:
             warnings.showwarning = _one_line_warning
             status = {"run": _run, "tune": _tune, "sweep": _sweep, "view": _view, "list": _list,
                       "summary": _summary, "plot": _plot, "robot": _robot,
-                      "teleop": teleop_cli.teleop}[args.command](args)
+                      "teleop": teleop_cli.teleop, **site_cli.COMMANDS}[args.command](args)
             sys.stdout.flush()  # a closed stdout shows here, not in the interpreter's exit
             return status
     except RedteleopError as err:

@@ -118,6 +118,15 @@ class ChannelError(RedteleopError, ValueError):
     """A network channel with a bad delay, jitter, loss or packet rate."""
 
 
+class KeyFileError(RedteleopError, ValueError):
+    """A site key file that is missing, malformed, or readable by others."""
+
+
+class HandshakeError(RedteleopError):
+    """Two sites that cannot run together: no answer, or a protocol, robot, task, dt or
+    parameter that differs (the message names it)."""
+
+
 class FastPathWarning(UserWarning):
     """The compiled controller falls back to Python for part of its step (a sub-task or
     velocity field without a kernel function of its own): ``ctrl.fast_path`` is False."""

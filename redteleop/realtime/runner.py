@@ -210,7 +210,9 @@ class RealtimeRunner:
     the privilege the run goes on as before and ``meta["timing"]["settings"]`` says so):
     on a loaded machine the scheduler's wake-up latency, not the loop, sets the tail.
     ``before_step``, ``after_step``: hooks around the controller step (module docstring).
-    ``meta``: added to the log's metadata.
+    ``meta``: added to the log's metadata. ``start_ns``: the ``time.perf_counter_ns`` of
+    step 0's deadline (two sites of a split teleoperator start together; an instant already
+    past starts as soon as the loop is ready, as None does).
 
     :meth:`run` blocks and returns the :class:`~redteleop.Log`; :meth:`start` runs it in a
     thread (a notebook, whose main thread must stay free for its widgets), :meth:`stop`
@@ -225,7 +227,8 @@ class RealtimeRunner:
                  timer_slack: bool = True, priority: int | None = None,
                  before_step: Callable[[int, float, np.ndarray, np.ndarray], None] | None = None,
                  after_step: Callable[[int, float, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
-                 velocity_factor: float = 3.0, torque_factor: float = 5.0, meta: dict | None = None) -> None:
+                 velocity_factor: float = 3.0, torque_factor: float = 5.0, meta: dict | None = None,
+                 start_ns: int | None = None) -> None:
         try:
             dt = float(dt)
         except (TypeError, ValueError) as err:
@@ -259,6 +262,7 @@ class RealtimeRunner:
         self.before_step, self.after_step = before_step, after_step
         self.velocity_factor, self.torque_factor = velocity_factor, torque_factor
         self.extra_meta = dict(meta or {})
+        self.start_at_ns = None if start_ns is None else int(start_ns)
         k_f = float(getattr(controller, "reflection", 0.0))
         self.reflection_on = float(reflection_on) if reflection_on is not None else (k_f if k_f > 0 else 1.0)
         self.hand = HandTarget(tele.task == "pose", filter_hz)
@@ -468,6 +472,8 @@ class RealtimeRunner:
         if self.switch_interval is not None:
             sys.setswitchinterval(self.switch_interval)
         start_ns = perf_ns() + 2 * dt_ns
+        if self.start_at_ns is not None:   # an instant agreed with another site (if still ahead)
+            start_ns = max(start_ns, self.start_at_ns)
         #: perf_counter_ns of step 0's deadline (step k's is start_ns + k dt).
         self.start_ns = start_ns
         k = 0
@@ -622,6 +628,7 @@ class RealtimeRunner:
                 "cpu_process": counts.get("cpu_process", float("nan")) / wall if wall > 0 else float("nan"),
                 "cpu_loop_thread": counts.get("cpu_loop_thread", float("nan")) / wall if wall > 0 else float("nan"),
                 "wall_s": wall, "load_before": list(getattr(self, "_load_before", ())),
+                "start_ns": int(getattr(self, "start_ns", 0)),
                 "loop_thread": counts.get("loop_thread", {}),
                 "load_after": list(os.getloadavg()),
                 "settings": {"gc_off": bool(self.gc_off), "switch_interval": self.switch_interval,
