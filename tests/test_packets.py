@@ -21,8 +21,8 @@ KEY = bytes(range(32))
 OTHER = bytes(range(1, 33))
 
 
-def _data(seq=7, payload=np.arange(5.0)):
-    return pk.encode(KEY, pk.DATA, 0x1234, seq, 111, 222, 333, memoryview(np.ascontiguousarray(payload)).cast("B"))
+def _data(seq=7):
+    return pk.encode(KEY, pk.DATA, 0x1234, seq, 111, 222, 333, memoryview(np.arange(5.0)).cast("B"))
 
 
 def test_round_trip():

@@ -33,7 +33,7 @@ from .transport import Address, Transport
 #: Clock round trips of the handshake.
 PINGS = 16
 #: How far ahead (s) the master proposes the start of both loops.
-LEAD = 0.5
+LEAD = 1.0
 #: How often (s) a site repeats an unanswered handshake packet.
 RESEND = 0.2
 

@@ -56,6 +56,9 @@ from .transport import Transport
 TIMEOUT = 0.05
 #: The most datagrams a site reads per step: a flood cannot hold the loop longer.
 MAX_READS = 256
+#: Before the other site's first packet the watchdog waits at least this long (s): the two
+#: loops start at an agreed instant, but a loaded machine may start one of them late.
+STARTUP = 1.0
 ROLES = ("master", "slave")
 
 #: What a site logs per step (the plant's log keys; module docstring of the realtime site).
@@ -75,9 +78,9 @@ class SiteLink:
     passivity controller).
     """
 
-    def __init__(self, role: str, controller: Any, key: bytes, transport: Transport, handshake: Handshake, *,
-                 responder: Responder | None = None, channel: Channel | None = None, timeout: float = TIMEOUT,
-                 compensation: str = "auto") -> None:
+    def __init__(self, role: str, controller: Any, key: bytes, transport: Transport,
+                 handshake: Handshake | None = None, *, responder: Responder | None = None,
+                 channel: Channel | None = None, timeout: float = TIMEOUT, compensation: str = "auto") -> None:
         if role not in ROLES:
             raise RedteleopError(f"SiteLink: role must be 'master' or 'slave', got {role!r}")
         if not (isinstance(timeout, (int, float)) and math.isfinite(timeout) and timeout > 0):
@@ -88,9 +91,10 @@ class SiteLink:
         for arm in tele.arms:  # each site sends its arm's q and v as n values each
             arm.joints.require_euclidean("a site of a split teleoperator", arm.name)
         self.dt = float(controller.dt)
-        self.session, self.peer = handshake.session, handshake.peer
-        self.clock: ClockFilter = handshake.clock
+        self.session, self.peer, self.clock = 0, None, ClockFilter()
         self.responder = responder
+        if handshake is not None:
+            self.attach(handshake, responder)
         self.channel = channel
         self.timeout_ns = int(timeout * 1e9)
         self.timeout = float(timeout)
@@ -121,6 +125,13 @@ class SiteLink:
         self.values["E_site"] = np.zeros(2)   # E_in, E_out of this site's port
 
     # -- set-up ------------------------------------------------------------------------------
+    def attach(self, handshake: Handshake, responder: Responder | None = None) -> None:
+        """The session, the peer and the clock a handshake agreed (``responder``: the
+        slave's, which answers a restarted master during the run)."""
+        self.session, self.peer, self.clock = handshake.session, handshake.peer, handshake.clock
+        if responder is not None:
+            self.responder = responder
+
     def prepare(self, q0: np.ndarray, v0: np.ndarray, t0: float) -> None:
         """Hold the other arm's start state (both sites know it: the handshake checked),
         reset the counters, the energies, the compensation and the emulated channel."""
@@ -147,6 +158,7 @@ class SiteLink:
         self.seq = 0
         self.E = np.zeros(2)
         self.holding = False
+        self.started = False
         self.last_valid_ns = 0
         self.resume_pending = False
         self.k_f_hold = float(self.ctrl.reflection)
@@ -264,8 +276,10 @@ class SiteLink:
         fresh = self._poll(t)
         if fresh:
             self.last_valid_ns = now
+            self.started = True
         values = self.values
-        if not self.holding and now - self.last_valid_ns > self.timeout_ns:
+        limit = self.timeout_ns if self.started else max(self.timeout_ns, int(STARTUP * 1e9))
+        if not self.holding and now - self.last_valid_ns > limit:
             self.holding = True
             self.events.append({"kind": "hold", "step": k, "time": t, "time_ns": now,
                                 "silent_s": (now - self.last_valid_ns) * 1e-9})
@@ -324,7 +338,7 @@ class SiteLink:
             tx[2 * n + 1 + m] = self.reference_stamp
         tx[-1] = t
         size = pk.encode_into(self.out, self.key, pk.DATA, self.session, self.seq, time.perf_counter_ns(),
-                              self.echo_t1, self.echo_t2, memoryview(tx).cast("B"))
+                              self.echo_t1, self.echo_t2, memoryview(tx.data).cast("B"))
         self.seq += 1
         self.transport.send(memoryview(self.out)[:size], self.peer)
 

@@ -39,7 +39,7 @@ from ..network.link import SitePlant, SiteLink
 from ..network.transport import UdpTransport, parse_address
 from ..plants import Plant
 from ..sim import scenario as scn
-from .runner import RealtimeRunner
+from .runner import MAX_OVERRUNS, RealtimeRunner
 
 #: The slave's default address: this machine only, unless told otherwise.
 DEFAULT_LISTEN = "127.0.0.1:47000"
@@ -130,23 +130,14 @@ def run_site(role: str, args: Any) -> int:
                                              int(setup.scenario.get("seed", 0)))
     ctrl, tele = setup.controller, setup.tele
     info = hs.site_info(ctrl, setup.q0, site_extra(setup))
-    rejected: dict[str, int] = {}
     if role == "slave":
         host, port = parse_address(args.listen, "--listen")
         transport = UdpTransport((host, port))
-        print(f"slave {setup.scenario.get('name', args.scenario)}: {tele.master.name}/{tele.slave.name}, "
-              f"{tele.task} task, dt = {setup.dt:g} s; listening on {host}:{transport.address[1]}", flush=True)
-        handshake, responder = hs.listen(transport, key, info, args.wait, rejected)
     else:
         host, port = parse_address(args.connect, "--connect")
         transport = UdpTransport((_bind_for(host), 0))
-        handshake = hs.connect(transport, key, info, transport.resolve(host, port), args.wait)
-        responder = None
     try:
-        link = SiteLink(role, ctrl, key, transport, handshake, responder=responder, channel=channel,
-                        timeout=args.timeout, compensation=compensation)
-        for cause, count in rejected.items():
-            link.rejected[cause] += count
+        link = SiteLink(role, ctrl, key, transport, channel=channel, timeout=args.timeout, compensation=compensation)
         link.prepare(setup.q0, np.zeros(tele.nv), 0.0)
         duration = args.duration if args.duration is not None else setup.duration
         xi0 = setup.scenario.get("initial", {}).get("xi_d0")
@@ -158,10 +149,26 @@ def run_site(role: str, args: Any) -> int:
         runner = RealtimeRunner(tele, ctrl, SitePlant(parts["plant"], link), setup.q0, setup.dt, input=device,
                                 coupling=parts["coupling"], duration=duration, status=status, xi_d0=xi0,
                                 priority=args.priority or None, before_step=link.before_step,
-                                after_step=link.after_step, start_ns=handshake.start_ns,
+                                after_step=link.after_step, max_overruns=args.max_overruns or MAX_OVERRUNS,
                                 velocity_factor=setup.velocity_factor, torque_factor=setup.torque_factor)
-        print(f"{role}: connected to {handshake.peer[0]}:{handshake.peer[1]} (round trip "
-              f"{handshake.clock.best_rtt * 1e-3:.0f} us); running {duration:g} s", flush=True)
+        # everything the loop calls is compiled or loaded before the start is agreed: on a
+        # loaded machine that takes longer than the handshake's lead
+        runner._warm_up()
+        rejected: dict[str, int] = {}
+        if role == "slave":
+            print(f"slave {setup.scenario.get('name', args.scenario)}: {tele.master.name}/{tele.slave.name}, "
+                  f"{tele.task} task, dt = {setup.dt:g} s; listening on {host}:{transport.address[1]}", flush=True)
+            handshake, responder = hs.listen(transport, key, info, args.wait, rejected)
+            link.attach(handshake, responder)
+        else:
+            handshake = hs.connect(transport, key, info, transport.resolve(host, port), args.wait)
+            link.attach(handshake)
+        for cause, count in rejected.items():
+            link.rejected[cause] += count
+        runner.start_at_ns = handshake.start_ns
+        rtt = f"round trip {handshake.clock.best_rtt * 1e-3:.0f} us" if handshake.clock.samples else "the master measures the clock"
+        print(f"{role}: connected to {handshake.peer[0]}:{handshake.peer[1]} ({rtt}); running {duration:g} s",
+              flush=True)
 
         def finish(log: Any) -> None:
             log.meta["site"] = link.summary()

@@ -56,6 +56,8 @@ def add_parsers(sub: Any) -> None:
         p.add_argument("--wait", type=float, default=None if role == "slave" else 10.0,
                        help="the longest wait for the other site at the start, s (slave default: forever; "
                             "master: 10)")
+        p.add_argument("--max-overruns", type=int, default=None,
+                       help="consecutive overruns that stop the site safely (default 200)")
         p.add_argument("--priority", type=int, metavar="N", default=0,
                        help="run the loop under SCHED_FIFO priority N (1-99; needs root or CAP_SYS_NICE)")
     k = sub.add_parser("keygen", help="write a new shared key for two sites (mode 0600)")
