@@ -166,7 +166,8 @@ def run_site(role: str, args: Any) -> int:
         for cause, count in rejected.items():
             link.rejected[cause] += count
         runner.start_at_ns = handshake.start_ns
-        rtt = f"round trip {handshake.clock.best_rtt * 1e-3:.0f} us" if handshake.clock.samples else "the master measures the clock"
+        rtt = (f"round trip {handshake.clock.best_rtt * 1e-3:.0f} us" if handshake.clock.samples
+               else "the master measures the clock")
         print(f"{role}: connected to {handshake.peer[0]}:{handshake.peer[1]} ({rtt}); running {duration:g} s",
               flush=True)
 
