@@ -15,6 +15,11 @@ loss), compared with the two processes. Writes ``benchmarks/results/two_process.
     python benchmarks/two_process.py                  # 30 s per case
     python benchmarks/two_process.py --duration 10
 
+A third case floods the slave from a third process during a localhost run: 10^4 datagrams
+per second for ``--duration`` s (at 30 s, 3 x 10^5) of random bytes, truncated packets and
+packets under another key, from another address; the slave must count each under its
+cause, move as in the clean run, and keep its loop's lateness.
+
 Timing depends on the machine's load (the script records ``uptime`` before and after):
 compare runs made side by side.
 """
@@ -27,6 +32,7 @@ import re
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -46,8 +52,43 @@ def uptime() -> str:
     return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
 
 
-def run_pair(folder: Path, key: Path, duration: float, extra: tuple[str, ...]) -> dict:
-    """Run a slave and a master; the two logs and the merged one."""
+ATTACKER = r"""
+import json, sys, time
+import numpy as np
+from redteleop.network import packets as pk
+from redteleop.network.transport import UdpTransport
+port, duration, rate = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
+me = UdpTransport(("127.0.0.1", 0))
+peer = me.resolve("127.0.0.1", port)
+rng = np.random.default_rng(7)
+sent = {"magic": 0, "length": 0, "tag": 0, "short": 0}
+wrong = bytes(32)
+start = time.perf_counter()
+i = 0
+while time.perf_counter() - start < duration:
+    due = start + i / rate
+    while time.perf_counter() < due:
+        time.sleep(1e-4)
+    kind = i % 4
+    body = rng.standard_normal(17)
+    forged = pk.encode(wrong, pk.DATA, int(rng.integers(0, 2**63)), i, time.perf_counter_ns(), 0, 0,
+                       memoryview(body.data).cast("B"))
+    if kind == 0:
+        me.send(rng.bytes(int(rng.integers(80, 600))), peer); sent["magic"] += 1
+    elif kind == 1:
+        me.send(forged[:-int(rng.integers(1, 60))], peer); sent["length"] += 1
+    elif kind == 2:
+        me.send(forged, peer); sent["tag"] += 1
+    else:
+        me.send(rng.bytes(int(rng.integers(0, 79))), peer); sent["short"] += 1
+    i += 1
+print(json.dumps(sent))
+"""
+
+
+def run_pair(folder: Path, key: Path, duration: float, extra: tuple[str, ...], flood: float = 0.0) -> dict:
+    """Run a slave and a master (and, with ``flood`` > 0, an attacker sending that many
+    datagrams per second to the slave); the two logs and the merged one."""
     slave = subprocess.Popen(_cli("site", "slave", SCENARIO, "--listen", "127.0.0.1:0", "--key", str(key),
                                   "--duration", str(duration), "--out", str(folder / "slave.npz"), *extra),
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -59,19 +100,29 @@ def run_pair(folder: Path, key: Path, duration: float, extra: tuple[str, ...]) -
             raise SystemExit(f"the slave stopped: {slave.stderr.read() if slave.stderr else ''}")
         found = re.search(r"listening on 127\.0\.0\.1:(\d+)", line)
         port = int(found.group(1)) if found else None
-    master = subprocess.run(_cli("site", "master", SCENARIO, "--connect", f"127.0.0.1:{port}", "--key", str(key),
-                                 "--duration", str(duration), "--out", str(folder / "master.npz"), *extra),
-                            capture_output=True, text=True)
+    master = subprocess.Popen(_cli("site", "master", SCENARIO, "--connect", f"127.0.0.1:{port}", "--key",
+                                   str(key), "--duration", str(duration), "--out", str(folder / "master.npz"),
+                                   *extra), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    attacker = None
+    if flood:
+        assert master.stdout is not None
+        while "running" not in master.stdout.readline():   # the loops start a second later
+            pass
+        attacker = subprocess.Popen([sys.executable, "-c", ATTACKER, str(port), str(duration - 1.0), str(flood)],
+                                    stdout=subprocess.PIPE, text=True)
+    out_m, err_m = master.communicate()
     out_s, err_s = slave.communicate()
+    sent = json.loads(attacker.communicate()[0]) if attacker is not None else None
     if master.returncode or slave.returncode:
-        raise SystemExit(f"a site failed: {master.stderr} {err_s}")
-    print(master.stdout.strip().splitlines()[-1])
+        raise SystemExit(f"a site failed: {err_m} {err_s}")
+    print(out_m.strip().splitlines()[-1])
     print(out_s.strip().splitlines()[-1])
     merged = subprocess.run(_cli("merge", str(folder / "master.npz"), str(folder / "slave.npz"), "--out",
                                  str(folder / "run.npz")), capture_output=True, text=True)
     if merged.returncode:
         raise SystemExit(merged.stderr)
-    return {"master": folder / "master.npz", "slave": folder / "slave.npz", "run": folder / "run.npz"}
+    return {"master": folder / "master.npz", "slave": folder / "slave.npz", "run": folder / "run.npz",
+            "flood_sent": sent}
 
 
 def quality(log, tele) -> dict:
@@ -103,7 +154,7 @@ def pct(x: np.ndarray, scale: float = 1e3) -> dict:
 def measure(files: dict) -> dict:
     from redteleop.sim.simulation import Log
 
-    logs = {k: Log.load(v) for k, v in files.items()}
+    logs = {k: Log.load(v) for k, v in files.items() if k != "flood_sent"}
     run = logs["run"]
     tele = run.teleoperator()
     row: dict = {"steps": run.steps}
@@ -119,6 +170,10 @@ def measure(files: dict) -> dict:
                      "lateness_us": timing["lateness"], "overruns": timing["overruns"],
                      "compute_us": timing["compute"], "control_us": timing["control"]}
     row["two_process"] = quality(run, tele)
+    if files.get("flood_sent"):
+        counted = logs["slave"].meta["site"]["rejected"]
+        row["flood"] = {"sent": files["flood_sent"], "counted": counted,
+                        "all_counted": all(counted.get(k, 0) == v for k, v in files["flood_sent"].items())}
     return row
 
 
@@ -142,32 +197,132 @@ def simulated(row: dict, duration: float, delay_steps: int = 0) -> dict:
     return {"channel": channel.to_dict(), **quality(log, setup.tele)}
 
 
+def watchdog(folder: Path, key: Path, loop: tuple[str, ...], figure: Path) -> dict:
+    """Kill the master (SIGKILL) 3 s into a free-motion run (the scenario's operator, its
+    7.9 cm/s circle), restart it 1 s later: the slave tool's displacement from the hold
+    on, when it comes to rest, ||e2|| at the kill, and the largest step-to-step torque
+    change of the slave after the resume against the steady run's. The figure plots the
+    displacement."""
+    import signal
+
+    from redteleop.sim.simulation import Log
+
+    def start(role: str, out: str, *extra: str) -> subprocess.Popen:
+        return subprocess.Popen(_cli("site", role, "free-motion", "--key", str(key), "--out", str(folder / out),
+                                     "--duration", "120", *loop, *extra),
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    def line(p: subprocess.Popen, word: str) -> str:
+        assert p.stdout is not None
+        while True:
+            text = p.stdout.readline()
+            if not text or word in text:
+                return text
+
+    slave = start("slave", "slave.npz", "--listen", "127.0.0.1:0")
+    port = int(re.search(r":(\d+);?$", line(slave, "listening").strip().split()[-1]).group(1))
+    first = start("master", "m1.npz", "--connect", f"127.0.0.1:{port}")
+    line(first, "running")
+    time.sleep(4.0)          # the loop starts a second after the line: the kill is ~3 s into the run
+    first.send_signal(signal.SIGKILL)
+    first.wait()
+    time.sleep(1.0)
+    second = start("master", "m2.npz", "--connect", f"127.0.0.1:{port}", "--duration", "3")
+    second.communicate()
+    time.sleep(0.5)
+    slave.send_signal(signal.SIGTERM)
+    slave.communicate()
+    log = Log.load(folder / "slave.npz")
+    tele = log.teleoperator()
+    m, dt = tele.m, log.meta["dt"]
+    events = log.meta["site"]["events"]
+    hold = next(e for e in events if e["kind"] == "hold")
+    resume = next((e for e in events if e["kind"] == "resume"), None)
+    kh = hold["step"]
+    kr = resume["step"] if resume else log.steps
+    x = np.asarray(log["x"])[:, m:m + 3]
+    moved = np.linalg.norm(x[kh:kr] - x[kh], axis=1)
+    window = int(round(0.1 / dt))
+    speed = np.linalg.norm(x[kh + window:kr] - x[kh:kr - window], axis=1) / (window * dt)
+    rest = next((i for i in range(len(speed)) if speed[i:].max() < 1e-3), None)
+    s2 = tele.slices[1]
+    dtau = np.abs(np.diff(np.asarray(log["tau"])[:, s2], axis=0)).max(axis=1)
+    out = {"silent_s": hold["silent_s"], "e2_at_hold_mm": float(np.linalg.norm(log["e_T"][kh, m:m + 3])) * 1e3,
+           "moved_max_mm": float(moved.max()) * 1e3,
+           "moved_at_0.5s_mm": float(moved[min(int(0.5 / dt), len(moved) - 1)]) * 1e3,
+           "speed_0.5s_after_mm_s": float(speed[int(0.5 / dt):int(0.6 / dt)].mean()) * 1e3,
+           "rest_below_1mm_s_after_s": None if rest is None else rest * dt,
+           "steady_dtau_max": float(dtau[500:kh - 100].max()),
+           "resumed": resume is not None,
+           "resume_dtau_max": float(dtau[kr:kr + int(1.0 / dt)].max()) if resume else None,
+           "events": [e["kind"] for e in events]}
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    t = (np.arange(len(moved))) * dt
+    ax.plot(t, moved * 1e3, label="slave tool displacement from the hold")
+    ax.axhline(5.0, color="r", ls="--", lw=0.8, label="5 mm target")
+    ax.axhline(out["e2_at_hold_mm"], color="gray", ls=":", lw=0.8, label="||e2|| at the hold")
+    ax.axvline(0.5, color="k", ls=":", lw=0.8)
+    ax.set_xlabel("time since the hold (s)  [master killed; hold after %.0f ms of silence]" % (hold["silent_s"] * 1e3))
+    ax.set_ylabel("mm")
+    ax.set_title("watchdog: slave after kill -9 of the master (free-motion, 1 kHz, localhost)", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(figure, dpi=110)
+    plt.close(fig)
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--out", type=Path, default=RESULTS / "two_process.json")
+    ap.add_argument("--cases", nargs="*", help="localhost, emulated, flood, watchdog (default all)")
+    ap.add_argument("--priority", type=int, default=0, help="both loops under SCHED_FIFO at this priority (root)")
+    ap.add_argument("--max-overruns", type=int, default=None,
+                    help="consecutive overruns that stop a site (default the runner's 200)")
     args = ap.parse_args(argv)
-    result: dict = {"scenario": SCENARIO, "duration": args.duration, "uptime_before": uptime(), "cases": {}}
+    loop: tuple[str, ...] = ("--priority", str(args.priority))
+    if args.max_overruns:
+        loop += ("--max-overruns", str(args.max_overruns))
+    result: dict = {"scenario": SCENARIO, "duration": args.duration, "uptime_before": uptime(), "cases": {},
+                    "priority": args.priority, "max_overruns": args.max_overruns}
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         key = folder / "site.key"
         subprocess.run(_cli("keygen", str(key)), check=True, capture_output=True)
-        for name, extra in (("localhost", ()), ("emulated 50+-10 ms, 5 % loss", EMULATED)):
-            case = folder / name.split()[0]
+        cases = (("localhost", "localhost", (), 0.0), ("emulated", "emulated 50+-10 ms, 5 % loss", EMULATED, 0.0),
+                 ("flood", "localhost, flood 1e4/s", (), 1e4))
+        for short, name, extra, flood in cases:
+            if args.cases and short not in args.cases:
+                continue
+            extra = (*extra, *loop)
+            case = folder / f"case{len(result['cases'])}"
             case.mkdir()
             print(f"-- {name} ({uptime()})")
-            files = run_pair(case, key, args.duration, extra)
+            files = run_pair(case, key, args.duration, extra, flood)
             row = measure(files)
             row["uptime_after_run"] = uptime()
             row["simulated"] = simulated(row, args.duration)
             a, b = row["two_process"], row["simulated"]
             row["relative"] = {k: (a[k] - b[k]) / b[k] for k in ("e2_late_rms_mm", "force_ratio") if b[k]}
+            if "flood" in row:
+                print(f"   flood: {row['flood']}")
             result["cases"][name] = row
             for role in ("master", "slave"):
                 r = row[role]
                 print(f"   {role}: wire delay {r['wire_delay_ms']} ms; age {r['age_ms']} ms; lost {r['lost_total']}"
                       f" of {r['received'] + r['lost_total']}; late {r['lateness_us']} us; overruns {r['overruns']}")
             print(f"   two processes {a}; simulated {b}; relative {row['relative']}")
+        if not args.cases or "watchdog" in args.cases:
+            (folder / "watchdog").mkdir()
+            print(f"-- watchdog ({uptime()})")
+            result["watchdog"] = watchdog(folder / "watchdog", key, loop, args.out.with_name("two_process_watchdog.png"))
+            print(f"   {result['watchdog']}")
     result["uptime_after"] = uptime()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1))

@@ -95,7 +95,8 @@ def _tool(log: Log, arm: int) -> np.ndarray:
 
 
 def test_run_saves_both_logs_and_merges(key, tmp_path):
-    slave, port = _slave(key, tmp_path / "slave.npz", 3.0)
+    # the slave's received stream through an emulated 20 ms channel, the master's as it is
+    slave, port = _slave(key, tmp_path / "slave.npz", 3.0, "--delay", "0.02")
     master = _master(key, port, tmp_path / "master.npz", 3.0)
     (rm, _out_m, err_m), (rs, _out_s, err_s) = _wait(master), _wait(slave)
     assert rm == 0 and rs == 0, (err_m, err_s)
@@ -109,6 +110,10 @@ def test_run_saves_both_logs_and_merges(key, tmp_path):
         assert site["received"] >= 2700 and not [e for e in site["events"] if e["kind"] == "hold"]
         assert np.all(np.asarray(log["link_hold"]) == 0.0)
     master_log, slave_log = logs
+    # the emulated delay: the master data the slave used is at least 20 ms old (wire on top)
+    age_s, age_m = np.asarray(slave_log["link_age"])[500:], np.asarray(master_log["link_age"])[500:]
+    assert age_s.min() >= 0.02 and np.median(age_m) < 0.02
+    assert slave_log.meta["site"]["channel"]["delay"] == [0.02, 0.02] and master_log.meta["site"]["channel"] is None
     # same machine, same clock: the measured offset is the error of NTP's estimate only
     assert abs(master_log.meta["site"]["clock"]["offset_s"]) < 1e-3
     assert abs(master_log.meta["timing"]["start_ns"] - slave_log.meta["timing"]["start_ns"]) < 1e6

@@ -39,7 +39,10 @@ from ..network.link import SitePlant, SiteLink
 from ..network.transport import UdpTransport, parse_address
 from ..plants import Plant
 from ..sim import scenario as scn
+from .cli import _device
 from .runner import MAX_OVERRUNS, RealtimeRunner
+from .session import live_setup
+from .status import StatusLine
 
 #: The slave's default address: this machine only, unless told otherwise.
 DEFAULT_LISTEN = "127.0.0.1:47000"
@@ -79,8 +82,6 @@ def _bind_for(peer_host: str) -> str:
 def build_site(role: str, scenario: dict, *, backend: str = "auto", person: bool = False) -> dict[str, Any]:
     """The live objects of site ``role`` of ``scenario`` (without its [channel] table):
     setup, controller, plant (the site's arm's forces only), coupling (a person's)."""
-    from .session import live_setup
-
     coupling = None
     if role == "master" and person:
         setup, coupling, plant = live_setup(scenario, backend=backend)
@@ -119,8 +120,6 @@ def run_site(role: str, args: Any) -> int:
     person = role == "master" and getattr(args, "input", None) is not None
     device = None
     if person:
-        from .cli import _device
-
         if args.input == "widgets":
             raise RedteleopError("--input widgets runs in Jupyter; in a terminal use --input keyboard")
         device = _device(args)
@@ -143,8 +142,6 @@ def run_site(role: str, args: Any) -> int:
         xi0 = setup.scenario.get("initial", {}).get("xi_d0")
         status = None
         if person:
-            from .status import StatusLine
-
             status = StatusLine()
         runner = RealtimeRunner(tele, ctrl, SitePlant(parts["plant"], link), setup.q0, setup.dt, input=device,
                                 coupling=parts["coupling"], duration=duration, status=status, xi_d0=xi0,
