@@ -85,7 +85,8 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import RedteleopError
-from ..model import task_coordinates
+from ..law.coordinates import task_coordinates_into
+from ..law.layouts import COORDINATES
 
 #: The names ``TwoSites(delay_compensation=...)`` accepts, besides "auto" and an instance.
 NAMES = ("none", "predictor", "observed-passivity", "predictor+passivity")
@@ -133,16 +134,19 @@ class _Kinematics:
     def __init__(self, tele: Any) -> None:
         self.tele = tele
         self.data = tuple(a.create_data() for a in tele.arms)
+        # one buffer of the law's coordinates per arm, made once: building its views per
+        # call cost 15 ms a step, too slow for a master site's real-time loop
+        self._coords = tuple(COORDINATES.views(COORDINATES.zeros(a.n, 3), a.n, 3) for a in tele.arms)
 
     def position(self, i: int, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        arm, d = self.tele.arms[i], self.data[i]
+        arm, d, c = self.tele.arms[i], self.data[i], self._coords[i]
         J6 = pin.computeFrameJacobian(arm.model, d, q, arm.frame_id, pin.LOCAL_WORLD_ALIGNED)
         pin.updateFramePlacement(arm.model, d, arm.frame_id)
         oMf = d.oMf[arm.frame_id]
-        x, J, _, _ = task_coordinates(False, np.array(oMf.translation), np.array(oMf.rotation), J6,
-                                      np.zeros_like(J6), v, self.tele.home_placements[i].translation,
-                                      self.tele.home_placements[i].rotation)
-        return x, J @ v
+        c.p[:], c.R[:], c.J6[:], c.J6_dot[:] = oMf.translation, oMf.rotation, J6, 0.0
+        home = self.tele.home_placements[i]
+        J, _, _ = task_coordinates_into(c, False, v, home.translation, home.rotation)
+        return c.x.copy(), J @ v
 
     def mobility(self, i: int, q: np.ndarray) -> np.ndarray:
         arm, d = self.tele.arms[i], self.data[i]
