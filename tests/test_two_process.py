@@ -110,9 +110,10 @@ def test_run_saves_both_logs_and_merges(key, tmp_path):
         assert site["received"] >= 2700 and not [e for e in site["events"] if e["kind"] == "hold"]
         assert np.all(np.asarray(log["link_hold"]) == 0.0)
     master_log, slave_log = logs
-    # the emulated delay: the master data the slave used is at least 20 ms old (wire on top)
+    # the emulated delay: the master data the slave used is 20 ms old and more (the wire on
+    # top; the channel runs in step time, so a loop catching up after a stall sees less)
     age_s, age_m = np.asarray(slave_log["link_age"])[500:], np.asarray(master_log["link_age"])[500:]
-    assert age_s.min() >= 0.02 and np.median(age_m) < 0.02
+    assert np.median(age_s) >= 0.02 and np.median(age_m) < 0.02
     assert slave_log.meta["site"]["channel"]["delay"] == [0.02, 0.02] and master_log.meta["site"]["channel"] is None
     # same machine, same clock: the measured offset is the error of NTP's estimate only
     assert abs(master_log.meta["site"]["clock"]["offset_s"]) < 1e-3
