@@ -91,7 +91,8 @@ class SiteLink:
         for arm in tele.arms:  # each site sends its arm's q and v as n values each
             arm.joints.require_euclidean("a site of a split teleoperator", arm.name)
         self.dt = float(controller.dt)
-        self.session, self.peer, self.clock = 0, None, ClockFilter()
+        self.session, self.clock = 0, ClockFilter()
+        self.peer: Any = None
         self.responder = responder
         if handshake is not None:
             self.attach(handshake, responder)
@@ -355,7 +356,8 @@ class SiteLink:
         pct = {f"p{p:g}": float(np.percentile(d, p)) for p in (50, 99, 99.9)} if d.size else {}
         if d.size:
             pct["max"] = float(d.max())
-        return {"role": self.role, "peer": [str(x) for x in list(self.peer)[:2]], "session": f"{self.session:016x}",
+        peer = [str(x) for x in list(self.peer)[:2]] if self.peer is not None else None
+        return {"role": self.role, "peer": peer, "session": f"{self.session:016x}",
                 "received": int(self.received), "lost": int(self.lost), "sent": int(self.seq),
                 "rejected": {k: int(v) for k, v in self.rejected.items() if v},
                 "rejected_total": int(sum(self.rejected.values())), "events": list(self.events),
