@@ -15,6 +15,8 @@ from typing import Any, Protocol
 from ..errors import RedteleopError
 
 Address = Any   # what a transport names a sender with (for UDP: (host, port))
+#: The receive buffer a UDP transport asks for (bytes; the kernel caps it at net.core.rmem_max).
+RECEIVE_BUFFER = 4 << 20
 
 
 class Transport(Protocol):
@@ -62,6 +64,12 @@ class UdpTransport:
             self.sock.close()
             raise RedteleopError(f"cannot listen on {bind[0]}:{bind[1]}: {err.strerror or err}") from None
         self.sock.setblocking(False)
+        # a loop that stalls (a loaded machine) must find the packets of the stall waiting:
+        # the default buffer holds a few hundred datagrams (their kernel overhead counts)
+        try:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER)
+        except OSError:
+            pass
         self.family = family
         self.address = self.sock.getsockname()
 
