@@ -17,7 +17,8 @@ loss), compared with the two processes. Writes ``benchmarks/results/two_process.
 
 A third case floods the slave from a third process during a localhost run: 10^4 datagrams
 per second for ``--duration`` s (at 30 s, 3 x 10^5) of random bytes, truncated packets and
-packets under another key, from another address; the slave must count each under its
+packets under another key, from another address (made before, so the attacking process
+only sends); the slave must count each under its
 cause, move as in the clean run, and keep its loop's lateness.
 
 Timing depends on the machine's load (the script records ``uptime`` before and after):
@@ -57,30 +58,29 @@ import json, sys, time
 import numpy as np
 from redteleop.network import packets as pk
 from redteleop.network.transport import UdpTransport
-port, duration, rate = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
+port, end, rate = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
 me = UdpTransport(("127.0.0.1", 0))
 peer = me.resolve("127.0.0.1", port)
 rng = np.random.default_rng(7)
-sent = {"magic": 0, "length": 0, "tag": 0, "short": 0}
 wrong = bytes(32)
+pool = []   # made before the flood: sending is then all the loop does
+for i in range(1000):
+    forged = pk.encode(wrong, pk.DATA, int(rng.integers(0, 2**63)), i, time.perf_counter_ns(), 0, 0,
+                       memoryview(rng.standard_normal(17).data).cast("B"))
+    pool.append(("magic", rng.bytes(int(rng.integers(80, 600)))))
+    pool.append(("length", forged[:-int(rng.integers(1, 60))]))
+    pool.append(("tag", forged))
+    pool.append(("short", rng.bytes(int(rng.integers(0, 79)))))
+sent = dict.fromkeys(("magic", "length", "tag", "short"), 0)
 start = time.perf_counter()
 i = 0
-while time.perf_counter() - start < duration:
+while time.time() < end:
     due = start + i / rate
     while time.perf_counter() < due:
-        time.sleep(1e-4)
-    kind = i % 4
-    body = rng.standard_normal(17)
-    forged = pk.encode(wrong, pk.DATA, int(rng.integers(0, 2**63)), i, time.perf_counter_ns(), 0, 0,
-                       memoryview(body.data).cast("B"))
-    if kind == 0:
-        me.send(rng.bytes(int(rng.integers(80, 600))), peer); sent["magic"] += 1
-    elif kind == 1:
-        me.send(forged[:-int(rng.integers(1, 60))], peer); sent["length"] += 1
-    elif kind == 2:
-        me.send(forged, peer); sent["tag"] += 1
-    else:
-        me.send(rng.bytes(int(rng.integers(0, 79))), peer); sent["short"] += 1
+        pass
+    cause, data = pool[i % len(pool)]
+    me.send(data, peer)
+    sent[cause] += 1
     i += 1
 print(json.dumps(sent))
 """
@@ -108,7 +108,9 @@ def run_pair(folder: Path, key: Path, duration: float, extra: tuple[str, ...], f
         assert master.stdout is not None
         while "running" not in master.stdout.readline():   # the loops start a second later
             pass
-        attacker = subprocess.Popen([sys.executable, "-c", ATTACKER, str(port), str(duration - 1.0), str(flood)],
+        # the loops start a second after the line; the flood ends a second before they do
+        end = time.time() + duration
+        attacker = subprocess.Popen([sys.executable, "-c", ATTACKER, str(port), str(end), str(flood)],
                                     stdout=subprocess.PIPE, text=True)
     out_m, err_m = master.communicate()
     out_s, err_s = slave.communicate()
