@@ -22,7 +22,11 @@ transient, whose rates (an arm released off its pose into a 150 N/m hand) are te
 times the persistent ones and over by then.
 
 The derivatives are Savitzky-Golay derivatives (cubic, window ``smoothing`` s) of the
-logged truth, which keep what is slower than about 1.25 / window Hz (6 Hz for the default
+logged truth, taken on block means of the rows (about :data:`WINDOW_SAMPLES` blocks per window,
+so the cost is one pass over the log whatever the dt: a window of 0.2 s is 20,001 rows at
+dt = 1e-5); a block of h s has its response zeros at multiples of 1 / h, exactly the
+frequencies that would alias to near 0 Hz, and a gain of 1 - (pi f h)^2 / 6 below 6 Hz
+(1 - 4e-5 at 1 Hz for h = 5 ms). They which keep what is slower than about 1.25 / window Hz (6 Hz for the default
 0.2 s): the forces' own content (the shipped hands move at <= 0.3 Hz, ramps last >= 1 s).
 What they remove is the chatter of the sgn terms (measured at 10-300 Hz on wall-contact):
 the forces depend on the arm's velocity (the hand's and the wall's damping), so the
@@ -41,7 +45,6 @@ from __future__ import annotations
 from typing import Any, NamedTuple
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 from ..law.params import Gains, task_rows
 from ..errors import RedteleopError
@@ -51,6 +54,12 @@ from ..model import DEFAULT_DELTA
 DEFAULT_SMOOTHING = 0.2
 #: Fraction of the run (its end) over which the bounds are measured.
 DEFAULT_TAIL = 0.5
+#: Samples per derivative window after the block means (the rows are averaged in blocks
+#: of ``window // WINDOW_SAMPLES``): 41 samples fit a cubic over 0.2 s at 5 ms spacing.
+WINDOW_SAMPLES = 41
+#: A soft wall stiffer than this (N/m) has impact force rates beyond the defaults' bound
+#: (shipped: wall-contact 400 N/m holds, stiff-contact 20,000 N/m does not).
+STIFF_WALL = 5000.0
 
 
 class Condition(NamedTuple):
@@ -64,6 +73,9 @@ class Condition(NamedTuple):
     margin: float
     held: bool
     where: str
+    #: Why a violated condition is expected on this run (an assumption of the theorem the
+    #: run does not meet, :func:`explain`); "" when the run gives no reason.
+    cause: str = ""
 
 
 class Bounds(NamedTuple):
@@ -82,7 +94,10 @@ def _condition(name, theorem, lhs, rhs, where="") -> Condition:
 
 def rate_bound(signal: np.ndarray, dt: float, smoothing: float = DEFAULT_SMOOTHING, start: int = 0) -> np.ndarray:
     """sup|x_dot| + sup|x_ddot| per column of ``signal`` (rows = samples at dt) over rows
-    ``start:``, from Savitzky-Golay derivatives over a window of ``smoothing`` s (cubic)."""
+    ``start:``, from Savitzky-Golay derivatives over a window of ``smoothing`` s (cubic),
+    taken on block means of the rows (module docstring: the cost is one pass over the rows)."""
+    from scipy.signal import savgol_filter  # scipy is slow to import: only where it is used
+
     signal = np.asarray(signal, dtype=float)
     window = int(round(smoothing / dt)) | 1  # odd
     if window < 5:
@@ -90,6 +105,15 @@ def rate_bound(signal: np.ndarray, dt: float, smoothing: float = DEFAULT_SMOOTHI
     if len(signal) < window:
         raise RedteleopError(f"the run has {len(signal)} steps, fewer than the {window} of the "
                              f"derivative window ({smoothing:g} s); run longer or lower smoothing")
+    factor = max(1, window // WINDOW_SAMPLES)
+    if factor > 1:
+        # blocks aligned on the last row (the tail's end is the run's end); the first
+        # len % factor rows, before the tail, are left out
+        skip = len(signal) % factor
+        signal = signal[skip:].reshape(-1, factor, *signal.shape[1:]).mean(axis=1)
+        start = max(0, start - skip) // factor
+        dt *= factor
+        window = int(round(smoothing / dt)) | 1
     d1 = savgol_filter(signal, window, 3, deriv=1, delta=dt, axis=0)
     d2 = savgol_filter(signal, window, 3, deriv=2, delta=dt, axis=0)
     return np.max(np.abs(d1[start:]), axis=0) + np.max(np.abs(d2[start:]), axis=0)
@@ -106,7 +130,7 @@ def measure_bounds(log, smoothing: float = DEFAULT_SMOOTHING, tail: float = DEFA
     t = log["t"]
     if len(t) < 2:
         raise RedteleopError("the log has fewer than 2 steps")
-    dt = float(t[1] - t[0])
+    dt = float(t[1] - t[0])  # the rows' spacing: the control step times log_every
     sigma = float(np.min(log["sigma_min"])) if "sigma_min" in log else float("nan")
     # the derivatives over the whole run (no edge effects at the tail's start), then the tail
     k0 = min(int(round((1.0 - tail) * len(t))), len(t) - 1)
@@ -185,7 +209,62 @@ def condition_report(log: Any, tele: Any = None, gains: Gains | None = None, smo
     if tele is None:
         tele = log._teleoperator()
     bounds = measure_bounds(log, smoothing, tail)
-    return conditions(gains, bounds, tuple(tele.n), tele.m, float(log["t"][1] - log["t"][0]), float(delta))
+    report = conditions(gains, bounds, tuple(tele.n), tele.m, control_dt(log), float(delta))
+    return explain(report, log, tail)
+
+
+def control_dt(log: Any) -> float:
+    """The control step a run used: the ``dt`` its metadata records (not the rows' spacing,
+    which is ``log_every`` steps), else the rows' spacing over the recorded ``log_every``."""
+    meta = getattr(log, "meta", {})
+    if "dt" in meta:
+        return float(meta["dt"])
+    return float(log["t"][1] - log["t"][0]) / int(meta.get("log_every", 1))
+
+
+#: The conditions that bound the forces' rates (Assumption 2 with Theorems 1 and 2).
+_FORCE_RATE = ("Theorem 1", "Theorem 2")
+
+
+def known_causes(log: Any, tail: float = DEFAULT_TAIL) -> list[str]:
+    """What in this run breaks an assumption of Theorems 1 and 2, read from its metadata:
+    contact that is not a smooth force (Assumption 2: bounded F_dot, F_ddot), an input the
+    law does not model (a network's delay, loss and passivity damper), a measured window
+    that includes the operator's ramp or a clutch change. Empty when the theory applies."""
+    meta = getattr(log, "meta", {})
+    sc = meta.get("scenario") or {}
+    causes = []
+    if sc.get("plant") == "mujoco" and sc.get("objects"):
+        causes.append("rigid contact is not a smooth force (Assumption 2)")
+    env = sc.get("environment") or {}
+    if env.get("type") == "wall" and float(env.get("stiffness", 0.0)) > STIFF_WALL:
+        causes.append(f"a stiff wall ({float(env['stiffness']):g} N/m): its impact's force rates are beyond "
+                      "Assumption 2's bounds the defaults are sized for")
+    channel = meta.get("channel") or sc.get("channel")
+    if channel:
+        if (channel.get("passivity") if isinstance(channel, dict) else False) or sc.get("channel", {}).get("passivity"):
+            causes.append("the passivity damper is an input the law does not model")
+        else:
+            causes.append("the network's delay and loss are not in the law's model")
+    t = log["t"]
+    start = float(t[min(int(round((1.0 - tail) * len(t))), len(t) - 1)])
+    op = sc.get("operator") or {}
+    ramp = float(op.get("ramp", 1.0)) if op.get("type", "spring") == "spring" else 0.0
+    if start < ramp:
+        causes.append(f"the measured window (t >= {start:.3g} s) includes the operator's {ramp:g} s ramp: "
+                      f"run {ramp / (1.0 - tail):g} s or longer")
+    clutch = sc.get("clutch") or {}
+    if any(b > start - float(clutch.get("ramp", 1.0)) for _, b in clutch.get("declutched", [])):
+        causes.append("the measured window includes a clutch change")
+    return causes
+
+
+def explain(report: list[Condition], log: Any, tail: float = DEFAULT_TAIL) -> list[Condition]:
+    """``report`` with each violated force-rate condition's :attr:`Condition.cause` set
+    from :func:`known_causes` (the other conditions do not depend on the forces)."""
+    causes = "; ".join(known_causes(log, tail))
+    return [c._replace(cause=causes) if not c.held and c.theorem.startswith(_FORCE_RATE) and causes else c
+            for c in report]
 
 
 def all_held(report: list[Condition]) -> bool:
@@ -199,7 +278,12 @@ def format_conditions(report: list[Condition], title: str = "conditions (offline
     lines.append(f"{'':9s} {'condition':58s} {'lhs':>10s} {'rhs':>10s} {'margin':>10s}  {'theorem':30s} where")
     for c in report:
         flag = "held" if c.held else "VIOLATED"
-        lines.append(f"{flag:9s} {c.name:58s} {c.lhs:10.4g} {c.rhs:10.4g} {c.margin:10.3g}  {c.theorem:30s} {c.where}")
+        line = f"{flag:9s} {c.name:58s} {c.lhs:10.4g} {c.rhs:10.4g} {c.margin:10.3g}  {c.theorem:30s} {c.where}"
+        lines.append(line + (f"  (expected: {c.cause})" if not c.held and c.cause else ""))
     bad = sum(not c.held for c in report)
-    lines.append(f"{len(report) - bad} of {len(report)} held" + (f", {bad} violated" if bad else ""))
+    known = sum(not c.held and bool(c.cause) for c in report)
+    tail = f", {bad} violated" if bad else ""
+    if known:
+        tail += f" ({known} with a stated cause: the theorems' assumptions do not hold on this run)"
+    lines.append(f"{len(report) - bad} of {len(report)} held{tail}")
     return "\n".join(lines)
