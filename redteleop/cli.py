@@ -74,7 +74,9 @@ def _parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plot", help="write the multi-panel figure of a saved log (no rerun)")
     pl.add_argument("log", type=Path, help="a log written by run --out")
     pl.add_argument("--out", type=Path, required=True, help="the figure file (png, pdf, svg)")
-    sub.add_parser("list", help="list the shipped scenarios and robots")
+    ls = sub.add_parser("list", help="list the shipped scenarios and robots (NAME: one scenario's full description)")
+    ls.add_argument("name", nargs="?", metavar="NAME", help="a scenario: print its full description and settings")
+    ls.add_argument("--long", action="store_true", help="every scenario's full description")
     rb = sub.add_parser("robot", help="your own arm: check a robot TOML's home pose, or write a robot TOML for a URDF")
     rsub = rb.add_subparsers(dest="robot_command", required=True, help="check or new")
     rc = rsub.add_parser("check", help="print the pre-flight report of a robot's home pose (exit 2 if refused)")
@@ -123,36 +125,90 @@ def _save_partial(err: BaseException, args) -> None:
         err.saved = saved  # type: ignore[attr-defined]
 
 
-def _run(args) -> int:
-    from .sim import scenario as scn
-    from .sim.simulation import Log
-
-    # the flags first, as settings: a --set that depends on them (2m gains for --task pose)
-    # is then validated against them
-    settings = [(key, value) for key, value in (("master", args.master), ("slave", args.slave),
-                                                 ("task", args.task), ("dt", args.dt), ("duration", args.duration),
-                                                 ("gains.sign_epsilon", args.sign_epsilon)) if value is not None]
-    overrides: dict = {}
-    settings += [scn.parse_setting(text) for text in args.settings]
-    settings += [(f"channel.{key}", value) for key, value in (("delay", args.delay), ("jitter", args.jitter),
-                                                              ("loss", args.loss)) if value is not None]
+def _settings(args, scn) -> list[tuple[str, Any, str]]:
+    """The run's settings as (dotted key, value, the flag that gave it): the flags first, so
+    a --set that depends on them (2m gains for --task pose) is validated against them."""
+    out = [(key, value, f"{flag} {value}") for key, value, flag in (
+        ("master", args.master, "--master"), ("slave", args.slave, "--slave"), ("task", args.task, "--task"),
+        ("dt", args.dt, "--dt"), ("duration", args.duration, "--duration"),
+        ("gains.sign_epsilon", args.sign_epsilon, "--sign-epsilon")) if value is not None]
+    out += [(*scn.parse_setting(text), f"--set {text}") for text in args.settings]
+    out += [(f"channel.{key}", value, f"--{key} {value}") for key, value in (
+        ("delay", args.delay), ("jitter", args.jitter), ("loss", args.loss)) if value is not None]
     if args.passivity:
-        settings.append(("channel.passivity", True))
+        out.append(("channel.passivity", True, "--passivity"))
+    return out
+
+
+def _apply(scn, scenario: dict, settings: list[tuple[str, Any, str]]) -> dict:
+    """The scenario with the settings applied; a bad one is an error that names its flag
+    (the first flag whose addition makes the scenario invalid)."""
+    try:
+        return scn.apply_settings(scenario, [(k, v) for k, v, _ in settings])
+    except RedteleopError as err:
+        for i in range(len(settings)):
+            try:
+                scn.apply_settings(scenario, [(k, v) for k, v, _ in settings[: i + 1]])
+            except RedteleopError:
+                raise type(err)(f"{settings[i][2]}: {err}") from None
+        raise
+
+
+def _check_out_path(path: Path | None, what: str) -> None:
+    """Refuse up front (before a run) a file whose folder does not exist, or a folder."""
+    if path is None:
+        return
+    if path.is_dir():
+        raise RedteleopError(f"cannot write {what} to {path}: a folder; give a file in it")
+    if not path.parent.is_dir():
+        raise RedteleopError(f"cannot write {what} to {path}: the folder {path.parent} does not exist "
+                             "(create it first)")
+
+
+def _check_robots(scenario: dict) -> None:
+    """The robot names of a scenario exist (the light check before the build loads them)."""
+    from .robot_files import find_robot_file
+
+    for role in ("master", "slave"):
+        try:
+            find_robot_file(scenario.get(role, "panda"))
+        except RobotConfigError as err:
+            raise RobotConfigError(f"scenario key {role}: {err}") from None
+
+
+def _run(args) -> int:
+    from .sim import schema
+
     if args.log_every is not None and args.log_every < 1:
         raise RedteleopError(f"--log-every must be an integer >= 1, got {args.log_every}")
     log_every = args.log_every or 1
     if args.plot is not None:
         _check_figure_path(args.plot)
+    _check_out_path(args.out, "the log")
+    _check_out_path(args.plot, "the figure")
+    # every input error before the heavy imports (Pinocchio, numba): the schema is light
+    settings = _settings(args, schema)
     if args.from_log is not None:
+        from .sim import logfile
+
         if args.scenario is not None:
             raise RedteleopError(f"give a scenario ({args.scenario!r}) or --from LOG, not both")
         # the metadata alone: the recorded arrays are not needed to rerun
-        meta = Log.load_meta(args.from_log)
-        setup = scn.from_log(Log({}, meta), backend=args.backend, settings=settings, **overrides)
+        meta = logfile.read_meta(args.from_log)
+        recorded = meta.get("scenario")
+        if isinstance(recorded, dict):
+            _apply(schema, recorded, settings)
+        from .sim import scenario as scn
+        from .sim.simulation import Log
+
+        setup = scn.from_log(Log({}, meta), backend=args.backend, settings=[(k, v) for k, v, _ in settings])
         log_every = args.log_every or meta.get("log_every", 1)
     else:
-        scenario = scn.apply_settings(scn.load_scenario(args.scenario or "free-motion"), settings)
-        setup = scn.build(scenario, backend=args.backend or "auto", **overrides)
+        scenario = _apply(schema, schema.load_scenario(args.scenario or "free-motion"), settings)
+        _check_robots(scenario)
+        from .sim import scenario as scn
+
+        setup = scn.build(scenario, backend=args.backend or "auto")
     monitor = None
     if args.live:
         from .viz import LiveView
@@ -317,18 +373,30 @@ def _view(args) -> int:
 
 
 def _list(args) -> int:
-    from .robot import available_robots
-    from .sim.scenario import available_scenarios, load_scenario
-
     import textwrap
 
-    print("scenarios:")
+    from .robot_files import available_robots
+    from .sim.schema import available_scenarios, load_scenario
+
+    if args.name is not None:  # one scenario in full: its description and its TOML
+        scenario = load_scenario(args.name)
+        print(f"{scenario['name']}:")
+        print(textwrap.fill(scenario.get("description", ""), width=100, initial_indent="  ",
+                            subsequent_indent="  "))
+        keys = {k: v for k, v in scenario.items() if k not in ("name", "description")}
+        for key, value in keys.items():
+            print(f"  {key} = {value!r}")
+        return 0
+    print("scenarios:" + ("" if args.long else " (redteleop list NAME or --long: the full descriptions)"))
     names = available_scenarios()
     width = max(map(len, names), default=0)
     for name in names:
-        # whole words only: the first sentence, shortened at a word boundary
-        text = load_scenario(name).get("description", "").split(". ")[0]
-        print(f"  {name:{width}s} {textwrap.shorten(text, width=90, placeholder=' ...')}")
+        text = load_scenario(name).get("description", "")
+        if args.long:
+            print(textwrap.fill(text, width=100, initial_indent=f"  {name:{width}s} ",
+                                subsequent_indent=" " * (width + 3)))
+        else:  # whole words only: the first sentence, shortened at a word boundary
+            print(f"  {name:{width}s} {textwrap.shorten(text.split('. ')[0], width=90, placeholder=' ...')}")
     print("robots:", ", ".join(available_robots()))
     return 0
 
@@ -418,10 +486,10 @@ def _silence_stdout() -> None:
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status (2 for bad input, 130 for Ctrl-C,
     143 for SIGTERM)."""
-    args = _parser().parse_args(argv)
     in_main = threading.current_thread() is threading.main_thread()
     old_term = signal.signal(signal.SIGTERM, _on_sigterm) if in_main else None
     try:
+        args = _parser().parse_args(argv)
         with warnings.catch_warnings():
             warnings.showwarning = _one_line_warning
             status = {"run": _run, "tune": _tune, "sweep": _sweep, "view": _view, "list": _list,

@@ -18,7 +18,7 @@ from .frames import frame_id
 from .preflight import HomeReport, check_home, preflight as _preflight
 from .robot import Arm, RobotSpec
 
-TASKS = {"position": 3, "pose": 6}
+from .tasks import TASKS
 
 #: Default delta of Remark 2: the smallest singular value of J_f (units 1/(kg m)) below
 #: which the controller refuses to run. Two Pandas with armature 0.1 sit at ~0.3-1.5 in

@@ -4,7 +4,6 @@ Pinocchio model with rotor inertia, limits, an end-effector frame and a base pla
 from __future__ import annotations
 
 import os
-import sys
 import tomllib
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -17,43 +16,15 @@ import pinocchio as pin
 from .errors import FrameError, RobotConfigError
 from .frames import disambiguate, frame_id
 from .joints import JointCoordinates
+from .robot_files import available_robots, find_robot_file, robot_dirs
+
+__all__ = ["Arm", "RobotSpec", "available_robots", "example_robot_data_urdf", "find_robot_file",
+           "load_robot_spec", "robot_dirs"]
 
 _SPEC_KEYS = {"name", "description", "urdf", "model", "limits"}
 _URDF_KEYS = {"example_robot_data", "path", "package_dirs"}
 _MODEL_KEYS = {"locked_joints", "locked_values", "frame", "home", "armature"}
 _LIMIT_KEYS = {"effort", "velocity", "lower", "upper"}
-
-
-def robot_dirs() -> list[Path]:
-    """Where robot names are looked up: $REDTELEOP_ROBOTS (os.pathsep separated), the
-    source checkout's ``robots/``, then the installed ``share/redteleop/robots``."""
-    dirs = [Path(p) for p in os.environ.get("REDTELEOP_ROBOTS", "").split(os.pathsep) if p]
-    dirs.append(Path(__file__).resolve().parent.parent / "robots")
-    dirs.append(Path(sys.prefix) / "share" / "redteleop" / "robots")
-    return dirs
-
-
-def available_robots() -> list[str]:
-    names: set[str] = set()
-    for d in robot_dirs():
-        if d.is_dir():
-            names.update(p.stem for p in d.glob("*.toml"))
-    return sorted(names)
-
-
-def find_robot_file(name_or_path: str | os.PathLike) -> Path:
-    text = str(name_or_path)
-    path = Path(text)
-    if text.endswith(".toml") or os.sep in text:
-        if not path.is_file():
-            raise RobotConfigError(f"robot file not found: {path}")
-        return path
-    for d in robot_dirs():
-        candidate = d / f"{text}.toml"
-        if candidate.is_file():
-            return candidate
-    raise RobotConfigError(
-        f"unknown robot {text!r}: expected one of {available_robots()} or a path to a robot TOML")
 
 
 @dataclass(frozen=True)

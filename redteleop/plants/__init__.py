@@ -6,12 +6,15 @@ plant=...)`` drives it. The shipped one, :class:`Plant`, is semi-implicit Euler 
 ``pinocchio.aba`` for both arms at once.
 """
 
-from typing import Protocol, runtime_checkable
+import importlib
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
-from .euler import STATE_EXCEEDED, STEP_OK, TORQUE_EXCEEDED, Plant, semi_implicit_euler
 from .objects import ContactObject
+
+if TYPE_CHECKING:
+    from .euler import STATE_EXCEEDED, STEP_OK, TORQUE_EXCEEDED, Plant, semi_implicit_euler
 
 
 @runtime_checkable
@@ -29,12 +32,15 @@ class PlantLike(Protocol):
         STATE_EXCEEDED, the new state is non-finite or a joint speed is above ``v_max``."""
 
 
-def __getattr__(name):
-    # MuJoCo is optional: import it only when its plant is asked for
-    if name == "MujocoPlant":
-        from . import mujoco
+#: Loaded when first asked for: Pinocchio (the Euler plant) and MuJoCo (optional) are slow
+#: to import, and ``objects`` is what the scenario validation needs.
+_LAZY = {"MujocoPlant": "mujoco", "Plant": "euler", "semi_implicit_euler": "euler", "STEP_OK": "euler",
+         "STATE_EXCEEDED": "euler", "TORQUE_EXCEEDED": "euler"}
 
-        return getattr(mujoco, name)
+
+def __getattr__(name):
+    if name in _LAZY:
+        return getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 

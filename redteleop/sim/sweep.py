@@ -45,6 +45,7 @@ import numpy as np
 from ..analysis.metrics import summary
 from ..errors import DivergenceError, RedteleopError, ScenarioError, SweepError
 from . import scenario as scn
+from .schema import _number
 
 #: Sweep-spec keys that are not scenario keys.
 SPEC_KEYS = ("scenario", "grid", "random")
@@ -202,7 +203,7 @@ def load_spec(spec) -> SweepSpec:
         kind = next(iter(value), None) if isinstance(value, dict) and len(value) == 1 else None
         args = value.get(kind) if kind else None
         if kind not in DISTRIBUTIONS or not (isinstance(args, list) and len(args) == 2
-                                             and all(scn._number(a) for a in args)):
+                                             and all(_number(a) for a in args)):
             raise SweepError(f"sweep spec [random] {key!r}: expected {{ uniform = [low, high] }} or "
                              f"{{ normal = [mu, sigma] }}, got {value!r}")
         if (kind == "uniform" and not args[0] < args[1]) or (kind == "normal" and not args[1] > 0):

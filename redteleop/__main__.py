@@ -1,0 +1,7 @@
+"""``python -m redteleop``: the command line (``redteleop``)."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())
