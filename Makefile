@@ -8,12 +8,15 @@ STAMP := $(VENV)/.installed
 .PHONY: demo test bench compare delay clean
 
 $(STAMP): pyproject.toml
+	@echo "make: installing redteleop and its dependencies into $(VENV), once (about 1 min)..."
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
 demo: $(STAMP)
+	@echo "make demo: redteleop run free-motion (two Pandas, 8 s simulated); the first run in a checkout"
+	@echo "  compiles the control law with numba once (about 1.5 min on 2 free cores, up to 9 min on busy ones)"
 	$(BIN)/redteleop run free-motion
 
 test: $(STAMP)

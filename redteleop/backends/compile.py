@@ -20,6 +20,7 @@ import contextlib
 import hashlib
 import os
 import sys
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -55,6 +56,11 @@ def source_files(sources: Sequence[str]) -> list[Path]:
     return files
 
 
+def cache_root() -> Path:
+    """The folder of the compiled-code caches: ``$XDG_CACHE_HOME/redteleop``."""
+    return Path(os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")) / "redteleop"
+
+
 def cache_dir(sources: Sequence[str] = LAW_SOURCES, extra: bytes = b"") -> str:
     """A cache folder keyed by the sources of the compiled code (and ``extra``, e.g. the
     sources of user functions it calls): ``$XDG_CACHE_HOME/redteleop/numba-<digest>``."""
@@ -64,8 +70,7 @@ def cache_dir(sources: Sequence[str] = LAW_SOURCES, extra: bytes = b"") -> str:
         digest.update(path.read_bytes())
     digest.update(numba.__version__.encode())
     digest.update(extra)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return str(Path(base) / "redteleop" / f"numba-{digest.hexdigest()[:16]}")
+    return str(cache_root() / f"numba-{digest.hexdigest()[:16]}")
 
 
 def _llvm_default_threshold() -> int:
@@ -124,12 +129,35 @@ def _cache_folder(folder: str) -> Iterator[None]:
 Announcer = Callable[[str], Callable[[float], None]]
 
 
+#: Measured on this project's 2-core machine (the position-task step of two Pandas, cold
+#: cache): 75 s alone, 537 s with its cores shared by other jobs; a first run says so.
+EXPECTED = "about 1.5 min on 2 free cores, up to 9 min on busy ones"
+#: Seconds between the "still compiling" lines (on a terminal the line updates in place).
+HEARTBEAT = 10.0
+
+
 def _print_announcer(what: str) -> Callable[[float], None]:
     if sys.stderr is None:
         return lambda seconds: None
-    print(f"redteleop: compiling {what} with numba, once (cached for later runs; "
-          "about 1-2 min on a 2-core machine)...", file=sys.stderr, flush=True)
-    return lambda seconds: print(f"redteleop: compiled {what} in {seconds:.0f} s", file=sys.stderr, flush=True)
+    print(f"redteleop: compiling {what} with numba, once: later runs load it from the cache in "
+          f"{cache_root()} ({EXPECTED})...", file=sys.stderr, flush=True)
+    stop = threading.Event()
+    tty = sys.stderr.isatty()
+
+    def beat() -> None:  # progress: never silent for more than HEARTBEAT s
+        t0 = time.perf_counter()
+        while not stop.wait(HEARTBEAT):
+            line = f"redteleop: still compiling, {time.perf_counter() - t0:.0f} s so far"
+            print(f"\r{line}" if tty else line, end="" if tty else "\n", file=sys.stderr, flush=True)
+
+    thread = threading.Thread(target=beat, name="redteleop-compile-progress", daemon=True)
+    thread.start()
+
+    def done(seconds: float) -> None:
+        stop.set()
+        thread.join()
+        print(("\r" if tty else "") + f"redteleop: compiled {what} in {seconds:.0f} s", file=sys.stderr, flush=True)
+    return done
 
 
 announce: Announcer = _print_announcer

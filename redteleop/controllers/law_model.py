@@ -200,6 +200,12 @@ class LawModel:
         self.one_call = self.backend == "numba"
         arms = "/".join(a.name for a in tele.arms)
         what = f"the control step for {arms}, {tele.task} task (n = {n1}, {n2}; m = {m})"
+        # a class of the user's inside the kernel makes a step of its own: say so, it is
+        # the whole law compiling again, not a small function
+        inside = [obj for obj in (*self.subtasks, assist) if getattr(type(obj), "jit_terms", None) is not None]
+        yours = sorted({type(obj).__name__ for obj in inside if not type(obj).__module__.startswith("redteleop.")})
+        if yours:
+            what += f" with your {', '.join(yours)} inside it (the whole law compiles again for it)"
         self.law: Law = compiled_step(plan.hooks, self.sizes, what) if self.backend == "numba" \
             else numpy_step(plan.hooks)
         _check_pinocchio(self)
