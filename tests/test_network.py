@@ -177,7 +177,7 @@ def test_cli_runs_split_and_refuses_a_bad_loss(capsys, tmp_path):
     assert main(["run", "free-motion", "--duration", "0.2", "--delay", "0.01", "--loss", "0.2",
                  "--out", str(out), "--plot", str(tmp_path / "run.png")]) == 0
     text = capsys.readouterr().out
-    assert "channel delay m->s / s->m (ms)" in text and "packets lost / sent" in text
+    assert "channel delay master -> slave, ms" in text and "packets lost" in text and "packets sent" in text
     meta = rt.Log.load(out).meta
     assert meta["channel"]["delay"] == [0.01, 0.01] and meta["channel"]["counts"]["master_to_slave"]["lost"] > 0
     assert (tmp_path / "run_network.png").is_file()

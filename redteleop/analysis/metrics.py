@@ -76,6 +76,7 @@ def summary(log, tele: Teleoperator, late: float = 0.25) -> dict[str, float]:
             _rms(np.linalg.norm(FTb, axis=1)), 1e-12)
     if "e_N_dot" in log:
         eN = np.linalg.norm(log["e_N_dot"], axis=1)
+        out["e_N_dot_initial"] = float(eN[0])
         out["e_N_dot_final"] = float(eN[-1])
         out["e_N_dot_late_rms"] = _rms(eN[k0:])
         out["e_N_dot_max"] = float(eN.max())
@@ -105,58 +106,62 @@ def summary(log, tele: Teleoperator, late: float = 0.25) -> dict[str, float]:
     return out
 
 
-_ROWS = [
-    ("||e1|| tracking ({unit})", "e1_initial", "e1_final", "e1_late_rms"),
-    ("||e2|| coordination ({unit})", "e2_initial", "e2_final", "e2_late_rms"),
-]
 #: Width of the label column and of each value column of the table.
 LABEL_WIDTH, VALUE_WIDTH = 40, 14
 
 
 def format_summary(s: dict[str, float], title: str = "") -> str:
-    """The summary as a plain-text table. "late": the last 25 % of the run's rows
+    """The summary as plain text: a table of the signals with an initial, a final and a
+    late value (columns ``initial``, ``final``, ``late RMS``), then one line per single
+    figure, its label saying what it is. "late": the last 25 % of the run's rows
     (``summary(late=0.25)``); the errors are in m (position task) or in m and rad mixed
     (pose task: position and rotation-vector rows)."""
     L, W = LABEL_WIDTH, VALUE_WIDTH
     unit = "m, rad" if s.get("m", 3) == 6 else "m"
-    lines = []
-    if title:
-        lines.append(title)
-    lines.append(f"{'quantity':{L}s} {'initial':>{W}s} {'final':>{W}s} {'late RMS':>{W}s}")
-    for label, a, b, c in _ROWS:
-        lines.append(f"{label.format(unit=unit):{L}s} {s[a]:{W}.3e} {s[b]:{W}.3e} {s[c]:{W}.3e}")
-    def row(label, value, fmt=f"{{:{W}.3e}}"):
-        lines.append(f"{label:{L}s} {'':{W}s} {'':{W}s} {fmt.format(value)}")
-    if "F_hat_rel_err_late" in s:
-        row("||F_hat - F|| / ||F|| (late)", s["F_hat_rel_err_late"])
-    if "F_T_hat_rel_err_late" in s:
-        row("||F_T_hat - F_T_bar|| / ||F_T_bar||", s["F_T_hat_rel_err_late"])
+    lines = [title] if title else []
+    lines.append(f"{'signal':{L}s} {'initial':>{W}s} {'final':>{W}s} {'late RMS':>{W}s}")
+
+    def signal(label: str, key: str, fmt: str = ".3e", late: bool = True) -> None:
+        values = [s.get(f"{key}_initial"), s.get(f"{key}_final"), s.get(f"{key}_late_rms") if late else None]
+        cells = ["" if v is None else f"{v:{fmt}}" for v in values]
+        lines.append(f"{label:{L}s} " + " ".join(f"{c:>{W}s}" for c in cells))
+
+    signal(f"||e1|| tracking ({unit})", "e1")
+    signal(f"||e2|| coordination ({unit})", "e2")
     if "e_N_dot_final" in s:
-        lines.append(f"{'||e_N_dot|| (max / final / late)':{L}s} {s['e_N_dot_max']:{W}.3e} "
-                     f"{s['e_N_dot_final']:{W}.3e} {s['e_N_dot_late_rms']:{W}.3e}")
+        signal("||e_N_dot|| (rad/s)", "e_N_dot")
+    if "y_a_initial" in s:
+        signal("y_a, sub-task activation (78)", "y_a", ".4f", late=False)
+    signal("joint-limit margin (fraction of range)", "joint_margin", ".4f", late=False)
+    lines.append("")
+    lines.append(f"{'figure':{L}s} {'value':>{W}s}")
+
+    def figure(label: str, key: str, fmt: str = ".3e", scale: float = 1.0) -> None:
+        if key in s:
+            lines.append(f"{label:{L}s} {scale * s[key]:{W}{fmt}}")
+
+    figure("||F_hat - F|| / ||F|| (late RMS)", "F_hat_rel_err_late")
+    figure("||F_T_hat - F_T_bar|| / ||F_T_bar||", "F_T_hat_rel_err_late")
+    figure("max ||e_N_dot|| (rad/s)", "e_N_dot_max")
     if "y_a_min" in s:
         span = f"{s['y_a_min']:.4f}..{s['y_a_max']:.4f}"
-        lines.append(f"{'y_a (initial / final / range)':{L}s} {s['y_a_initial']:{W}.4f} {s['y_a_final']:{W}.4f} "
-                     f"{span:>{W}s}")
-    lines.append(f"{'joint-limit margin (initial/final/min)':{L}s} {s['joint_margin_initial']:{W}.4f} "
-                 f"{s['joint_margin_final']:{W}.4f} {s['joint_margin_min']:{W}.4f}")
-    if "contact_force_max" in s:
-        lines.append(f"{'contact force, N (max / late)':{L}s} {s['contact_force_max']:{W}.3f} {'':{W}s} "
-                     f"{s['contact_force_late']:{W}.3f}")
-        row("operator force at master tool, N", s["operator_force_late"], f"{{:{W}.3f}}")
-        if "force_ratio_late" in s:
-            row("|f_contact| / |f_operator| (late)", s["force_ratio_late"], f"{{:{W}.3f}}")
-            row("||e2|| in contact (late RMS)", s["e2_contact_late"])
-        row("energy into the environment, J", s["contact_energy"], f"{{:{W}.4f}}")
-    if "delay_master_to_slave" in s:
-        lines.append(f"{'channel delay m->s / s->m (ms)':{L}s} {1e3 * s['delay_master_to_slave']:{W}.3g} "
-                     f"{1e3 * s['delay_slave_to_master']:{W}.3g} jitter {1e3 * s['jitter']:.3g} ms, "
-                     f"loss {100 * s['loss']:.3g} %")
-        lines.append(f"{'packets lost / sent':{L}s} {s['packets_lost']:{W}.0f} {s['packets_sent']:{W}.0f}")
-    if "E_channel_final" in s:
-        lines.append(f"{'channel energy generated (J) final/max':{L}s} {s['E_channel_final']:{W}.3e} "
-                     f"{s['E_channel_max']:{W}.3e}")
-    row("max |tau| / effort limit", s["tau_over_limit_max"], f"{{:{W}.3f}}")
-    row("max |v| / velocity limit", s["v_over_limit_max"], f"{{:{W}.3f}}")
+        lines.append(f"{'y_a range (min..max)':{L}s} {span:>{W}s}")
+    figure("min joint-limit margin", "joint_margin_min", ".4f")
+    figure("contact force max, N", "contact_force_max", ".3f")
+    figure("contact force late mean, N", "contact_force_late", ".3f")
+    figure("operator force at master tool late, N", "operator_force_late", ".3f")
+    figure("|f_contact| / |f_operator| (late)", "force_ratio_late", ".3f")
+    figure(f"||e2|| in contact (late RMS, {unit})", "e2_contact_late")
+    figure("energy into the environment, J", "contact_energy", ".4f")
+    figure("channel delay master -> slave, ms", "delay_master_to_slave", ".3g", 1e3)
+    figure("channel delay slave -> master, ms", "delay_slave_to_master", ".3g", 1e3)
+    figure("channel jitter, ms", "jitter", ".3g", 1e3)
+    figure("channel loss, %", "loss", ".3g", 100.0)
+    figure("packets sent", "packets_sent", ".0f")
+    figure("packets lost", "packets_lost", ".0f")
+    figure("channel energy generated, final, J", "E_channel_final")
+    figure("channel energy generated, max, J", "E_channel_max")
+    figure("max |tau| / effort limit", "tau_over_limit_max", ".3f")
+    figure("max |v| / velocity limit", "v_over_limit_max", ".3f")
     lines.append(f"(late: the last {100 * s.get('late', 0.25):g} % of the run's rows)")
     return "\n".join(lines)
