@@ -422,21 +422,42 @@ def _robot(args) -> int:
     return 0
 
 
+#: The metrics the sweep's closing table shows beside each row's parameters.
+_SWEEP_COLUMNS = ("status", "e1_late_rms", "e2_late_rms", "F_hat_rel_err_late", "t_end", "wall_time")
+#: Rows of the closing table printed in full (the rest: redteleop.sim.sweep.load_results).
+_SWEEP_ROWS = 20
+
+
+def _sweep_table(df, params: list[str]) -> str:
+    """The closing table: each run's parameters and headline metrics."""
+    columns = ["run", *params, *(c for c in _SWEEP_COLUMNS if c in df.columns)]
+    shown = df[columns].head(_SWEEP_ROWS)
+    text = shown.to_string(index=False, float_format=lambda x: f"{x:.4g}")
+    if len(df) > _SWEEP_ROWS:
+        text += f"\n... {len(df) - _SWEEP_ROWS} more rows (redteleop.sim.sweep.load_results)"
+    return text
+
+
 def _sweep(args) -> int:
-    from .sim.sweep import sweep
+    from .sim.sweep import Store, load_spec, sweep
 
     if args.workers is not None and args.scheduler is not None:
         raise RedteleopError("give --workers (a local cluster) or --scheduler (an existing one), not both")
+    spec = load_spec(args.spec)
+    total = len(spec)
+    already = len(Store(args.out).done() & {r.index for r in spec.runs()}) if args.out.is_dir() else 0
+    what = f"{already} of {total} runs already done in {args.out}, running {total - already}" if already \
+        else f"{total} runs into {args.out}"
+    print(f"redteleop: sweep of {spec.base.get('name', 'the scenario')}: {what}", file=sys.stderr, flush=True)
     try:
-        df = sweep(args.spec, client=args.scheduler, out=args.out, workers=args.workers)
+        df = sweep(spec, client=args.scheduler, out=args.out, workers=args.workers)
     except KeyboardInterrupt:
-        from .sim.sweep import Store
-
         done = len(Store(args.out).done())
-        print(f"redteleop: interrupted; {done} finished runs are in {args.out}, rerun the same command to "
-              "run the rest", file=sys.stderr)
+        print(f"redteleop: interrupted; {done} of {total} runs are in {args.out} ({total - done} left), rerun the "
+              "same command to run the rest", file=sys.stderr)
         return 130
     counts = df["status"].value_counts()
+    print(_sweep_table(df, spec.params))
     print(f"{len(df)} runs: " + ", ".join(f"{counts.get(k, 0)} {k}" for k in ("ok", "diverged", "error"))
           + f"; results in {args.out} (redteleop.sim.sweep.load_results)")
     return 0

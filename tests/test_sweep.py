@@ -214,9 +214,10 @@ def _stop(proc: subprocess.Popen) -> None:
 
 
 def test_resume_after_sigint(tmp_path):
-    """SIGINT to ``redteleop sweep`` after some rows: exit 130 and one line; the finished
-    rows are on disk. The same command again runs only the missing rows: complete, no
-    duplicates, the first attempt's parts untouched. Each row simulates 5 s (about 0.1 s
+    """SIGINT to ``redteleop sweep`` after some rows: exit 130 and a line giving the rows
+    kept out of the total; the finished rows are on disk. The same command again says how
+    many are done, runs only the missing rows (complete, no duplicates, the first attempt's
+    parts untouched) and prints a table of every run. Each row simulates 5 s (about 0.1 s
     of wall time at 50k steps/s), so the seven rows after the first take far longer than
     the interrupt takes to land (with 1 s rows a fast machine finished all eight first)."""
     spec = tmp_path / "mc.toml"
@@ -240,8 +241,14 @@ def test_resume_after_sigint(tmp_path):
     first = {p.name: p.read_bytes() for p in sw.Store(out).parts()}
     done = sw.Store(out).done()
     assert 0 < len(done) < 8
+    # the interrupt says how many of the total are kept; the rerun how many it skips
+    assert f"interrupted; {len(done)} of 8 runs are in {out} ({8 - len(done)} left)" in stderr, stderr
     again = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
+    assert f"{len(done)} of 8 runs already done in {out}, running {8 - len(done)}" in again.stderr
+    table = [line.split() for line in again.stdout.splitlines()]
+    assert table[0][:2] == ["run", "operator.stiffness"] and "e2_late_rms" in table[0]
+    assert [int(row[0]) for row in table[1:9]] == list(range(8))   # one row per run, in order
     df = sw.Store(out).load()
     assert sorted(df["run"]) == list(range(8))
     assert set(df["status"]) == {"ok"}
