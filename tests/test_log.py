@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from redteleop import Log
+from redteleop.sim.simulation import KNOT_SPACING
 from redteleop.sim import scenario as scn
 from redteleop.law.task_space import apply_S_into
 
@@ -38,12 +39,32 @@ def test_required_keys_and_shapes(run):
 
 
 def test_F_T_bar_is_S_Jf_F(run):
+    """At a knot row (where J and J M^-1 are evaluated) F_T = J_f F and F_T_bar = S J_f F
+    to rounding; and deriving every row (spacing 0) gives the same at any row."""
     setup, log = run
     tele = setup.tele
-    k = len(log["t"]) // 2
-    snap = tele.compute(log["q"][k], log["v"][k])
-    assert np.allclose(log["F_T"][k], snap.Jf @ log["F"][k], rtol=1e-10, atol=1e-12)
-    assert np.allclose(log["F_T_bar"][k], apply_S(snap.Jf @ log["F"][k]), rtol=1e-10, atol=1e-12)
+    stride = int(round(KNOT_SPACING / setup.dt))
+    k = stride * (len(log["t"]) // (2 * stride))
+    every = Log(dict(log._arrays), log.meta, tele)._derive(0, spacing=0)
+    for row, derived in ((k, log), (k + stride // 2, every)):
+        snap = tele.compute(log["q"][row], log["v"][row])
+        assert np.allclose(derived["F_T"][row], snap.Jf @ log["F"][row], rtol=1e-10, atol=1e-12)
+        assert np.allclose(derived["F_T_bar"][row], apply_S(snap.Jf @ log["F"][row]), rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["free-motion", "rigid-contact-feedback"])
+def test_derived_rows_between_knots(name):
+    """The spline through the knots against every row evaluated, over a run's first 2 s
+    (the release off the start pose, the fastest motion; on the table, the impact, where
+    v jumps): within 1e-4 of the signal's largest value, below what any printed figure of
+    the summary or the condition report resolves (relative errors >= 1e-3, bounds at a
+    1.5 margin). A spline through values 0.02 s apart whose fourth derivative is of the
+    motion's own rate (< 1 Hz here) is far closer; the bound holds the impact's kink."""
+    setup = scn.build(scn.load_scenario(name), duration=2.0)
+    log = scn.run(setup, progress=False)
+    exact = Log(dict(log._arrays), log.meta, setup.tele)._derive(0, spacing=0)
+    for key in ("F_T", "F_T_bar", "xdot"):
+        assert np.max(np.abs(log[key] - exact[key])) < 1e-4 * np.max(np.abs(exact[key])), key
 
 
 def test_row_k_torque_is_computed_from_row_k_state(run):

@@ -78,6 +78,81 @@ _task_jacobians_into = compile_law(task_jacobians_into, ("law", "sim"))
 _apply_S_rows_into = compile_law(apply_S_rows_into, ("law", "sim"))
 
 
+#: Simulated time between the rows at which ``Log`` evaluates J(q) and J M^-1 (q) for the
+#: derived keys (s); a cubic spline through them gives the rows between. Measured against
+#: every row evaluated (shipped scenarios, dt = 1e-3): largest error 3e-6 of max |F_T_bar|
+#: in free motion, 7e-6 at a rigid table's impact (where v jumps); 40 ms gave 2e-4 there.
+KNOT_SPACING = 0.02
+
+
+def knot_rows(K: int, stride: int) -> np.ndarray:
+    """Every ``stride``-th row of ``K``, the last included."""
+    return np.unique(np.concatenate([np.arange(0, K, max(1, stride)), [K - 1]])) if K else np.arange(0)
+
+
+def _spline_apply(spline: Any, knots: np.ndarray, X: np.ndarray, out: np.ndarray) -> None:
+    """out[k] = A(k) X[k] for every row k, A the matrix-valued cubic ``spline`` over
+    ``knot_rows`` (uniform but the last): per segment, Horner's rule on its polynomial
+    coefficients applied to the segment's rows of X at once (no per-row matrix is formed)."""
+    c = spline.c  # (4, segments, rows of A, columns of A), highest power first
+    segments = len(knots) - 1
+    stride = int(knots[1] - knots[0])
+    uniform = (segments - 1) * stride  # the rows of the segments of length stride
+    if uniform:
+        Xg = X[:uniform].reshape(segments - 1, stride, X.shape[1])
+        x = np.arange(stride, dtype=float)[None, :, None]
+        ct = np.swapaxes(c[:, :-1], 2, 3)  # (4, segments, columns, rows): batched matmuls
+        acc = Xg @ ct[0]
+        for p in range(1, 4):
+            acc = acc * x + Xg @ ct[p]
+        out[:uniform] = acc.reshape(uniform, -1)
+    last = X[uniform:]
+    x = np.arange(len(last), dtype=float)[:, None]
+    acc = last @ c[0, -1].T
+    for p in range(1, 4):
+        acc = acc * x + last @ c[p, -1].T
+    out[uniform:] = acc
+
+
+def _jacobians_at(tele: Teleoperator, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """J (2m x nv, both arms' task Jacobians, block diagonal) and J M^-1 at each
+    configuration of ``q`` (rows x nq): Pinocchio on the combined model, the task Jacobians
+    from the law's own functions, the solves batched over blocks of rows."""
+    K, nv, m = len(q), tele.nv, tele.m
+    model = tele.model
+    data = model.createData()
+    fids = [tele.frame_id(i) for i in range(2)]
+    pose = tele.task == "pose"
+    J_all, JMinv = np.zeros((K, 2 * m, nv)), np.empty((K, 2 * m, nv))
+    block = 4096
+    M = np.empty((block, nv, nv))
+    frames = [(np.empty((block, 3)), np.empty((block, 3, 3)), np.empty((block, 6, arm.n)),
+               np.empty((block, m, arm.n)), np.zeros(coordinates_size(arm.n, m))) for arm in tele.arms]
+    for k0 in range(0, K, block):
+        n = min(block, K - k0)
+        J = J_all[k0:k0 + n]
+        for b in range(n):
+            qk = q[k0 + b]
+            pin.computeJointJacobians(model, data, qk)  # also the placements (forward kinematics)
+            M[b] = pin.crba(model, data, qk)
+            for i, (fid, s) in enumerate(zip(fids, tele.slices)):
+                P, R, J6, _, _ = frames[i]
+                oMf = pin.updateFramePlacement(model, data, fid)
+                P[b], R[b] = oMf.translation, oMf.rotation
+                J6[b] = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:, s]
+        for i, (s, ts) in enumerate(zip(tele.slices, tele.task_slices)):
+            P, R, J6, Jt, coords = frames[i]
+            if pose:
+                _task_jacobians_into(Jt[:n], True, P[:n], R[:n], J6[:n], tele._home_p[i], tele._home_R[i], coords)
+                J[:, ts, s] = Jt[:n]
+            else:  # the position task's Jacobian is the frame Jacobian's linear rows
+                J[:, ts, s] = J6[:n, :3]
+        Mb = np.triu(M[:n]) + np.swapaxes(np.triu(M[:n], 1), 1, 2)  # crba fills the upper triangle
+        # J M^-1 = (M^-1 J^T)^T, M symmetric
+        JMinv[k0:k0 + n] = np.swapaxes(np.linalg.solve(Mb, np.swapaxes(J, 1, 2)), 1, 2)
+    return J_all, JMinv
+
+
 def versions() -> dict[str, str]:
     """The versions a log records (its rerun warns when they differ); read from the
     installed distributions, so no package is imported for it (once per process: reading
@@ -148,47 +223,34 @@ class Log(Mapping):
                                      delta_relative=0.0, preflight=False)
         return self.tele
 
-    def _derive(self, start: int = 0) -> dict[str, np.ndarray]:
+    def _derive(self, start: int = 0, spacing: float | None = None) -> dict[str, np.ndarray]:
         """F_T = J_f F = J M^-1 F and F_T_bar = S F_T (56), x_dot = J v, from the logged
         (q, v, F), for the rows from ``start`` on (stored in the log when that is all of
-        them). Per row, Pinocchio on the combined model (both arms in one call) gives M and
-        the frame Jacobians; the task Jacobians and S come from the law's own functions and
-        the solves run batched over blocks of rows (bounded memory)."""
+        them). J(q) and J(q) M(q)^-1 depend on the configuration only, which moves slowly
+        against the rows: Pinocchio (on the combined model, both arms in one call) and the
+        law's own task Jacobians evaluate them at knot rows ``spacing`` s apart (default
+        :data:`KNOT_SPACING`; 0: every row), a cubic spline through the knots gives every
+        row's, applied to that row's own F and v (``tests/test_log.py`` bounds the
+        difference to every row evaluated)."""
         tele = self._teleoperator()
         q, v, F = (self._arrays[k][start:] for k in ("q", "v", "F"))
-        K, nv, m = len(q), tele.nv, tele.m
-        model = tele.model
-        data = model.createData()
-        fids = [tele.frame_id(i) for i in range(2)]
-        pose = tele.task == "pose"
+        K, m = len(q), tele.m
+        t = self._arrays["t"]
+        row_dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
+        spacing = KNOT_SPACING if spacing is None else spacing
+        knots = knot_rows(K, max(1, int(round(spacing / row_dt))) if spacing > 0 else 1)
+        if len(knots) < 4:  # too few for a spline: every row
+            knots = np.arange(K)
+        J, JMinv = _jacobians_at(tele, q[knots])
         F_T, xdot = np.empty((K, 2 * m)), np.empty((K, 2 * m))
-        block = 4096
-        M = np.empty((block, nv, nv))
-        J = np.zeros((block, 2 * m, nv))
-        frames = [(np.empty((block, 3)), np.empty((block, 3, 3)), np.empty((block, 6, arm.n)),
-                   np.empty((block, m, arm.n)), np.zeros(coordinates_size(arm.n, m))) for arm in tele.arms]
-        for k0 in range(0, K, block):
-            n = min(block, K - k0)
-            for b in range(n):
-                qk = q[k0 + b]
-                pin.computeJointJacobians(model, data, qk)  # also the placements (forward kinematics)
-                M[b] = pin.crba(model, data, qk)
-                for i, (fid, s) in enumerate(zip(fids, tele.slices)):
-                    P, R, J6, _, _ = frames[i]
-                    oMf = pin.updateFramePlacement(model, data, fid)
-                    P[b], R[b] = oMf.translation, oMf.rotation
-                    J6[b] = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:, s]
-            for i, (s, ts) in enumerate(zip(tele.slices, tele.task_slices)):
-                P, R, J6, Jt, coords = frames[i]
-                if pose:
-                    _task_jacobians_into(Jt[:n], True, P[:n], R[:n], J6[:n], tele._home_p[i], tele._home_R[i], coords)
-                    J[:n, ts, s] = Jt[:n]
-                else:  # the position task's Jacobian is the frame Jacobian's linear rows
-                    J[:n, ts, s] = J6[:n, :3]
-            Mb = np.triu(M[:n]) + np.swapaxes(np.triu(M[:n], 1), 1, 2)  # crba fills the upper triangle
-            Minv_F = np.linalg.solve(Mb, F[k0:k0 + n, :, None])
-            F_T[k0:k0 + n] = (J[:n] @ Minv_F)[..., 0]
-            xdot[k0:k0 + n] = (J[:n] @ v[k0:k0 + n, :, None])[..., 0]
+        if len(knots) == K:  # every row evaluated
+            np.einsum("kij,kj->ki", JMinv, F, out=F_T)
+            np.einsum("kij,kj->ki", J, v, out=xdot)
+        else:
+            from scipy.interpolate import CubicSpline  # scipy is slow to import: only here
+
+            _spline_apply(CubicSpline(knots, JMinv, axis=0), knots, F, F_T)
+            _spline_apply(CubicSpline(knots, J, axis=0), knots, v, xdot)
         # S with motion scaling and the clutch (redteleop.law.feedback): the lower half is
         # kappa K_p F_T,1 - F_T,2; K_p = I and kappa = 1 give the paper's S F_T exactly
         kp = np.ones(m)
