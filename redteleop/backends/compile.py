@@ -140,7 +140,7 @@ def _print_announcer(what: str) -> Callable[[float], None]:
     if sys.stderr is None:
         return lambda seconds: None
     print(f"redteleop: compiling {what} with numba, once: later runs load it from the cache in "
-          f"{cache_root()} ({EXPECTED})...", file=sys.stderr, flush=True)
+          f"{cache_root()}...", file=sys.stderr, flush=True)
     stop = threading.Event()
     tty = sys.stderr.isatty()
 
@@ -164,19 +164,21 @@ announce: Announcer = _print_announcer
 
 
 def compile_law(func: Callable[..., Any], sources: Sequence[str] = LAW_SOURCES, extra: bytes = b"",
-                signature: Any = None, inline: bool = False, what: str | None = None) -> Callable[..., Any]:
+                signature: Any = None, inline: bool = False, what: str | None = None,
+                expected: str | None = None) -> Callable[..., Any]:
     """``func`` compiled with numba, cached on disk in a folder keyed by ``sources`` (the
     package folders its code comes from) and ``extra``; ``func`` itself without numba or
     with ``REDTELEOP_NUMBA=0``. Given a ``signature`` (numba argument types) it is compiled
     now, else at its first call; ``inline``: with every function it calls inlined
     (:data:`INLINE_THRESHOLD`). ``what`` names it in the line a cache miss prints (None:
-    a small function, compiled in seconds, without a line)."""
+    a small function, compiled in seconds, without a line); ``expected``, the time it takes,
+    is said with it (default :data:`EXPECTED`, the whole law's)."""
     if not HAVE_NUMBA or numba_disabled():
         return func
     folder = cache_dir(sources, extra + (b"inline" if inline else b""))
     with _cache_folder(folder):
         dispatcher = numba.njit(cache=True, fastmath=False, nogil=True)(func)
-    _self_healing(dispatcher, what)
+    _self_healing(dispatcher, None if what is None else f"{what} ({expected or EXPECTED})")
     if signature is not None:
         with inlining(INLINE_THRESHOLD) if inline else contextlib.nullcontext():
             dispatcher.compile(signature)

@@ -74,7 +74,9 @@ def apply_S_rows_into(out, y, kp, kappa):
         apply_S_into(out[k], y[k], kpk)
 
 
-_task_jacobians_into = compile_law(task_jacobians_into, ("law", "sim"))
+# the pose task's is a compile of the law's coordinates (66 s measured on busy cores): said
+_task_jacobians_into = compile_law(task_jacobians_into, ("law", "sim"), what="the log's pose-task Jacobians",
+                                   expected="up to about 70 s on busy cores")
 _apply_S_rows_into = compile_law(apply_S_rows_into, ("law", "sim"))
 
 
