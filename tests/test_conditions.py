@@ -75,3 +75,18 @@ def test_a_run_shorter_than_its_ramp_says_so_on_each_violated_line():
                for line in violated), text
     assert text.splitlines()[-1].endswith(f"{len(violated)} violated ({len(violated)} with a stated cause: "
                                           "the theorems' assumptions do not hold on this run)")
+
+
+@pytest.mark.parametrize("rows, window", [(400, 41), (41, 41), (1000, 5)])
+def test_savgol_derivatives_are_scipys(rows, window):
+    """The report's own Savitzky-Golay derivatives are scipy's (mode "interp", the ends
+    included) on noisy data, to rounding."""
+    from scipy.signal import savgol_filter
+
+    from redteleop.analysis.conditions import savgol_derivatives
+
+    y = np.random.default_rng(1).standard_normal((rows, 3)).cumsum(axis=0)
+    d1, d2 = savgol_derivatives(y, window, 0.005)
+    for got, deriv in ((d1, 1), (d2, 2)):
+        want = savgol_filter(y, window, 3, deriv=deriv, delta=0.005, axis=0)
+        assert np.allclose(got, want, rtol=1e-8, atol=1e-8 * np.max(np.abs(want)))

@@ -96,8 +96,6 @@ def rate_bound(signal: np.ndarray, dt: float, smoothing: float = DEFAULT_SMOOTHI
     """sup|x_dot| + sup|x_ddot| per column of ``signal`` (rows = samples at dt) over rows
     ``start:``, from Savitzky-Golay derivatives over a window of ``smoothing`` s (cubic),
     taken on block means of the rows (module docstring: the cost is one pass over the rows)."""
-    from scipy.signal import savgol_filter  # scipy is slow to import: only where it is used
-
     signal = np.asarray(signal, dtype=float)
     window = int(round(smoothing / dt)) | 1  # odd
     if window < 5:
@@ -114,9 +112,30 @@ def rate_bound(signal: np.ndarray, dt: float, smoothing: float = DEFAULT_SMOOTHI
         start = max(0, start - skip) // factor
         dt *= factor
         window = int(round(smoothing / dt)) | 1
-    d1 = savgol_filter(signal, window, 3, deriv=1, delta=dt, axis=0)
-    d2 = savgol_filter(signal, window, 3, deriv=2, delta=dt, axis=0)
+    d1, d2 = savgol_derivatives(signal, window, dt)
     return np.max(np.abs(d1[start:]), axis=0) + np.max(np.abs(d2[start:]), axis=0)
+
+
+def savgol_derivatives(signal: np.ndarray, window: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """First and second Savitzky-Golay derivatives (cubic, odd ``window`` rows, rows dt
+    apart) of each column of ``signal``: the least-squares cubic of the window centred on
+    each row, and at the ends the first and last windows' cubics evaluated at those rows
+    (as ``scipy.signal.savgol_filter(..., mode="interp")``, which ``tests/test_conditions.py``
+    compares it with; scipy.signal is not imported for it: it takes seconds, scipy.stats
+    with it, on every ``run`` and ``summary``)."""
+    y = np.asarray(signal, dtype=float)
+    y2 = y.reshape(len(y), -1)
+    half = window // 2
+    x = np.arange(-half, half + 1) * dt
+    fit = np.linalg.pinv(np.vander(x, 4, increasing=True))   # window samples -> c0 + c1 x + c2 x^2 + c3 x^3
+    coef = np.lib.stride_tricks.sliding_window_view(y2, window, axis=0) @ fit.T  # (rows - 2 half, columns, 4)
+    d1, d2 = np.empty_like(y2), np.empty_like(y2)
+    d1[half:len(y2) - half], d2[half:len(y2) - half] = coef[..., 1], 2.0 * coef[..., 2]
+    for rows, c, at in ((slice(0, half), coef[0], x[:half]), (slice(len(y2) - half, len(y2)), coef[-1], x[half + 1:])):
+        at = at[:, None]
+        d1[rows] = c[:, 1] + 2.0 * c[:, 2] * at + 3.0 * c[:, 3] * at * at
+        d2[rows] = 2.0 * c[:, 2] + 6.0 * c[:, 3] * at
+    return d1.reshape(y.shape), d2.reshape(y.shape)
 
 
 def measure_bounds(log, smoothing: float = DEFAULT_SMOOTHING, tail: float = DEFAULT_TAIL) -> Bounds:
