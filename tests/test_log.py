@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from redteleop import Log
+from redteleop.analysis.contact import tool_forces
 from redteleop.sim.simulation import KNOT_SPACING
 from redteleop.sim import scenario as scn
 from redteleop.law.task_space import apply_S_into
@@ -54,7 +55,8 @@ def test_F_T_bar_is_S_Jf_F(run):
 
 @pytest.mark.parametrize("name", ["free-motion", "rigid-contact-feedback"])
 def test_derived_rows_between_knots(name):
-    """The spline through the knots against every row evaluated, over a run's first 2 s
+    """The spline through the knots against every row evaluated (the log's derived keys
+    and the summary's tool-point forces), over a run's first 2 s
     (the release off the start pose, the fastest motion; on the table, the impact, where
     v jumps): within 1e-4 of the signal's largest value, below what any printed figure of
     the summary or the condition report resolves (relative errors >= 1e-3, bounds at a
@@ -65,6 +67,10 @@ def test_derived_rows_between_knots(name):
     exact = Log(dict(log._arrays), log.meta, setup.tele)._derive(0, spacing=0)
     for key in ("F_T", "F_T_bar", "xdot"):
         assert np.max(np.abs(log[key] - exact[key])) < 1e-4 * np.max(np.abs(exact[key])), key
+    # the summary's tool-point forces and velocity, the same way
+    splined, every = tool_forces(log, setup.tele), tool_forces(log, setup.tele, spacing=0.0)
+    for got, want in zip(splined[1:], every[1:]):
+        assert np.max(np.abs(got - want)) <= 1e-4 * np.max(np.abs(want))   # free motion: no contact, 0
 
 
 def test_row_k_torque_is_computed_from_row_k_state(run):

@@ -13,6 +13,8 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
+from .knots import KNOT_SPACING, splined_products
+
 #: A contact force below this (N) counts as no contact.
 CONTACT_THRESHOLD = 0.5
 
@@ -28,23 +30,33 @@ class ToolForces(NamedTuple):
     slave_velocity: np.ndarray
 
 
-def tool_forces(log, tele, stride: int = 1) -> ToolForces:
-    """The tool-point forces of a log (position rows of the tool frame's Jacobian)."""
-    rows = np.arange(0, len(log["t"]), max(int(stride), 1))
-    q, v, F = log["q"][rows], log["v"][rows], log["F"][rows]
-    out = [np.empty((len(rows), 3)) for _ in range(2)]
-    vel = np.empty((len(rows), 3))
-    for i, (arm, sq, s) in enumerate(zip(tele.arms, tele.q_slices, tele.slices)):
-        model, data = arm.model, arm.create_data()
-        for k in range(len(rows)):
-            qk = q[k, sq]
+def _tool_maps(arm):
+    """configurations -> [[(J M^-1 J^T)^-1 J M^-1, 0], [0, J]] (6 x 2n) per configuration
+    of ``arm``, the maps of [F; v] to its tool-point force and velocity."""
+    model, data, n = arm.model, arm.create_data(), arm.n
+
+    def maps(qs: np.ndarray) -> np.ndarray:
+        A = np.zeros((len(qs), 6, 2 * n))
+        for k, qk in enumerate(qs):
             M = pin.crba(model, data, qk)
             J = pin.computeFrameJacobian(model, data, qk, arm.frame_id, pin.LOCAL_WORLD_ALIGNED)[:3]
             MiJt = np.linalg.solve(M, J.T)
-            out[i][k] = np.linalg.solve(J @ MiJt, MiJt.T @ F[k, s])
-            if i == 1:
-                vel[k] = J @ v[k, s]
-    return ToolForces(log["t"][rows], out[0], out[1], vel)
+            A[k, :3, :n] = np.linalg.solve(J @ MiJt, MiJt.T)
+            A[k, 3:, n:] = J
+        return A
+    return maps
+
+
+def tool_forces(log, tele, stride: int = 1, spacing: float = KNOT_SPACING) -> ToolForces:
+    """The tool-point forces of a log (position rows of the tool frame's Jacobian). The
+    maps (J M^-1 J^T)^-1 J M^-1 and J depend on the configuration only: evaluated at knot
+    rows and splined between them (:mod:`redteleop.analysis.knots`), applied to each row's
+    own F and v (``spacing`` 0: evaluated at every row)."""
+    rows = np.arange(0, len(log["t"]), max(int(stride), 1))
+    t, q, v, F = log["t"], log["q"], log["v"], log["F"]
+    out = [splined_products(t, q[:, sq], np.hstack([F[:, s], v[:, s]]), _tool_maps(arm), spacing)[rows]
+           for arm, sq, s in zip(tele.arms, tele.q_slices, tele.slices)]
+    return ToolForces(t[rows], out[0][:, :3], out[1][:, :3], out[1][:, 3:])
 
 
 def contact_metrics(log, tele, late: float = 0.25, stride: int | None = None) -> dict[str, float]:

@@ -22,6 +22,7 @@ import pinocchio as pin
 from .._version import __version__
 from ..backends.compile import compile_law
 from ..errors import DivergenceError, RedteleopError
+from ..analysis.knots import KNOT_SPACING, knot_rows, spline_apply
 from ..law._layouts import coordinates_size, unpack_coordinates
 from ..law.jit import jitable
 from ..law.coordinates import task_coordinates_into
@@ -78,42 +79,6 @@ def apply_S_rows_into(out, y, kp, kappa):
 _task_jacobians_into = compile_law(task_jacobians_into, ("law", "sim"), what="the log's pose-task Jacobians",
                                    expected="up to about 70 s on busy cores")
 _apply_S_rows_into = compile_law(apply_S_rows_into, ("law", "sim"))
-
-
-#: Simulated time between the rows at which ``Log`` evaluates J(q) and J M^-1 (q) for the
-#: derived keys (s); a cubic spline through them gives the rows between. Measured against
-#: every row evaluated (shipped scenarios, dt = 1e-3): largest error 3e-6 of max |F_T_bar|
-#: in free motion, 7e-6 at a rigid table's impact (where v jumps); 40 ms gave 2e-4 there.
-KNOT_SPACING = 0.02
-
-
-def knot_rows(K: int, stride: int) -> np.ndarray:
-    """Every ``stride``-th row of ``K``, the last included."""
-    return np.unique(np.concatenate([np.arange(0, K, max(1, stride)), [K - 1]])) if K else np.arange(0)
-
-
-def _spline_apply(spline: Any, knots: np.ndarray, X: np.ndarray, out: np.ndarray) -> None:
-    """out[k] = A(k) X[k] for every row k, A the matrix-valued cubic ``spline`` over
-    ``knot_rows`` (uniform but the last): per segment, Horner's rule on its polynomial
-    coefficients applied to the segment's rows of X at once (no per-row matrix is formed)."""
-    c = spline.c  # (4, segments, rows of A, columns of A), highest power first
-    segments = len(knots) - 1
-    stride = int(knots[1] - knots[0])
-    uniform = (segments - 1) * stride  # the rows of the segments of length stride
-    if uniform:
-        Xg = X[:uniform].reshape(segments - 1, stride, X.shape[1])
-        x = np.arange(stride, dtype=float)[None, :, None]
-        ct = np.swapaxes(c[:, :-1], 2, 3)  # (4, segments, columns, rows): batched matmuls
-        acc = Xg @ ct[0]
-        for p in range(1, 4):
-            acc = acc * x + Xg @ ct[p]
-        out[:uniform] = acc.reshape(uniform, -1)
-    last = X[uniform:]
-    x = np.arange(len(last), dtype=float)[:, None]
-    acc = last @ c[0, -1].T
-    for p in range(1, 4):
-        acc = acc * x + last @ c[p, -1].T
-    out[uniform:] = acc
 
 
 def _jacobians_at(tele: Teleoperator, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -251,8 +216,8 @@ class Log(Mapping):
         else:
             from scipy.interpolate import CubicSpline  # scipy is slow to import: only here
 
-            _spline_apply(CubicSpline(knots, JMinv, axis=0), knots, F, F_T)
-            _spline_apply(CubicSpline(knots, J, axis=0), knots, v, xdot)
+            spline_apply(CubicSpline(knots, JMinv, axis=0), knots, F, F_T)
+            spline_apply(CubicSpline(knots, J, axis=0), knots, v, xdot)
         # S with motion scaling and the clutch (redteleop.law.feedback): the lower half is
         # kappa K_p F_T,1 - F_T,2; K_p = I and kappa = 1 give the paper's S F_T exactly
         kp = np.ones(m)
