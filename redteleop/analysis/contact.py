@@ -36,13 +36,14 @@ def _tool_maps(arm):
     model, data, n = arm.model, arm.create_data(), arm.n
 
     def maps(qs: np.ndarray) -> np.ndarray:
-        A = np.zeros((len(qs), 6, 2 * n))
+        M, J = np.empty((len(qs), n, n)), np.empty((len(qs), 3, n))
         for k, qk in enumerate(qs):
-            M = pin.crba(model, data, qk)
-            J = pin.computeFrameJacobian(model, data, qk, arm.frame_id, pin.LOCAL_WORLD_ALIGNED)[:3]
-            MiJt = np.linalg.solve(M, J.T)
-            A[k, :3, :n] = np.linalg.solve(J @ MiJt, MiJt.T)
-            A[k, 3:, n:] = J
+            M[k] = pin.crba(model, data, qk)
+            J[k] = pin.computeFrameJacobian(model, data, qk, arm.frame_id, pin.LOCAL_WORLD_ALIGNED)[:3]
+        MiJt = np.linalg.solve(M, np.swapaxes(J, 1, 2))   # the solves batched over the configurations
+        A = np.zeros((len(qs), 6, 2 * n))
+        A[:, :3, :n] = np.linalg.solve(J @ MiJt, np.swapaxes(MiJt, 1, 2))
+        A[:, 3:, n:] = J
         return A
     return maps
 
