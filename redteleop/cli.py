@@ -132,7 +132,9 @@ def _settings(args, scn) -> list[tuple[str, Any, str]]:
         ("master", args.master, "--master"), ("slave", args.slave, "--slave"), ("task", args.task, "--task"),
         ("dt", args.dt, "--dt"), ("duration", args.duration, "--duration"),
         ("gains.sign_epsilon", args.sign_epsilon, "--sign-epsilon")) if value is not None]
-    out += [(*scn.parse_setting(text), f"--set {text}") for text in args.settings]
+    for text in args.settings:
+        key, value = scn.parse_setting(text)
+        out.append((key, value, f"--set {text}"))
     out += [(f"channel.{key}", value, f"--{key} {value}") for key, value in (
         ("delay", args.delay), ("jitter", args.jitter), ("loss", args.loss)) if value is not None]
     if args.passivity:
