@@ -131,7 +131,7 @@ def format_summary(s: dict[str, float], title: str = "") -> str:
     if "e_N_dot_final" in s:
         signal("||e_N_dot|| (rad/s)", "e_N_dot")
     if "y_a_initial" in s:
-        signal("y_a, sub-task activation (78)", "y_a", ".4f", late=False)
+        signal("y_a = sum exp(-k rho), (77), (78)", "y_a", ".4f", late=False)
     signal("joint-limit margin (fraction of range)", "joint_margin", ".4f", late=False)
     lines.append("")
     lines.append(f"{'figure':{L}s} {'value':>{W}s}")
