@@ -28,6 +28,7 @@ from ..forces import FreeSpace, SoftWall, SpringOperator
 from ..law.params import Gains, SafetyLimits, Teleop
 from ..model import Teleoperator
 from ..network import Channel, TwoSites
+from ..plants.objects import OBJECT_SIZES
 from ..robot import Arm, find_robot_file
 from ..subtasks import JointLimits, Manipulability, NoSubTask, ObstacleDistance
 # the schema and validation live apart (light to import); re-exported here
@@ -35,8 +36,8 @@ from .schema import (DEFAULT_DT, DEFAULT_DURATION, PLANTS, SCENARIO_DIR, SCHEMA,
                      apply_settings, available_scenarios, load_scenario, parse_setting, validate)
 from .simulation import simulate, versions
 
-__all__ = ["DEFAULT_DT", "DEFAULT_DURATION", "ENVIRONMENTS", "FIELD_BUILDERS", "OPERATORS", "PLANTS", "SCENARIO_DIR",
-           "SCHEMA", "SUBTASK_BUILDERS", "TABLE_ARRAYS", "ClutchSchedule", "Setup", "apply_settings",
+__all__ = ["DEFAULT_DT", "DEFAULT_DURATION", "ENVIRONMENTS", "FIELD_BUILDERS", "OBJECT_SIZES", "OPERATORS", "PLANTS",
+           "SCENARIO_DIR", "SCHEMA", "SUBTASK_BUILDERS", "TABLE_ARRAYS", "ClutchSchedule", "Setup", "apply_settings",
            "available_scenarios", "build", "from_log", "initial_configuration", "load_scenario", "parse_setting",
            "run", "teleop_options", "validate"]
 
