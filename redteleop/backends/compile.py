@@ -20,6 +20,7 @@ import contextlib
 import hashlib
 import os
 import sys
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -55,6 +56,11 @@ def source_files(sources: Sequence[str]) -> list[Path]:
     return files
 
 
+def cache_root() -> Path:
+    """The folder of the compiled-code caches: ``$XDG_CACHE_HOME/redteleop``."""
+    return Path(os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")) / "redteleop"
+
+
 def cache_dir(sources: Sequence[str] = LAW_SOURCES, extra: bytes = b"") -> str:
     """A cache folder keyed by the sources of the compiled code (and ``extra``, e.g. the
     sources of user functions it calls): ``$XDG_CACHE_HOME/redteleop/numba-<digest>``."""
@@ -64,8 +70,7 @@ def cache_dir(sources: Sequence[str] = LAW_SOURCES, extra: bytes = b"") -> str:
         digest.update(path.read_bytes())
     digest.update(numba.__version__.encode())
     digest.update(extra)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return str(Path(base) / "redteleop" / f"numba-{digest.hexdigest()[:16]}")
+    return str(cache_root() / f"numba-{digest.hexdigest()[:16]}")
 
 
 def _llvm_default_threshold() -> int:
@@ -124,31 +129,56 @@ def _cache_folder(folder: str) -> Iterator[None]:
 Announcer = Callable[[str], Callable[[float], None]]
 
 
+#: Measured on this project's 2-core machine (the position-task step of two Pandas, cold
+#: cache): 75 s alone, 537 s with its cores shared by other jobs; a first run says so.
+EXPECTED = "about 1.5 min on 2 free cores, up to 9 min on busy ones"
+#: Seconds between the "still compiling" lines (on a terminal the line updates in place).
+HEARTBEAT = 10.0
+
+
 def _print_announcer(what: str) -> Callable[[float], None]:
     if sys.stderr is None:
         return lambda seconds: None
-    print(f"redteleop: compiling {what} with numba, once (cached for later runs; "
-          "about 1-2 min on a 2-core machine)...", file=sys.stderr, flush=True)
-    return lambda seconds: print(f"redteleop: compiled {what} in {seconds:.0f} s", file=sys.stderr, flush=True)
+    print(f"redteleop: compiling {what} with numba, once: later runs load it from the cache in "
+          f"{cache_root()}...", file=sys.stderr, flush=True)
+    stop = threading.Event()
+    tty = sys.stderr.isatty()
+
+    def beat() -> None:  # progress: never silent for more than HEARTBEAT s
+        t0 = time.perf_counter()
+        while not stop.wait(HEARTBEAT):
+            line = f"redteleop: still compiling, {time.perf_counter() - t0:.0f} s so far"
+            print(f"\r{line}" if tty else line, end="" if tty else "\n", file=sys.stderr, flush=True)
+
+    thread = threading.Thread(target=beat, name="redteleop-compile-progress", daemon=True)
+    thread.start()
+
+    def done(seconds: float) -> None:
+        stop.set()
+        thread.join()
+        print(("\r" if tty else "") + f"redteleop: compiled {what} in {seconds:.0f} s", file=sys.stderr, flush=True)
+    return done
 
 
 announce: Announcer = _print_announcer
 
 
 def compile_law(func: Callable[..., Any], sources: Sequence[str] = LAW_SOURCES, extra: bytes = b"",
-                signature: Any = None, inline: bool = False, what: str | None = None) -> Callable[..., Any]:
+                signature: Any = None, inline: bool = False, what: str | None = None,
+                expected: str | None = None) -> Callable[..., Any]:
     """``func`` compiled with numba, cached on disk in a folder keyed by ``sources`` (the
     package folders its code comes from) and ``extra``; ``func`` itself without numba or
     with ``REDTELEOP_NUMBA=0``. Given a ``signature`` (numba argument types) it is compiled
     now, else at its first call; ``inline``: with every function it calls inlined
     (:data:`INLINE_THRESHOLD`). ``what`` names it in the line a cache miss prints (None:
-    a small function, compiled in seconds, without a line)."""
+    a small function, compiled in seconds, without a line); ``expected``, the time it takes,
+    is said with it (default :data:`EXPECTED`, the whole law's)."""
     if not HAVE_NUMBA or numba_disabled():
         return func
     folder = cache_dir(sources, extra + (b"inline" if inline else b""))
     with _cache_folder(folder):
         dispatcher = numba.njit(cache=True, fastmath=False, nogil=True)(func)
-    _self_healing(dispatcher, what)
+    _self_healing(dispatcher, None if what is None else f"{what} ({expected or EXPECTED})")
     if signature is not None:
         with inlining(INLINE_THRESHOLD) if inline else contextlib.nullcontext():
             dispatcher.compile(signature)

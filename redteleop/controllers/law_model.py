@@ -203,6 +203,12 @@ class LawModel:
         arms = "/".join(a.name for a in tele.arms)
         what = (f"the control step for {arms}, {tele.task} task (n = {n1}, {n2}; m = {m}), "
                 f"{gains.observer} observer")
+        # a class of the user's inside the kernel makes a step of its own: say so, it is
+        # the whole law compiling again, not a small function
+        inside = [obj for obj in (*self.subtasks, assist) if getattr(type(obj), "jit_terms", None) is not None]
+        yours = sorted({type(obj).__name__ for obj in inside if not type(obj).__module__.startswith("redteleop.")})
+        if yours:
+            what += f" with your {', '.join(yours)} inside it (the whole law compiles again for it)"
         # the observers' discretisation is compiled in (Gains.observer: a kernel per choice)
         self.observer = OBSERVERS.index(gains.observer)
         self.law: Law = compiled_step(plan.hooks, self.sizes, what, self.observer) if self.backend == "numba" \

@@ -87,9 +87,11 @@ import pinocchio as pin
 from ..errors import RedteleopError
 from ..law.coordinates import task_coordinates_into
 from ..law.layouts import COORDINATES
+from .names import COMPENSATIONS
 
-#: The names ``TwoSites(delay_compensation=...)`` accepts, besides "auto" and an instance.
-NAMES = ("none", "predictor", "observed-passivity", "predictor+passivity")
+#: The names ``TwoSites(delay_compensation=...)`` accepts, besides "auto" and an instance
+#: (declared in ``names``: the scenario schema reads them without loading this module).
+NAMES = COMPENSATIONS
 #: What "auto" picks for a site with reflection (k_f > 0) across a channel that is not
 #: ideal, without ``passivity=True``; anything else gets "none".
 DEFAULT = "predictor"

@@ -24,12 +24,12 @@ import numpy as np
 from ..errors import LogError, ScenarioError
 from ..forces.coupling import VirtualCoupling
 from ..model import Teleoperator
+from .schema import check_operator_keys  # noqa: F401  (re-exported: the session keys' rule)
 from .simulation import Log
 
 #: The [operator] keys a coupling takes, and their defaults.
 COUPLING_KEYS = {"stiffness": 300.0, "damping": 20.0, "rotational_stiffness": 2.0, "rotational_damping": 0.2}
 #: The [operator] keys only a recorded operator has.
-RECORDED_KEYS = ("file", "rotational_stiffness", "rotational_damping")
 
 
 def coupling_options(op: dict) -> dict:
@@ -51,24 +51,6 @@ def recorded_scenario(scenario: dict, path: str | Path, duration: float) -> dict
         if not clutch:
             del sc["clutch"]
     return sc
-
-
-def check_operator_keys(raw: dict) -> None:
-    """The scenario rules of a recorded operator across keys: its own keys only with its
-    type, its file required, and no clutch schedule beside it (it brings its own presses).
-    The spring's keys may stay in a scenario whose operator became "recorded" (unused)."""
-    op = raw.get("operator", {})
-    kind = op.get("type", "spring")
-    for key in RECORDED_KEYS:
-        if key in op and kind != "recorded":
-            raise ScenarioError(f"scenario key [operator] {key}: only for type = \"recorded\" (the type is {kind!r})")
-    if kind == "recorded":
-        if "file" not in op:
-            raise ScenarioError("scenario key [operator] file: required for type = \"recorded\" (a session "
-                                "recorded by redteleop teleop --record)")
-        if raw.get("clutch", {}).get("declutched"):
-            raise ScenarioError("scenario key [clutch] declutched: a recorded operator brings its own clutch "
-                                "presses; remove the schedule")
 
 
 class Session:
