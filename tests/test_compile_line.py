@@ -35,11 +35,12 @@ def test_a_users_class_is_announced_as_a_recompile(monkeypatch):
     from user_classes import Posture
 
     said = []
-    monkeypatch.setattr(law_model, "compiled_step", lambda hooks, sizes, what: said.append(what) or numpy_step(hooks))
+    monkeypatch.setattr(law_model, "compiled_step",
+                        lambda hooks, sizes, what, observer: said.append(what) or numpy_step(hooks, observer))
     tele = rt.Teleoperator("panda", "panda")
     rt.RedundantTeleopController(tele, 1e-3, subtask=(JointLimits(tele.master), Posture(tele.slave)), backend="numba")
-    assert said == ["the control step for panda/panda, position task (n = 7, 7; m = 3) with your Posture inside "
-                    "it (the whole law compiles again for it)"]
+    assert said == ["the control step for panda/panda, position task (n = 7, 7; m = 3), implicit observer with your "
+                    "Posture inside it (the whole law compiles again for it)"]
     said.clear()
     rt.RedundantTeleopController(tele, 1e-3, backend="numba")
-    assert said == ["the control step for panda/panda, position task (n = 7, 7; m = 3)"]
+    assert said == ["the control step for panda/panda, position task (n = 7, 7; m = 3), implicit observer"]

@@ -17,7 +17,9 @@ def test_log_every_changes_neither_dt_nor_verdicts():
     """A run logged every 40th step is checked at its control dt (Euler's (Ks + 1) dt =
     0.051 at dt = 1e-3, not 2.04 from the rows' 40 ms spacing) and every verdict is the
     one of the full log: the forces' content (< 6 Hz) is resolved by 25 Hz rows."""
-    setup = scn.build(scn.load_scenario("free-motion"), duration=3.0)
+    # the explicit observer: its Euler row (Ks + 1) dt is the one that reads dt (the implicit
+    # observer's linear part is backward Euler, with no such row)
+    setup = scn.build(scn.apply_settings(scn.load_scenario("free-motion"), {"gains.observer": "paper"}), duration=3.0)
     full = condition_report(scn.run(setup, progress=False), setup.tele)
     sparse = condition_report(scn.run(setup, progress=False, log_every=40), setup.tele)
     assert [c.held for c in sparse] == [c.held for c in full] and all(c.held for c in full), \

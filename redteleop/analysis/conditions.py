@@ -379,6 +379,6 @@ def format_conditions(report: list[Condition], title: str = "conditions (offline
     tail = f", {bad} violated" if bad else ""
     if known:
         tail += f" ({known} with a stated cause: the theorems' assumptions do not hold on this run)"
-    lines.append(f"{len(report) - bad} of {len(report)} held{tail}"
-                 + (f" (observer {observer})" if observer is not None else ""))
+    lines.append(f"{len(report) - bad} of {len(report)} held"
+                 + (f" (observer {observer})" if observer is not None else "") + tail)
     return "\n".join(lines)

@@ -33,9 +33,8 @@ from ..law.dynamics import ancestors, joint_space_into
 from ..law.jit import HAVE_NUMBA, numba_disabled
 from ..law.kernel import (BAD_INPUT, FIELD_CALLER, FIELD_KERNEL, FIELD_NONE, ROTATION, SINGULAR, SUB_CALLER,
                           SUB_KERNEL, SUB_NONE)
-from ..law.observers import OBSERVERS
 from ..law.layouts import ARM, COMMANDS, CONSTANTS, FLAGS, INPUTS, INTERNAL_OUTPUTS, OUTPUT, STATE, WORK
-from ..law.params import Gains, SafetyLimits, Teleop
+from ..law.params import OBSERVERS, Gains, SafetyLimits, Teleop
 from ..law.task_space import task_errors_into
 from ..law.feedback import slave_reference_into
 from ..law.target import target_velocity_into

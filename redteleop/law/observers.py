@@ -59,10 +59,10 @@ from __future__ import annotations
 
 from .algebra import sign_into, tanh_into
 from .jit import jitable
+from .params import OBSERVERS
 
-#: The discretisations of ``Gains.observer``, and the codes the kernel is compiled with.
-OBSERVERS = ("paper", "implicit")
-PAPER, IMPLICIT = 0, 1
+#: The codes the kernel is compiled with: the indices of ``Gains.observer``'s choices.
+PAPER, IMPLICIT = OBSERVERS.index("paper"), OBSERVERS.index("implicit")
 
 
 @jitable

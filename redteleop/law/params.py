@@ -29,7 +29,10 @@ import numpy as np
 
 from ..errors import GainError, RedteleopError
 from ..params import Declared, param
-from .observers import OBSERVERS
+
+#: The discretisations of the observers (37), (64) ``Gains.observer`` chooses from
+#: (``redteleop.law.observers``); light here: the scenario schema reads them.
+OBSERVERS = ("paper", "implicit")
 
 #: Default sgn gains (beta_3, beta_4) of the task-space observer (64) per kind of row of
 #: s_T (``Gains.beta3 = beta4 = None``). The tuning rule is in :class:`Gains`.
