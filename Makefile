@@ -19,9 +19,11 @@ demo: $(STAMP)
 	@echo "  compiles the control law with numba once (about 1.5 min on 2 free cores, up to 9 min on busy ones)"
 	$(BIN)/redteleop run free-motion
 
+# two pytest workers (pytest-xdist): the suite's time is mostly numba compiling the
+# law's kernels, one process per kernel, so two cores compile two at once
 test: $(STAMP)
 	$(BIN)/python -m mypy
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/control_rate.py

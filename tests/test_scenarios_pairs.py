@@ -15,6 +15,13 @@ PAIRS = [("ur5", "ur5"), ("panda", "ur5"), ("xarm7", "xarm7")]
 DURATION = 0.3
 
 
+def _backend(master, slave):
+    """The numpy law (the same law, bit for bit) for a pair of two 6-joint arms: no other
+    test compiles the kernel of those sizes, and these runs are short (a few seconds of
+    numpy against a compile of about 75 s); the others share the suite's kernels."""
+    return "numpy" if (master, slave) == ("ur5", "ur5") else "auto"
+
+
 @pytest.mark.parametrize("pair", PAIRS, ids=["/".join(p) for p in PAIRS])
 @pytest.mark.parametrize("name", scn.available_scenarios())
 def test_every_scenario_runs_on_every_pair(name, pair):
@@ -23,7 +30,7 @@ def test_every_scenario_runs_on_every_pair(name, pair):
     and speed well below the limits the run would stop at (5x, 3x)."""
     master, slave = pair
     sc = scn.load_scenario(name)
-    setup = scn.build(sc, master=master, slave=slave, duration=DURATION)
+    setup = scn.build(sc, master=master, slave=slave, duration=DURATION, backend=_backend(master, slave))
     log = scn.run(setup, progress=False)
     assert log.steps == round(DURATION / setup.dt)
     ini = sc.get("initial", {})
@@ -44,7 +51,7 @@ def test_near_limit_counts_from_the_last_joint():
     joint, joint 6 on a Panda and joint 5 on a UR5."""
     sc = scn.load_scenario("joint-limit")
     for arm in ("panda", "ur5"):
-        setup = scn.build(sc, master=arm, slave=arm, duration=0.01)
+        setup = scn.build(sc, master=arm, slave=arm, duration=0.01, backend=_backend(arm, arm))
         a = setup.tele.master
         q_last = setup.q0[a.n - 1]
         assert q_last == pytest.approx(a.upper[-1] - 0.03 * (a.upper[-1] - a.lower[-1]))
