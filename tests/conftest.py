@@ -46,11 +46,11 @@ def _one_compile_per_kernel_across_workers() -> None:
 
     compile_law = step.compile_law
 
-    def locked(func, sources=backend_compile.LAW_SOURCES, extra=b"", signature=None, inline=False, what=None):
-        folder = Path(backend_compile.cache_dir(sources, extra + (b"inline" if inline else b"")))
+    def locked(func, sources=backend_compile.LAW_SOURCES, extra=b"", **options):
+        folder = Path(backend_compile.cache_dir(sources, extra + (b"inline" if options.get("inline") else b"")))
         folder.mkdir(parents=True, exist_ok=True)
         with open(folder / f".{func.__name__}.lock", "w") as lock:
             fcntl.flock(lock, fcntl.LOCK_EX)
-            return compile_law(func, sources, extra, signature=signature, inline=inline, what=what)
+            return compile_law(func, sources, extra, **options)
 
     step.compile_law = locked
