@@ -83,6 +83,12 @@ def test_ctrl_c_at_any_moment_is_one_line(delay):
     _, err = proc.communicate(timeout=600)
     if proc.returncode == 0:
         return
+    if proc.returncode == -signal.SIGINT:
+        # the signal came while the interpreter itself was starting (a loaded machine can
+        # take seconds), before Python installs its handler: the default action ends the
+        # process, nothing is printed and nothing had been computed
+        assert err == "", err
+        return
     lines = [line for line in err.splitlines() if line.strip() and not line.startswith("redteleop: compil")]
     assert proc.returncode == 130, err
     assert len(lines) == 1 and lines[0].startswith("redteleop: interrupted"), err
