@@ -160,12 +160,16 @@ def test_baxter_neutral_pose_names_the_joint_and_its_gravity_load():
 
 
 def test_shipped_arms_pass_the_preflight_without_a_warning():
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", rt.ArmWarning)
+    checked = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", rt.ArmWarning)
         for task in ("position", "pose"):
             for name in rt.available_robots():
                 if name in ("panda", "xarm7", "ur5"):
                     rt.Teleoperator(name, name, task=task)
+                    checked.append((name, task))
+    assert len(checked) == 6
+    assert [str(w.message) for w in caught if issubclass(w.category, rt.ArmWarning)] == []
 
 
 def test_effort_force_is_the_headroom_after_gravity():

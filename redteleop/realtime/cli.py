@@ -86,7 +86,7 @@ def teleop(args: argparse.Namespace) -> int:
     # imported here, as the other commands do theirs: the parser is built on every command
     from ..sim import scenario as scn
     from ..sim.session import recorded_scenario
-    from .runner import MAX_OVERRUNS, SPIN, RealtimeRunner
+    from .runner import MAX_OVERRUNS, SPIN, RealtimeRunner, run_keeping_partial
     from .session import live_setup
     from .status import StatusLine
 
@@ -127,14 +127,7 @@ def teleop(args: argparse.Namespace) -> int:
         _save(log, record)
 
     try:
-        try:
-            log = runner.run()
-        except (RedteleopError, KeyboardInterrupt) as err:
-            partial = getattr(err, "log", None)
-            if partial is not None and partial.steps:
-                finish(partial)
-                err.saved = f"session saved to {record}"  # type: ignore[union-attr]
-            raise
+        log = run_keeping_partial(runner, finish, f"session saved to {record}")
     finally:
         if view is not None:
             view.close()

@@ -676,3 +676,17 @@ class RealtimeRunner:
             return None
         return {"stiffness": c.stiffness, "damping": c.damping, "rotational_stiffness": c.rotational_stiffness,
                 "rotational_damping": c.rotational_damping, "filter_hz": self.hand.omega / (2 * np.pi)}
+
+
+def run_keeping_partial(runner: "RealtimeRunner", finish: Any, saved: str) -> Any:
+    """``runner.run()``; when it stops with an error or Ctrl-C after some steps, the partial
+    log goes through ``finish`` (the caller's save) first and the error says where
+    (``saved``) before it is raised again."""
+    try:
+        return runner.run()
+    except (RedteleopError, KeyboardInterrupt) as err:
+        partial = getattr(err, "log", None)
+        if partial is not None and partial.steps:
+            finish(partial)
+            err.saved = saved  # type: ignore[union-attr]
+        raise

@@ -40,7 +40,7 @@ from ..network.transport import UdpTransport, parse_address
 from ..plants import Plant
 from ..sim import scenario as scn
 from .cli import _device
-from .runner import MAX_OVERRUNS, RealtimeRunner
+from .runner import MAX_OVERRUNS, RealtimeRunner, run_keeping_partial
 from .session import live_setup
 from .status import StatusLine
 
@@ -178,14 +178,7 @@ def run_site(role: str, args: Any) -> int:
             except OSError as err:
                 raise RedteleopError(f"cannot write the log to {out}: {err.strerror or err}") from err
 
-        try:
-            log = runner.run()
-        except (RedteleopError, KeyboardInterrupt) as err:
-            partial = getattr(err, "log", None)
-            if partial is not None and partial.steps:
-                finish(partial)
-                err.saved = f"partial log saved to {out}"  # type: ignore[union-attr]
-            raise
+        log = run_keeping_partial(runner, finish, f"partial log saved to {out}")
     finally:
         transport.close()
     finish(log)
