@@ -9,7 +9,7 @@ It imports nothing of the library's law (``redteleop.law.kernel`` and its parts)
 Pinocchio models, the gains dataclass and, for gamma = 1, the velocity field object, which
 is an input of the law. It is slow on purpose: every line is one equation.
 
-``benchmarks/control_rate.py`` times it as (c); ``tests/test_fast_path.py`` checks the
+``benchmarks/control_rate.py`` times it as (c); ``tests/backends/test_fast_path.py`` checks the
 library's torques against it over closed-loop runs.
 """
 

@@ -26,7 +26,7 @@ from redteleop.plants.euler import Plant
 from redteleop.subtasks import JointLimits, Manipulability, NoSubTask, ObstacleDistance
 
 from benchmarks.reference import ReferenceController
-from user_classes import Posture, Sink
+from tests.user_classes import Posture, Sink
 
 BACKENDS = ["numpy"] + (["numba"] if HAVE_NUMBA and not numba_disabled() else [])
 DT = 1e-3

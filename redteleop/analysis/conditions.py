@@ -165,7 +165,7 @@ def savgol_derivatives(signal: np.ndarray, window: int, dt: float) -> tuple[np.n
     """First and second Savitzky-Golay derivatives (cubic, odd ``window`` rows, rows dt
     apart) of each column of ``signal``: the least-squares cubic of the window centred on
     each row, and at the ends the first and last windows' cubics evaluated at those rows
-    (as ``scipy.signal.savgol_filter(..., mode="interp")``, which ``tests/test_conditions.py``
+    (as ``scipy.signal.savgol_filter(..., mode="interp")``, which ``tests/analysis/test_conditions.py``
     compares it with; scipy.signal is not imported for it: it takes seconds, scipy.stats
     with it, on every ``run`` and ``summary``)."""
     y = np.asarray(signal, dtype=float)

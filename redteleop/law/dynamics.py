@@ -14,7 +14,7 @@ from them without calling ``crba`` and ``computeGeneralizedGravity``:
 
 This is exact, not an approximation: both are the same sums Pinocchio forms, in another
 order (the controller checks them against crba and computeGeneralizedGravity to 1e-9 at
-construction; ``tests/test_fast_path.py`` to rounding on every shipped arm). The numpy
+construction; ``tests/backends/test_fast_path.py`` to rounding on every shipped arm). The numpy
 backend keeps the three Pinocchio calls, so that its torques stay those of the released
 law bit for bit.
 """

@@ -54,7 +54,7 @@ the loop closed through the environment: the reflected force depends on x_s, whi
 xi_1. Against a spring environment K_e the loop adds the stiffness k_f A_1 K_e to the
 target system (stable in continuous time, and under explicit Euler while
 |1 + dt lambda| < 1 for its eigenvalues); against a rigid one stability is only measured
-(tests/test_contact.py, benchmarks/compare.py), not proved. Saturation and frozen
+(tests/sim/test_contact.py, benchmarks/compare.py), not proved. Saturation and frozen
 integrals take the loop outside the theorems' assumptions while they are active.
 """
 

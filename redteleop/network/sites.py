@@ -23,7 +23,7 @@ an arm (the other arm's task coordinates, its inertia and its sub-task value all
 from them through the shared robot model), and a received joint state is a consistent
 snapshot of one instant, so each copy sees a physically possible (if old) other arm. With
 a zero-delay lossless channel both copies see exactly the centralised law's inputs and
-give its torques (``tests/test_network.py``).
+give its torques (``tests/network/test_network.py``).
 
 The two copies of the integrals. Each copy owns every integral of the paper: both
 observers (37), the target system (51)-(53) and the task observer (64). The integrals of

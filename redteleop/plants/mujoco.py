@@ -18,7 +18,7 @@ armature, fuses fixed links its own way and needs the ``package://`` meshes. So:
   through objects.
 
 Without contact this plant and :class:`redteleop.plants.Plant` integrate the same
-equations; ``tests/test_mujoco.py`` checks they agree to 1e-9 rad over 2 s.
+equations; ``tests/plants/test_mujoco.py`` checks they agree to 1e-9 rad over 2 s.
 
 Contact is the environment the slave meets: its joint-space force (MuJoCo's
 ``qfrc_constraint``, from the state at t_k) is added to the log's ``F`` row of step k, the

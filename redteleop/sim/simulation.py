@@ -197,7 +197,7 @@ class Log(Mapping):
         against the rows: Pinocchio (on the combined model, both arms in one call) and the
         law's own task Jacobians evaluate them at knot rows ``spacing`` s apart (default
         :data:`KNOT_SPACING`; 0: every row), a cubic spline through the knots gives every
-        row's, applied to that row's own F and v (``tests/test_log.py`` bounds the
+        row's, applied to that row's own F and v (``tests/sim/test_log.py`` bounds the
         difference to every row evaluated)."""
         tele = self._teleoperator()
         q, v, F = (self._arrays[k][start:] for k in ("q", "v", "F"))

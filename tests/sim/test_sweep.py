@@ -14,7 +14,6 @@ import socket
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -28,8 +27,8 @@ from redteleop import cli  # noqa: E402
 from redteleop.errors import ScenarioError, SweepError  # noqa: E402
 from redteleop.sim import sweep as sw  # noqa: E402
 from redteleop.analysis.metrics import summary  # noqa: E402
+from tests.paths import ROOT  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
 GRID = {"scenario": "free-motion", "duration": 1.0, "dt": 1e-3,
         "grid": {"gains.Ks": [30.0, 60.0], "operator.stiffness": [100.0, 150.0, 250.0]}}
 #: Columns that depend on where and when a run ran, not on what it computed.

@@ -8,7 +8,7 @@ The thresholds come from the physics of the law, not from a recorded run:
   20 % of the run (which starts at 6.4 s: e^-6.4 ~ 1/600 before the floor).
 - The pose task's orientation rows of F_T_bar = S J M^-1 F are angular accelerations
   (tens of rad/s^2 for a few N m on the light wrist); the default beta3 of those rows is
-  sized for their rates (tests/test_gains.py checks the moving-hand case); the pose
+  sized for their rates (tests/law/test_gains.py checks the moving-hand case); the pose
   check here tests Theorem 2 with a hand that comes to rest.
 - The RISE observers converge asymptotically in continuous time; in discrete time the
   sgn terms chatter with an amplitude ~ beta dt per step, which the (K + 1) loop filters

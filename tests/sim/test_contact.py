@@ -10,7 +10,6 @@ import subprocess
 import sys
 import tarfile
 import io
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -23,8 +22,8 @@ from redteleop.forces import SoftWall, SpringOperator
 from redteleop.sim import scenario as scn
 from redteleop.analysis.contact import tool_forces
 from redteleop.analysis.metrics import summary
+from tests.paths import ROOT
 
-ROOT = Path(__file__).resolve().parent.parent
 #: The last commit before force reflection, limits, scaling and the clutch: k_f = 0 must
 #: reproduce its torques bit for bit.
 BEFORE = "88fa790"

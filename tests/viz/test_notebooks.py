@@ -5,16 +5,15 @@ gives), where every cell that draws a figure must show it as an image."""
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
 import pytest
+from tests.paths import NOTEBOOKS
 
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 pytest.importorskip("ipykernel")
 pytest.importorskip("matplotlib_inline")
 
-NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
 PATHS = sorted(NOTEBOOKS.glob("*.ipynb"))
 #: The inline backend a Jupyter kernel starts with (ipykernel sets it when MPLBACKEND is unset).
 INLINE = "module://matplotlib_inline.backend_inline"

@@ -14,7 +14,6 @@ import redteleop
 from redteleop import cli
 from redteleop.sim import scenario as scn
 
-ROBOTS = Path(__file__).resolve().parent.parent / "robots"
 
 DIVERGING_TOML = """name = "diverging"
 dt = 0.2

@@ -12,6 +12,7 @@ import subprocess
 import sys
 
 import pytest
+from tests.paths import ROOT
 
 pytest.importorskip("numba")
 
@@ -77,7 +78,7 @@ def test_specialised_kernels_have_names_of_their_own_in_every_process():
     specialisation (sizes, kernel functions) has a name of its own, the same in every
     process (the cache finds it again)."""
     runs = [subprocess.run([sys.executable, "-c", _KERNEL_NAMES], capture_output=True, text=True, check=True,
-                           cwd=os.path.dirname(os.path.dirname(__file__))).stdout.split() for _ in range(2)]
+                           cwd=ROOT).stdout.split() for _ in range(2)]
     assert runs[0] == runs[1]
     assert len(set(runs[0])) == len(runs[0]) == 8
 

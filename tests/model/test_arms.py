@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,8 +22,9 @@ from redteleop.analysis.metrics import summary
 from redteleop.preflight import GRAVITY_REFUSE, GRAVITY_WARN, check_home, preflight
 from redteleop.sim import scenario as scn
 from redteleop.subtasks import JointLimits, NoSubTask
+from tests.paths import TEST_ROBOTS
 
-ROBOTS = Path(__file__).resolve().parent / "robots"
+ROBOTS = TEST_ROBOTS
 #: grouped by n: 6, 5, 7
 ARMS = ["z1", "ur10", "kinova", "bravo7_no_ee", "talos_arm", "so100", "so101", "baxter_left"]
 DURATION = 4.0

@@ -17,6 +17,7 @@ import pytest
 
 from redteleop import Log, LogError
 from redteleop.sim import logfile
+from tests.paths import ROOT
 
 NV, M = 14, 3
 BASES = [np.eye(4).tolist(), np.eye(4).tolist()]
@@ -90,8 +91,8 @@ def test_interrupted_save_keeps_the_old_file(good, monkeypatch):
 
 WRITER = """
 import sys
-sys.path.insert(0, {tests!r})
-from test_logfile import synthetic
+sys.path.insert(0, {root!r})
+from tests.sim.test_logfile import synthetic
 log = synthetic(int(sys.argv[1]), seed=int(sys.argv[1]))
 for _ in range(15):
     log.save(sys.argv[2])
@@ -102,7 +103,7 @@ def test_concurrent_writers_leave_one_complete_file(tmp_path):
     """Two processes saving different logs to the same path at the same time: the file is
     always one of the two logs, complete, and no temporary file remains."""
     out = tmp_path / "shared.npz"
-    code = WRITER.format(tests=str(Path(__file__).parent))
+    code = WRITER.format(root=str(ROOT))
     procs = [subprocess.Popen([sys.executable, "-c", code, str(rows), str(out)]) for rows in (3000, 5000)]
     assert [p.wait(timeout=300) for p in procs] == [0, 0]
     back = Log.load(out)

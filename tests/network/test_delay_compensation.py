@@ -10,7 +10,6 @@ import io
 import subprocess
 import sys
 import tarfile
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,9 +21,9 @@ from redteleop.analysis.metrics import error_norms
 from redteleop.controllers.impedance import CartesianImpedance
 from redteleop.network import ContactWeight, Predictor, TwoSites
 from redteleop.sim import scenario as scn
+from tests.paths import ROOT
 
 DT = 1e-3
-ROOT = Path(__file__).resolve().parent.parent
 #: The package before the delay compensation (and before its core was reorganised).
 BEFORE = "79d01bd"
 #: The delay study's operator: a light grip (spring 30 N/m, 1 N s/m), still after 0.3 s.

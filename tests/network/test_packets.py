@@ -1,6 +1,6 @@
 """The wire of two sites on a real network, without a network: the packet codec (a fuzz
 test of the decoder with hypothesis), the key file, the NTP clock filter and the
-handshake's comparison. The two processes on localhost are tests/test_two_process.py."""
+handshake's comparison. The two processes on localhost are tests/network/test_two_process.py."""
 
 from __future__ import annotations
 

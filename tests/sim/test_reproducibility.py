@@ -16,8 +16,8 @@ import redteleop
 from redteleop.errors import ReproducibilityWarning
 from redteleop.sim import scenario as scn
 from redteleop.cli import main
+from tests.paths import ROBOTS
 
-ROBOTS = Path(__file__).resolve().parent.parent / "robots"
 DURATION = 0.3
 
 

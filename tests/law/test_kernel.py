@@ -9,7 +9,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,8 +18,8 @@ from redteleop.forces import SoftWall, SpringOperator
 from redteleop.law.jit import HAVE_NUMBA, numba_disabled
 
 from benchmarks.reference import ReferenceController
+from tests.paths import GOLDEN, ROOT
 
-GOLDEN = Path(__file__).parent / "golden"
 numba_only = pytest.mark.skipif(not HAVE_NUMBA or numba_disabled(), reason="numba not available")
 
 
@@ -36,7 +35,7 @@ def test_the_paper_law_is_the_stored_golden_bit_for_bit(tmp_path):
     out = tmp_path / "now.npz"
     env = {**os.environ, "REDTELEOP_NUMBA": "0"}
     subprocess.run([sys.executable, str(GOLDEN / "paper_law.py"), str(out)], check=True, env=env,
-                   cwd=Path(__file__).parent.parent, capture_output=True, timeout=600)
+                   cwd=ROOT, capture_output=True, timeout=600)
     stored, now = np.load(GOLDEN / "paper_torques.npz"), np.load(out)
     assert sorted(stored.files) == sorted(now.files) and len(stored.files) == 12
     for key in stored.files:

@@ -2,7 +2,7 @@
 device: the HID and joystick decoding on report bytes, the keyboard's key handling, a short
 real-time run's timing statistics, record -> replay bit for bit, the safe stop of an input
 that fails or stalls, and the Jupyter widgets set from Python. The terminal keyboard
-through a pseudo-terminal is in tests/test_teleop_terminal.py. No timing claim is made
+through a pseudo-terminal is in tests/realtime/test_teleop_terminal.py. No timing claim is made
 here (benchmarks/realtime.py): the checks are on what the loop did, not how fast."""
 
 from __future__ import annotations

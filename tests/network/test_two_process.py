@@ -26,8 +26,8 @@ from redteleop.network.transport import UdpTransport
 from redteleop.realtime.site import build_site, site_extra
 from redteleop.sim import scenario as scn
 from redteleop.sim.simulation import Log
+from tests.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = "free-motion"
 ENV = {**os.environ, "PYTHONUNBUFFERED": "1"}
 #: The logic is checked here, not the timing: a loaded machine may stall a loop for tens of
