@@ -9,7 +9,8 @@ on, inactive here), against a spring operator and a soft wall.
 The stored file was written by this script with the package at 79d01bd (before the
 parameters were declared once and the controller split into model and data, when the
 explicit observer was the only one: today ``Gains(observer="paper")``);
-``tests/law/test_kernel.py`` runs it again and compares every array bit for bit. Never rewrite
+``tests/law/test_kernel.py`` runs it again and compares every array to rounding (1e-12 of
+its scale: the file was written on another machine). Never rewrite
 the stored file to make that test pass: a difference is a change of the law.
 """
 

@@ -23,15 +23,25 @@ from tests.paths import GOLDEN, ROOT
 numba_only = pytest.mark.skipif(not HAVE_NUMBA or numba_disabled(), reason="numba not available")
 
 
-def test_the_paper_law_is_the_stored_golden_bit_for_bit(tmp_path):
+#: The stored golden's tolerance, relative to each array's largest magnitude. The file was
+#: written on another machine, whose BLAS kernels (OPENBLAS_CORETYPE differs between these
+#: machines) sum the same products in another order: each step's few hundred double
+#: operations then differ by ~n u (u = 1.1e-16, n <= 14) relative, and over the golden's 300
+#: closed-loop steps such differences add at most linearly, ~3e-13. 1e-12 bounds that worst
+#: case; a change of the law (a gain, a sign, a term) moves the torques by 1e-6 or more.
+GOLDEN_RTOL = 1e-12
+
+
+def test_the_paper_law_is_the_stored_golden_to_rounding(tmp_path):
     """The numpy step at default options (and with the sgn gains shipped before their retune)
     gives the torques, and the final state, that the package gave before its core was
-    reorganised: ``tests/golden/paper_law.py`` run again, every array equal bit for bit to
-    ``tests/golden/paper_torques.npz`` (any checkout has it; the numpy path is the one the
-    released law was written as, the force models too, so the run is in a process of its
-    own with REDTELEOP_NUMBA=0). The state vector has grown since at its end (new entries go
-    after the stored ones: the live k_p and k_f ramps), so a stored state is compared with
-    the first entries of today's."""
+    reorganised: ``tests/golden/paper_law.py`` run again, every array equal to
+    ``tests/golden/paper_torques.npz`` to rounding (``GOLDEN_RTOL``: the stored file comes
+    from another machine, so bit for bit is not what the platform promises; any checkout
+    has the file; the numpy path is the one the released law was written as, the force
+    models too, so the run is in a process of its own with REDTELEOP_NUMBA=0). The state
+    vector has grown since at its end (new entries go after the stored ones: the live k_p
+    and k_f ramps), so a stored state is compared with the first entries of today's."""
     out = tmp_path / "now.npz"
     env = {**os.environ, "REDTELEOP_NUMBA": "0"}
     subprocess.run([sys.executable, str(GOLDEN / "paper_law.py"), str(out)], check=True, env=env,
@@ -39,11 +49,15 @@ def test_the_paper_law_is_the_stored_golden_bit_for_bit(tmp_path):
     stored, now = np.load(GOLDEN / "paper_torques.npz"), np.load(out)
     assert sorted(stored.files) == sorted(now.files) and len(stored.files) == 12
     for key in stored.files:
+        want, got = stored[key], now[key]
         if key.endswith("-state"):
-            assert now[key].size > stored[key].size, key
-            assert np.array_equal(stored[key], now[key][:stored[key].size]), key
-        else:
-            assert np.array_equal(stored[key], now[key]), key
+            assert got.size > want.size, key
+            got = got[:want.size]
+        assert got.shape == want.shape and np.all(np.isfinite(got)), key
+        scale = float(np.max(np.abs(want)))
+        assert scale > 0.0, key
+        worst = float(np.max(np.abs(got - want)))
+        assert worst <= GOLDEN_RTOL * scale, (key, worst, scale)
 
 
 @pytest.mark.parametrize("task", ["position", "pose"])

@@ -10,6 +10,7 @@ import pytest
 
 import redteleop as rt
 from benchmarks.reference import ReferenceController
+from tests.lockstep import worst_torque_difference
 from redteleop.analysis.metrics import summary
 from redteleop.forces import SoftWall, SpringOperator
 from redteleop.law.layouts import COMMANDS
@@ -95,21 +96,7 @@ def test_kernel_agrees_with_reference_across_live_changes():
     others = [rt.RedundantTeleopController(tele, 1e-3, backend=b, **kw) for b in backends]
     ref = ReferenceController(tele, 1e-3, reflection=1.0, ramp=0.1)
     lead = rt.RedundantTeleopController(tele, 1e-3, backend=lead.backend, **kw)
-    T, Q, V = log["t"], log["q"], log["v"]
-    for c in (lead, *others, ref):
-        c.reset(Q[0], V[0], T[0])
-    worst = 0.0
-    for k in range(len(T)):
-        for at, setter, value in events:
-            if abs(T[k] - at) < 5e-4:
-                for c in (lead, *others, ref):
-                    getattr(c, setter)(value)
-        for c in others:
-            c.state.vector[:] = lead.state.vector
-        ref.load_state(lead.state)
-        tau = lead.step(T[k], Q[k], V[k])
-        for c in (*others, ref):
-            worst = max(worst, float(np.max(np.abs(c.step(T[k], Q[k], V[k]) - tau))))
+    worst = worst_torque_difference(lead, others, ref, log, events)
     assert worst < 1e-9
 
 

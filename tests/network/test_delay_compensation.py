@@ -6,10 +6,6 @@ at 100 ms where the raw reflection oscillates), the observed passivity controlle
 
 from __future__ import annotations
 
-import io
-import subprocess
-import sys
-import tarfile
 
 import numpy as np
 import pytest
@@ -21,7 +17,7 @@ from redteleop.analysis.metrics import error_norms
 from redteleop.controllers.impedance import CartesianImpedance
 from redteleop.network import ContactWeight, Predictor, TwoSites
 from redteleop.sim import scenario as scn
-from tests.paths import ROOT
+from tests.old_package import old_and_new
 
 DT = 1e-3
 #: The package before the delay compensation (and before its core was reorganised).
@@ -275,19 +271,8 @@ def test_uncompensated_split_is_the_old_split_bit_for_bit(tmp_path):
     the torques of the package before the compensation (commit BEFORE, whose slave packet
     had one value less) bit for bit on the numpy backend; the runs lose packets and the
     passivity controller dissipates (the paths the packet's stamp and the damping touch)."""
-    archive = subprocess.run(["git", "-C", str(ROOT), "archive", BEFORE, "redteleop", "robots"],
-                             capture_output=True, check=True).stdout
-    old = tmp_path / "old"
-    with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
-        tar.extractall(old, filter="data")
-    script = tmp_path / "run.py"
-    script.write_text(_SPLIT_RUNS)
-    for name, path in (("old", old), ("new", ROOT)):
-        env = {"PYTHONPATH": str(path), "REDTELEOP_NUMBA": "0", "PATH": "/usr/bin:/bin"}
-        subprocess.run([sys.executable, str(script), str(tmp_path / f"{name}.npz")], check=True, env=env,
-                       cwd=tmp_path, capture_output=True)
-    a, b = np.load(tmp_path / "old.npz"), np.load(tmp_path / "new.npz")
-    assert sorted(a.files) == sorted(b.files) and len(a.files) == 6
-    for key in a.files:
+    a, b = old_and_new(_SPLIT_RUNS, BEFORE, tmp_path)
+    assert sorted(a) == sorted(b) and len(a) == 6
+    for key in a:
         assert np.array_equal(a[key], b[key]), key
     assert b["raw-lost"][-1].min() > 0 and b["passivity-E_pc"][-1].min() > 0.0

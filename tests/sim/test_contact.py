@@ -6,10 +6,6 @@ through the dynamically consistent inverse (redteleop.analysis.contact)."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
-import tarfile
-import io
 
 import numpy as np
 import pinocchio as pin
@@ -22,7 +18,8 @@ from redteleop.forces import SoftWall, SpringOperator
 from redteleop.sim import scenario as scn
 from redteleop.analysis.contact import tool_forces
 from redteleop.analysis.metrics import summary
-from tests.paths import ROOT
+from tests.lockstep import worst_torque_difference
+from tests.old_package import old_and_new
 
 #: The last commit before force reflection, limits, scaling and the clutch: k_f = 0 must
 #: reproduce its torques bit for bit.
@@ -119,13 +116,7 @@ def test_zero_reflection_is_the_paper_law_bit_for_bit(tmp_path):
     package before these features (commit BEFORE) and of today's, on the numpy backend,
     over closed-loop runs in both tasks with the assist field and a wall, are equal bit
     for bit (with the gains that were the defaults then)."""
-    archive = subprocess.run(["git", "-C", str(ROOT), "archive", BEFORE, "redteleop", "robots"],
-                             capture_output=True, check=True).stdout
-    old = tmp_path / "old"
-    with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
-        tar.extractall(old, filter="data")
-    script = tmp_path / "run.py"
-    script.write_text('''
+    a, b = old_and_new('''
 import sys, numpy as np, redteleop as rt
 from redteleop.forces import SpringOperator, SoftWall
 try:
@@ -146,14 +137,9 @@ for task in ("position", "pose"):
                           environment=SoftWall(tele.slave, home + [0.01, 0, 0], [-1, 0, 0], stiffness=2000.0))
         out[f"{task}-{assist}"] = log["tau"]
 np.savez(sys.argv[1], **out)
-''')
-    for name, path in (("old", old), ("new", ROOT)):
-        env = {"PYTHONPATH": str(path), "REDTELEOP_NUMBA": "0", "PATH": "/usr/bin:/bin"}
-        subprocess.run([sys.executable, str(script), str(tmp_path / f"{name}.npz")], check=True, env=env,
-                       cwd=tmp_path, capture_output=True)
-    a, b = np.load(tmp_path / "old.npz"), np.load(tmp_path / "new.npz")
-    assert sorted(a.files) == sorted(b.files) and len(a.files) == 4
-    for key in a.files:
+''', BEFORE, tmp_path)
+    assert sorted(a) == sorted(b) and len(a) == 4
+    for key in a:
         assert np.array_equal(a[key], b[key]), key
 
 
@@ -176,17 +162,7 @@ def test_kernel_agrees_with_reference_with_everything_on(observer):
     backends = ["numpy"] + (["numba"] if lead.backend == "numba" else [])
     others = [rt.RedundantTeleopController(tele, 1e-3, limits=limits, backend=b, **kw) for b in backends]
     ref = ReferenceController(tele, 1e-3, tau_max=tau_max, f_max=3.0, **kw)
-    T, Q, V = log["t"], log["q"], log["v"]
-    for c in (lead, *others, ref):
-        c.reset(Q[0], V[0], T[0])
-    worst = 0.0
-    for k in range(len(T)):
-        for c in others:
-            c.state.vector[:] = lead.state.vector
-        ref.load_state(lead.state)
-        tau = lead.step(T[k], Q[k], V[k])
-        for c in (*others, ref):
-            worst = max(worst, float(np.max(np.abs(c.step(T[k], Q[k], V[k]) - tau))))
+    worst = worst_torque_difference(lead, others, ref, log)
     assert worst < 1e-9
 
 
