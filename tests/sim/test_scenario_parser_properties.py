@@ -1,6 +1,6 @@
-"""Property tests (hypothesis): the projector identities (23)-(27) at random (q, v); the
-scenario parser on random files, valid and invalid; short closed-loop runs under random
-smooth operator forces (Assumption 2) stay finite."""
+"""Property tests (hypothesis) of the scenario parser: random valid files load to what they
+say; random files with one key made bad are refused by a ScenarioError naming that key;
+``validate`` on arbitrary dicts raises nothing but a ScenarioError."""
 
 from __future__ import annotations
 
@@ -8,69 +8,16 @@ import math
 import tempfile
 from pathlib import Path
 
-import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import redteleop
-from redteleop import RedteleopError, ScenarioError
-from redteleop.sim import scenario as scn
+from redteleop import ScenarioError
 from redteleop.model import TASKS
+from redteleop.sim import scenario as scn
 
-SETTINGS = settings(deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+from tests.sim._fixtures import SETTINGS
 
-# -- (a) model identities --------------------------------------------------------------------
-
-TELES = {combo: redteleop.Teleoperator(combo[0], combo[1], task=combo[2])
-         for combo in (("panda", "panda", "position"), ("panda", "xarm7", "pose"))}
-MARGIN = 0.02
-SIGMA_MIN = 1e-2      # skip draws this close to a singularity (the identities lose digits there)
-TOL = 1e-9            # residual / max(1, kappa), kappa = ||J_f^+|| ||J_f||
-
-
-@st.composite
-def states(draw, tele):
-    u = np.array(draw(st.lists(st.floats(0.0, 1.0), min_size=tele.nv, max_size=tele.nv)))
-    lo = tele.lower + MARGIN * (tele.upper - tele.lower)
-    hi = tele.upper - MARGIN * (tele.upper - tele.lower)
-    v = np.array(draw(st.lists(st.floats(-3.0, 3.0), min_size=tele.nv, max_size=tele.nv)))
-    return lo + u * (hi - lo), v
-
-
-@pytest.mark.parametrize("combo", list(TELES), ids=["-".join(c) for c in TELES])
-def test_projector_identities(combo):
-    tele = TELES[combo]
-
-    @settings(SETTINGS, max_examples=50)
-    @given(states(tele))
-    def check(state):
-        q, v = state
-        snap = tele.compute(q, v, check=False)
-        assume(snap.sigma_min > SIGMA_MIN)
-        Jf, Jp, P, Jphi = snap.Jf, snap.Jf_pinv, snap.P, snap.J_phi
-        kappa = max(1.0, np.linalg.norm(Jf) * np.linalg.norm(Jp))
-        # J_phi = d/dt(Jf+) Jf + Jf+ Jf_dot Jf+ Jf (28) can cancel to ~0 (e.g. one arm at
-        # rest): measure the residual against the size of its terms, not of J_phi
-        nrm = np.linalg.norm
-        scale_phi = max(nrm(snap.Jf_pinv_dot) * nrm(Jf) + nrm(Jp) ** 2 * nrm(snap.Jf_dot) * nrm(Jf), 1e-300)
-        residuals = {
-            "(21) Jf Jf+ = I": np.linalg.norm(Jf @ Jp - np.eye(2 * tele.m)),
-            "(23) P P = P": np.linalg.norm(P @ P - P),
-            "(24) P^T = P": np.linalg.norm(P.T - P),
-            "(25) Jf P = 0": np.linalg.norm(Jf @ P) / np.linalg.norm(Jf),
-            "(26) P Jf+ = 0": np.linalg.norm(P @ Jp) / np.linalg.norm(Jp),
-            "(27) P J_phi = J_phi": np.linalg.norm(P @ Jphi - Jphi) / scale_phi,
-        }
-        bad = {k: r / kappa for k, r in residuals.items() if not r / kappa < TOL}
-        assert not bad, f"at q = {q.tolist()}, v = {v.tolist()}: {bad}"
-        # the null space the identities describe is not empty (n > m) and P projects onto it
-        assert np.isclose(np.trace(P), tele.nv - 2 * tele.m, atol=1e-8)
-
-    check()
-
-
-# -- (b) the scenario parser -----------------------------------------------------------------
 
 def _toml_value(value) -> str:
     if isinstance(value, bool):
@@ -98,7 +45,6 @@ def to_toml(scenario: dict) -> str:
 TEXT = st.text(alphabet="abcdefghijklmnopqrstuvwxyz-_ 0123456789", max_size=12)
 FINITE = st.floats(-1e3, 1e3, allow_nan=False)
 POS = st.one_of(st.floats(1e-6, 1e3), st.integers(1, 1000))
-
 
 SOLIMP = st.tuples(st.floats(0.01, 0.99), st.floats(0.01, 0.99), st.floats(1e-4, 0.1), st.floats(0.01, 0.99),
                    st.floats(1.0, 6.0)).flatmap(lambda v: st.integers(3, 5).map(lambda n: list(v[:n])))
@@ -155,6 +101,7 @@ def valid_value(kind, m: int):
 
 
 BAD = st.sampled_from  # shorthand
+
 INVALID = {
     str: BAD([3, 1.5, True, [1.0]]),
     int: BAD([1.5, "1", True, [1]]),
@@ -287,32 +234,3 @@ def test_validate_raises_only_scenario_errors(raw):
         assert scn.validate(raw) is raw
     except ScenarioError:
         pass
-
-
-# -- (c) short closed-loop runs under random smooth operator forces (Assumption 2) -------------
-
-BASE = scn.load_scenario("free-motion")
-
-
-@settings(SETTINGS, max_examples=6)
-@given(stiffness=st.floats(20.0, 300.0), damping=st.floats(5.0, 40.0),
-       amplitude=st.lists(st.floats(0.0, 0.08), min_size=3, max_size=3),
-       frequency=st.lists(st.floats(0.0, 0.5), min_size=3, max_size=3),
-       phase=st.lists(st.floats(0.0, 2 * math.pi), min_size=3, max_size=3),
-       offset=st.lists(st.floats(-0.05, 0.05), min_size=3, max_size=3),
-       ramp=st.floats(0.05, 1.0))
-def test_closed_loop_stays_finite(stiffness, damping, amplitude, frequency, phase, offset, ramp):
-    operator = dict(type="spring", stiffness=stiffness, damping=damping, amplitude=amplitude,
-                    frequency=frequency, phase=phase, offset=offset, ramp=ramp)
-    setup = scn.build({**BASE, "operator": operator}, duration=0.3, dt=1e-3)
-    try:
-        log, stopped = scn.run(setup), None
-    except RedteleopError as err:  # a refusal naming the step is allowed; a NaN is not
-        log, stopped = err.log, err
-        assert log is not None and err.step >= 0, err
-    assert log.steps > 0
-    for key in ("q", "v", "tau", "F", "F_hat", "F_T_hat", "x", "xi_d", "e_T", "sigma_min"):
-        assert np.isfinite(log[key]).all(), key
-    if stopped is None:
-        assert log.steps == 300
-        assert np.all(np.abs(log["tau"]) <= setup.torque_factor * setup.tele.effort_limit)
