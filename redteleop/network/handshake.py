@@ -21,7 +21,7 @@ import hmac
 import json
 import secrets
 import time
-from typing import Any, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
@@ -36,6 +36,14 @@ PINGS = 16
 LEAD = 1.0
 #: How often (s) a site repeats an unanswered handshake packet.
 RESEND = 0.2
+
+
+def _clocks(now_ns: Callable[[], int] | None) -> tuple[Callable[[], int], Callable[[], float]]:
+    """(the ns clock of the packets' stamps, the s clock of the deadlines): perf_counter_ns
+    and monotonic, or both read from ``now_ns`` (a test's fake clock)."""
+    if now_ns is None:
+        return time.perf_counter_ns, time.monotonic
+    return now_ns, lambda: now_ns() * 1e-9
 
 
 def _digest(text: str) -> str:
@@ -124,10 +132,11 @@ class Handshake(NamedTuple):
 class Responder:
     """The slave's side of the handshake, also answered during the run (a restarted
     master): :meth:`handle` takes every authentic handshake packet and returns the reply
-    to send (or None)."""
+    to send (or None). ``now_ns``: the clock of its stamps (default perf_counter_ns)."""
 
-    def __init__(self, key: bytes, info: dict) -> None:
+    def __init__(self, key: bytes, info: dict, *, now_ns: Callable[[], int] | None = None) -> None:
         self.key, self.info = key, info
+        self.now_ns = _clocks(now_ns)[0]
         self.pending: dict[Any, tuple[bytes, bytes, int]] = {}   # address -> (nonce_m, nonce_s, session)
         self.refused: str = ""
         self.start_ns: int | None = None
@@ -152,32 +161,35 @@ class Responder:
             nonce_s = old[1] if old is not None and old[0] == nonce_m else secrets.token_bytes(8)
             session = session_id(key, nonce_m, nonce_s)
             self.pending[address] = (nonce_m, nonce_s, session)
-            return pk.encode(key, pk.WELCOME, session, 0, time.perf_counter_ns(), header.t_tx, now,
+            return pk.encode(key, pk.WELCOME, session, 0, self.now_ns(), header.t_tx, now,
                              _json({"nonce_m": nonce_m.hex(), "nonce_s": nonce_s.hex()}))
         known = self.pending.get(address)
         if known is None or header.session != known[2]:
             return None
         if header.kind == pk.PING:
-            return pk.encode(key, pk.PONG, header.session, 0, time.perf_counter_ns(), header.t_tx, now)
+            return pk.encode(key, pk.PONG, header.session, 0, self.now_ns(), header.t_tx, now)
         if header.kind == pk.START:
             start = _read_json(body)
             if isinstance(start, dict) and isinstance(start.get("start_ns"), int):
                 self.start_ns, self.start_session = int(start["start_ns"]), header.session
-            return pk.encode(key, pk.STARTED, header.session, 0, time.perf_counter_ns(), header.t_tx, now)
+            return pk.encode(key, pk.STARTED, header.session, 0, self.now_ns(), header.t_tx, now)
         return None
 
 
 def listen(transport: Transport, key: bytes, info: dict, wait: float | None,
-           rejected: dict[str, int] | None = None) -> tuple[Handshake, Responder]:
+           rejected: dict[str, int] | None = None, *,
+           now_ns: Callable[[], int] | None = None) -> tuple[Handshake, Responder]:
     """The slave's blocking handshake: wait (at most ``wait`` s; None: forever) for a
     master, answer it, return once it has proposed the start. A master that differs is
-    refused and the error raised here names what differs."""
+    refused and the error raised here names what differs. ``now_ns``: the site's clock
+    (default perf_counter_ns, and monotonic for the wait)."""
     buf = bytearray(pk.MAX_PACKET + 1)
-    responder = Responder(key, info)
-    deadline = None if wait is None else time.monotonic() + wait
+    clock_ns, monotonic = _clocks(now_ns)
+    responder = Responder(key, info, now_ns=clock_ns)
+    deadline = None if wait is None else monotonic() + wait
     rejected = {} if rejected is None else rejected
     while True:
-        left = 0.5 if deadline is None else deadline - time.monotonic()
+        left = 0.5 if deadline is None else deadline - monotonic()
         if left <= 0:
             raise HandshakeError(f"no master within {wait:g} s")
         if not transport.wait(min(left, 0.5)):
@@ -186,7 +198,7 @@ def listen(transport: Transport, key: bytes, info: dict, wait: float | None,
         if got is None:
             continue
         n, address = got
-        now = time.perf_counter_ns()
+        now = clock_ns()
         header, cause = pk.decode(buf, n, key)
         if header is None:
             rejected[cause] = rejected.get(cause, 0) + 1
@@ -207,19 +219,21 @@ def listen(transport: Transport, key: bytes, info: dict, wait: float | None,
 
 
 def connect(transport: Transport, key: bytes, info: dict, peer: Address, wait: float,
-            pings: int = PINGS, lead: float = LEAD) -> Handshake:
-    """The master's blocking handshake with the slave at ``peer`` (module docstring)."""
+            pings: int = PINGS, lead: float = LEAD, *, now_ns: Callable[[], int] | None = None) -> Handshake:
+    """The master's blocking handshake with the slave at ``peer`` (module docstring).
+    ``now_ns``: the site's clock (default perf_counter_ns, and monotonic for the wait)."""
     buf = bytearray(pk.MAX_PACKET + 1)
+    clock_ns, monotonic = _clocks(now_ns)
     nonce_m = secrets.token_bytes(8)
     hello_session = int.from_bytes(nonce_m, "little")
     hello = _json({"info": info, "nonce": nonce_m.hex()})
     clock = ClockFilter()
-    deadline = time.monotonic() + wait
+    deadline = monotonic() + wait
 
     def exchange(make, accept) -> Any:
         sent = -1.0
         while True:
-            now_s = time.monotonic()
+            now_s = monotonic()
             if now_s > deadline:
                 raise HandshakeError(f"no answer from the slave at {peer[0]}:{peer[1]} within {wait:g} s")
             if now_s - sent >= RESEND:
@@ -231,7 +245,7 @@ def connect(transport: Transport, key: bytes, info: dict, peer: Address, wait: f
             if got is None:
                 continue
             n, address = got
-            t4 = time.perf_counter_ns()
+            t4 = clock_ns()
             header, _ = pk.decode(buf, n, key)
             if header is None or address != peer:
                 continue
@@ -258,7 +272,7 @@ def connect(transport: Transport, key: bytes, info: dict, peer: Address, wait: f
         clock.add(header.echo_t1, header.echo_t2, header.t_tx, t4)
         return nonce_s
 
-    nonce_s = exchange(lambda: pk.encode(key, pk.HELLO, hello_session, 0, time.perf_counter_ns(), 0, 0, hello),
+    nonce_s = exchange(lambda: pk.encode(key, pk.HELLO, hello_session, 0, clock_ns(), 0, 0, hello),
                        on_welcome)
     session = session_id(key, nonce_m, nonce_s)
 
@@ -268,10 +282,10 @@ def connect(transport: Transport, key: bytes, info: dict, peer: Address, wait: f
         return None
 
     for _ in range(pings):
-        exchange(lambda: pk.encode(key, pk.PING, session, 0, time.perf_counter_ns()), on_pong)
-    start_ns = time.perf_counter_ns() + int(lead * 1e9)
+        exchange(lambda: pk.encode(key, pk.PING, session, 0, clock_ns()), on_pong)
+    start_ns = clock_ns() + int(lead * 1e9)
     start_slave = int(start_ns + clock.best_offset)
-    exchange(lambda: pk.encode(key, pk.START, session, 0, time.perf_counter_ns(), 0, 0,
+    exchange(lambda: pk.encode(key, pk.START, session, 0, clock_ns(), 0, 0,
                                _json({"start_ns": start_slave})),
              lambda header, body, t4: True if header.kind == pk.STARTED and header.session == session else None)
     return Handshake(session, peer, clock, start_ns, nonce_m, nonce_s)

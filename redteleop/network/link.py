@@ -39,7 +39,7 @@ from __future__ import annotations
 import math
 import time
 from types import SimpleNamespace
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -75,17 +75,19 @@ class SiteLink:
     channel applied to the received stream (None: the network as it is); ``timeout``:
     the watchdog (s); ``compensation``: the master's delay compensation of the reflected
     force ("auto", or a name of ``redteleop.network.compensation.NAMES`` without a
-    passivity controller).
+    passivity controller); ``now_ns``: the site's clock (default ``time.perf_counter_ns``).
     """
 
     def __init__(self, role: str, controller: Any, key: bytes, transport: Transport,
                  handshake: Handshake | None = None, *, responder: Responder | None = None,
-                 channel: Channel | None = None, timeout: float = TIMEOUT, compensation: str = "auto") -> None:
+                 channel: Channel | None = None, timeout: float = TIMEOUT, compensation: str = "auto",
+                 now_ns: Callable[[], int] | None = None) -> None:
         if role not in ROLES:
             raise RedteleopError(f"SiteLink: role must be 'master' or 'slave', got {role!r}")
         if not (isinstance(timeout, (int, float)) and math.isfinite(timeout) and timeout > 0):
             raise RedteleopError(f"SiteLink: timeout must be a number of seconds > 0, got {timeout!r}")
         self.role, self.i = role, ROLES.index(role)
+        self.now_ns = time.perf_counter_ns if now_ns is None else now_ns
         self.ctrl, self.key, self.transport = controller, key, transport
         self.tele = tele = controller.model.tele
         for arm in tele.arms:  # each site sends its arm's q and v as n values each
@@ -187,7 +189,7 @@ class SiteLink:
             if got is None:
                 break
             n, address = got
-            now = time.perf_counter_ns()
+            now = self.now_ns()
             header, cause = pk.decode(buf, n, key)
             if header is None:
                 self._refuse(cause)
@@ -265,13 +267,13 @@ class SiteLink:
         self.clock = ClockFilter()
         self.echo_t1 = self.echo_t2 = 0
         self.seq = 0
-        self.events.append({"kind": "session", "time_ns": time.perf_counter_ns(), "address": list(address)[:2]})
+        self.events.append({"kind": "session", "time_ns": self.now_ns(), "address": list(address)[:2]})
         return True
 
     # -- the hooks ---------------------------------------------------------------------------
     def before_step(self, k: int, t: float, q: np.ndarray, v: np.ndarray) -> None:
         """Receive, run the watchdog, put the other arm's held state into (q, v)."""
-        now = time.perf_counter_ns()
+        now = self.now_ns()
         if k == 0 or self.last_valid_ns == 0:
             self.last_valid_ns = now   # the watchdog counts from the loop's start
         fresh = self._poll(t)
@@ -338,7 +340,7 @@ class SiteLink:
             tx[2 * n + 1:2 * n + 1 + m] = self._slave_force()
             tx[2 * n + 1 + m] = self.reference_stamp
         tx[-1] = t
-        size = pk.encode_into(self.out, self.key, pk.DATA, self.session, self.seq, time.perf_counter_ns(),
+        size = pk.encode_into(self.out, self.key, pk.DATA, self.session, self.seq, self.now_ns(),
                               self.echo_t1, self.echo_t2, memoryview(tx.data).cast("B"))
         self.seq += 1
         self.transport.send(memoryview(self.out)[:size], self.peer)
