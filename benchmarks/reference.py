@@ -9,8 +9,16 @@ It imports nothing of the library's law (``redteleop.law.kernel`` and its parts)
 Pinocchio models, the gains dataclass and, for gamma = 1, the velocity field object, which
 is an input of the law. It is slow on purpose: every line is one equation.
 
+Beyond the paper (README "Contact: force feedback, limits, scaling, clutch"), written from
+that text: force reflection k_f, motion scaling K_p, the live changes of both along a C3
+ramp, the clutch (the slave's reference r = hold + kappa K_p (x_m - anchor), re-anchored
+where it stands at each release, engagement or k_p change, kappa ramping over ``ramp`` to
+engage and a fifth of it to release), the torque and task-force limits with anti-windup, a
+known added torque and a given environment force to reflect.
+
 ``benchmarks/control_rate.py`` times it as (c); ``tests/backends/test_fast_path.py`` checks the
-library's torques against it over closed-loop runs.
+library's torques against it over closed-loop runs, ``tests/law/test_lockstep.py`` the stored
+state after every step.
 """
 
 from __future__ import annotations
@@ -82,6 +90,11 @@ def _septic(t, t0, T):
     return value, rate, accel
 
 
+#: A release ramps the coupling down in this fraction of the engaging ramp (README: "a
+#: fifth of it to release").
+RELEASE_FRACTION = 1.0 / 5.0
+
+
 def _jlog3_rate(w, w_dot):
     """d/dt Jlog3(w) for Jlog3 = I + [w]/2 + c(t) [w]^2, c(t) = 1/t^2 - (1 + cos t)/(2 t sin t),
     t = |w|: d/dt = [w_dot]/2 + c'(t) t_dot [w]^2 + c ([w_dot][w] + [w][w_dot]) with
@@ -108,9 +121,10 @@ class ReferenceController:
                  reflection: float = 0.0, motion_scale: float = 1.0, tau_max=None, f_max: float = np.inf,
                  ramp: float = 1.0):
         """``reflection`` k_f, ``motion_scale`` k_p, ``tau_max`` (None: no torque limit) and
-        ``f_max`` as in ``redteleop.law.feedback`` (always engaged: no clutch here);
-        ``ramp`` (s): the C3 ramp of a live change of k_f or k_p (``set_reflection``,
-        ``set_motion_scale``)."""
+        ``f_max`` as in ``redteleop.law.feedback``; ``ramp`` (s, the library's
+        ``clutch_ramp``): the C3 ramp of a live change of k_f or k_p (``set_reflection``,
+        ``set_motion_scale``) and of engaging the clutch (``clutch``; a fifth of it to
+        release). Engaged at construction."""
         self.tele = tele
         self.k_f = float(reflection)
         self.ramp = float(ramp)
@@ -124,6 +138,8 @@ class ReferenceController:
         self.data = [a.create_data() for a in tele.arms]
         self.last: dict = {}
         self.tau_in = None   # a known torque added to the law's (add_torque)
+        self.f_e_in = None   # an environment force to reflect instead of the own estimate (reflect_force)
+        self.clutch_target = 1.0   # the clutch's command: 1 engaged, 0 released (clutch)
         m = tele.m
         self.k_p = np.ones(m)
         self.k_p[:3] = motion_scale                                    # position rows scaled
@@ -227,12 +243,21 @@ class ReferenceController:
         self.hold, self.anchor = np.zeros(m), np.zeros(m)
         self.kp_from, self.kp_to, self.kp_switch = self.k_p.copy(), self.k_p.copy(), self.t0
         self.kf_from, self.kf_to, self.kf_switch = self.k_f, self.k_f, self.t0
+        # the clutch keeps its command: the coupling kappa starts there, not ramping
+        self.kappa_from = self.kappa_to = self.clutch_target
+        self.kappa_switch = self.t0
         xi_d_dot = self.eta_d.copy()
         if self.assist is not None:
             xi_d_dot[:m] += self.assist(self.xi_d[:m])[0]
-        S = np.block([[np.eye(m), np.zeros((m, m))], [np.diag(self.k_p), -np.eye(m)]])   # (43), scaled
-        x_bar = S @ x + np.concatenate([np.zeros(m), self.xi_d[m:]])
-        x_bar_dot = S @ (J @ v0) + np.concatenate([np.zeros(m), xi_d_dot[m:]])
+        if self.clutch_target == 1.0:
+            S = np.block([[np.eye(m), np.zeros((m, m))], [np.diag(self.k_p), -np.eye(m)]])   # (43), scaled
+            x_bar = S @ x + np.concatenate([np.zeros(m), self.xi_d[m:]])
+            x_bar_dot = S @ (J @ v0) + np.concatenate([np.zeros(m), xi_d_dot[m:]])
+        else:  # released: the slave holds where it starts, r = x_s (anchor x_m), r_dot = 0
+            self.hold, self.anchor = x[m:].copy(), x[:m].copy()
+            x_dot = J @ v0
+            x_bar = np.concatenate([x[:m], self.hold - x[m:] + self.xi_d[m:]])
+            x_bar_dot = np.concatenate([x_dot[:m], -x_dot[m:] + xi_d_dot[m:]])
         self.s_T0 = (xi_d_dot - x_bar_dot) + (self.xi_d - x_bar)   # F_T_hat(t0) = 0
         # Gains.observer = "implicit": the last step's s_T and F_T_hat (no force implied
         # before the first step); theta_f_hat then holds theta_f_hat + dt u of the last step
@@ -260,16 +285,45 @@ class ReferenceController:
         self.hold, self.anchor = np.array(state.hold), np.array(state.anchor)
         self.kp_from, self.kp_to, self.kp_switch = np.array(state.kp_from), np.array(state.kp_to), float(state.kp_switch[0])
         self.kf_from, self.kf_to, self.kf_switch = (float(e) for e in state.reflect)
+        self.kappa_from, self.kappa_to, self.kappa_switch = (float(e) for e in state.clutch)
         self.s_T_prev = np.array(state.s_T_prev)
         self.F_T_hat_prev = np.array(state.F_T_hat_prev)
 
-    def state_dict(self) -> dict:
-        """The integrals under the names of the library's ``ControllerState``."""
-        return {"theta_f_hat": self.theta_f_hat, "int_theta_f_tilde": self.int_tf,
-                "int_sgn_theta_f_tilde": self.int_sgn_tf, "theta_f_tilde0": self.theta_f_tilde0,
-                "xi_d": self.xi_d, "eta_d": self.eta_d, "Phi": self.Phi, "int_s_T": self.int_sT,
-                "int_sgn_s_T": self.int_sgn_sT, "s_T0": self.s_T0, "s_T_prev": self.s_T_prev,
-                "F_T_hat_prev": self.F_T_hat_prev}
+    def state_dict(self, full: bool = False) -> dict:
+        """The integrals under the names of the library's ``ControllerState``; ``full``:
+        also the clutch's and the live ramps' (hold, anchor, clutch = (kappa from, kappa to,
+        switch time), kp_from, kp_to, kp_switch, reflect = (k_f from, k_f to, switch time))
+        and t0, i.e. every entry of the library's state."""
+        out = {"theta_f_hat": self.theta_f_hat, "int_theta_f_tilde": self.int_tf,
+               "int_sgn_theta_f_tilde": self.int_sgn_tf, "theta_f_tilde0": self.theta_f_tilde0,
+               "xi_d": self.xi_d, "eta_d": self.eta_d, "Phi": self.Phi, "int_s_T": self.int_sT,
+               "int_sgn_s_T": self.int_sgn_sT, "s_T0": self.s_T0, "s_T_prev": self.s_T_prev,
+               "F_T_hat_prev": self.F_T_hat_prev}
+        if full:
+            out.update(t0=np.array([self.t0]), hold=self.hold, anchor=self.anchor,
+                       clutch=np.array([self.kappa_from, self.kappa_to, self.kappa_switch]),
+                       kp_from=self.kp_from, kp_to=self.kp_to, kp_switch=np.array([self.kp_switch]),
+                       reflect=np.array([self.kf_from, self.kf_to, self.kf_switch]))
+        return out
+
+    def clutch(self, engaged: bool) -> None:
+        """Release (False) or engage (True) the clutch from the next step on: the slave's
+        reference is re-anchored where it stands and the coupling kappa moves from its
+        present value along the C3 ramp (``ramp`` to engage, a fifth of it to release)."""
+        self.clutch_target = 1.0 if engaged else 0.0
+
+    def reflect_force(self, f_e=None) -> None:
+        """The environment force (m values) reflected from the next step on instead of the
+        own estimate f_hat_e (``RedundantTeleopController.reflect_force``); None: the own."""
+        self.f_e_in = None if f_e is None else np.array(f_e, dtype=float)
+
+    def _coupling(self, t):
+        """kappa(t) and its first two rates: from kappa_from to kappa_to along the C3 ramp
+        started at kappa_switch, over ``ramp`` toward engaged, a fifth of it toward released."""
+        length = self.ramp if self.kappa_to == 1.0 else RELEASE_FRACTION * self.ramp
+        s, s_dot, s_ddot = _septic(t, self.kappa_switch, length)
+        span = self.kappa_to - self.kappa_from
+        return self.kappa_from + span * s, span * s_dot, span * s_ddot
 
     def set_reflection(self, k_f: float) -> None:
         """k_f from the next step on, reached along the C3 ramp."""
@@ -292,14 +346,22 @@ class ReferenceController:
         # Model (10)-(17), derived M_dot and J_f_dot.
         M, C, nle, x, J, J_dot = self._model(q, v)
 
-        # Motion scaling K_p(t) and reflection k_f(t): a new k_p re-anchors the slave's
-        # reference r = hold + K_p (x_m - anchor) at the slave, then both move along the ramp.
+        # Motion scaling K_p(t), the clutch's coupling kappa(t) and reflection k_f(t): a new
+        # k_p or a release / engagement of the clutch re-anchors the slave's reference
+        # r = hold + kappa K_p (x_m - anchor) where it is now (r does not jump), then K_p and
+        # kappa move along their ramps from their present values.
         x_m = x[:m]
-        if not np.array_equal(self.k_p, self.kp_to):
+        kp_changed = not np.array_equal(self.k_p, self.kp_to)
+        clutch_changed = self.clutch_target != self.kappa_to
+        if kp_changed or clutch_changed:
             kp_now = self.kp_from + (self.kp_to - self.kp_from) * _septic(t, self.kp_switch, self.ramp)[0]
-            self.hold = self.hold + kp_now * (x_m - self.anchor)
+            kappa_now = self._coupling(t)[0]
+            self.hold = self.hold + kappa_now * kp_now * (x_m - self.anchor)
             self.anchor = x_m.copy()
-            self.kp_from, self.kp_to, self.kp_switch = kp_now, self.k_p.copy(), float(t)
+            if kp_changed:
+                self.kp_from, self.kp_to, self.kp_switch = kp_now, self.k_p.copy(), float(t)
+            if clutch_changed:
+                self.kappa_from, self.kappa_to, self.kappa_switch = kappa_now, self.clutch_target, float(t)
         if self.k_f != self.kf_to:
             kf_now = self.kf_from + (self.kf_to - self.kf_from) * _septic(t, self.kf_switch, self.ramp)[0]
             self.kf_from, self.kf_to, self.kf_switch = kf_now, self.k_f, float(t)
@@ -308,7 +370,12 @@ class ReferenceController:
         K_p_dot = np.diag((self.kp_to - self.kp_from) * s_kp_dot)
         K_p_ddot = np.diag((self.kp_to - self.kp_from) * s_kp_ddot)
         k_f = self.kf_from + (self.kf_to - self.kf_from) * _septic(t, self.kf_switch, self.ramp)[0]
-        S = np.block([[np.eye(m), np.zeros((m, m))], [K_p, -np.eye(m)]])               # (43), scaled
+        kappa, kappa_dot, kappa_ddot = self._coupling(t)
+        # the coupling C = kappa K_p and its rates (product rule): r = hold + C (x_m - anchor)
+        C_p = kappa * K_p
+        C_p_dot = kappa_dot * K_p + kappa * K_p_dot
+        C_p_ddot = kappa_ddot * K_p + 2 * kappa_dot * K_p_dot + kappa * K_p_ddot
+        S = np.block([[np.eye(m), np.zeros((m, m))], [C_p, -np.eye(m)]])               # (43), scaled
         S_inv = np.linalg.inv(S)
         M_inv = np.linalg.inv(M)
         M_dot = C + C.T
@@ -352,9 +419,9 @@ class ReferenceController:
         x_dot = J @ v
         x_s, x_m_dot, x_s_dot = x[m:], x_dot[:m], x_dot[m:]
         d = x_m - self.anchor
-        r = self.hold + K_p @ d                                                    # the slave's reference
-        r_dot = K_p_dot @ d + K_p @ x_m_dot
-        a_ff = K_p_ddot @ d + 2 * K_p_dot @ x_m_dot                                # r_ddot - K_p x_m_ddot
+        r = self.hold + C_p @ d                                                    # the slave's reference
+        r_dot = C_p_dot @ d + C_p @ x_m_dot
+        a_ff = C_p_ddot @ d + 2 * C_p_dot @ x_m_dot                                # r_ddot - C x_m_ddot
         x_bar = np.concatenate([x_m, r - x_s + self.xi_d[m:]])                     # (42)
         x_bar_dot = np.concatenate([x_m_dot, r_dot - x_s_dot + xi_d_dot[m:]])
         e_T = self.xi_d - x_bar                                                    # (46)
@@ -371,7 +438,8 @@ class ReferenceController:
         # Tool-point forces from F_hat (dynamically consistent inverse), reflection (52').
         A = J @ M_inv @ J.T
         f_hat = np.linalg.inv(A) @ J @ M_inv @ F_hat
-        reflected = np.concatenate([k_f * A[:m, :m] @ f_hat[m:], np.zeros(m)])
+        f_e = f_hat[m:] if self.f_e_in is None else self.f_e_in
+        reflected = np.concatenate([k_f * kappa * A[:m, :m] @ f_e, np.zeros(m)])  # k_f kappa A_1 f_e
         eta_d_dot = F_T_hat + reflected - B_T @ self.eta_d - C_T @ lam            # (52')
         phi_dot = dphi @ xi_d_dot[:m]
         xi2_ddot = eta_d_dot[m:]
@@ -411,7 +479,8 @@ class ReferenceController:
 
         self.last = {"F_hat": F_hat, "F_T_hat": F_T_hat, "e_T": e_T, "s_T": s_T, "e_N_dot": e_N_dot,
                      "g": g_sub, "y_a": y_a, "sigma_min": sigma_min, "x": x, "xi_d": self.xi_d.copy(),
-                     "f_hat": f_hat}
+                     "f_hat": f_hat, "kappa": np.array(kappa), "k_f": np.array(k_f),
+                     "k_p": np.array(K_p[0, 0])}
 
         # Explicit Euler of every integral, with the plant's step.
         eps = g.sign_epsilon
