@@ -18,6 +18,7 @@ from redteleop.sim import scenario as scn
 pytest.importorskip("mujoco")
 from redteleop.plants import Plant  # noqa: E402
 from redteleop.plants.mujoco import ContactObject, MujocoPlant, tool_point_force  # noqa: E402
+from tests.plants._fixtures import ToolPush
 
 TELE = rt.Teleoperator("panda", "panda")
 
@@ -66,27 +67,6 @@ def test_one_step_equals_builtin_plant_on_every_robot(slave):
         assert np.abs(out[0] - out[2]).max() < 1e-12 and np.abs(out[1] - out[3]).max() < 1e-12
 
 
-class PressDown:
-    """Gravity compensation and joint damping on both arms, plus a constant Cartesian push
-    J^T f on the slave's tool point (faded in over 0.3 s)."""
-
-    def __init__(self, tele, f):
-        self.tele, self.f = tele, np.asarray(f, dtype=float)
-        self.data = [a.create_data() for a in tele.arms]
-
-    def reset(self, q, v, t0):
-        pass
-
-    def step(self, t, q, v):
-        tau = np.empty(self.tele.nv)
-        for i, (arm, s) in enumerate(zip(self.tele.arms, self.tele.slices)):
-            tau[s] = pin.computeGeneralizedGravity(arm.model, self.data[i], q[s]) - 5.0 * v[s]
-        arm, s = self.tele.slave, self.tele.slices[1]
-        J = pin.computeFrameJacobian(arm.model, self.data[1], q[s], arm.frame_id, pin.LOCAL_WORLD_ALIGNED)[:3]
-        tau[s] += J.T @ (self.f * min(t / 0.3, 1.0))
-        return tau
-
-
 R_TOOL = 0.01          # m, the tool sphere in the statics test
 TILTED = np.array([0.0, 0.3, 1.0]) / np.linalg.norm([0.0, 0.3, 1.0])
 # Each object's surface is 3 cm + R_TOOL below the slave's home tool point (the plane is
@@ -117,7 +97,7 @@ def test_contact_force_obeys_statics(name):
     obj = ContactObject.make(kind, home + offset, size=size, normal=normal)
     plant = MujocoPlant(TELE, objects=[obj], tool_radius=R_TOOL)
     f_push = np.array([0.0, 0.0, -10.0])
-    log = rt.simulate(TELE, PressDown(TELE, f_push), TELE.q_home, duration=2.0, dt=1e-3, plant=plant)
+    log = rt.simulate(TELE, ToolPush(TELE, f_push, damping=5.0, fade=0.3), TELE.q_home, duration=2.0, dt=1e-3, plant=plant)
     fc, depth = log["contact_force"], log["contact_depth"]
     s = TELE.slices[1]
     assert np.abs(log["v"][-1]).max() < 1e-2                  # settled, or creeping

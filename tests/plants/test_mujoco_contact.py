@@ -19,6 +19,7 @@ import redteleop as rt
 pytest.importorskip("mujoco")
 from redteleop.plants import Plant  # noqa: E402
 from redteleop.plants.mujoco import ContactObject, MujocoPlant  # noqa: E402
+from tests.plants._fixtures import ToolPush
 
 TELE = rt.Teleoperator("panda", "panda")
 DT = 1e-3
@@ -36,33 +37,12 @@ SURFACES = {
 }
 
 
-class Push:
-    """Gravity compensation and joint damping (4 N m s) on both arms, and the push PUSH on
-    the slave's tool point through J^T, faded in over 0.4 s."""
-
-    def __init__(self, tele):
-        self.tele = tele
-        self.data = [a.create_data() for a in tele.arms]
-
-    def reset(self, q, v, t0):
-        pass
-
-    def step(self, t, q, v):
-        tau = np.empty(self.tele.nv)
-        for i, (arm, s) in enumerate(zip(self.tele.arms, self.tele.slices)):
-            tau[s] = pin.computeGeneralizedGravity(arm.model, self.data[i], q[s]) - 4.0 * v[s]
-        arm, s = self.tele.slave, self.tele.slices[1]
-        J = pin.computeFrameJacobian(arm.model, self.data[1], q[s], arm.frame_id, pin.LOCAL_WORLD_ALIGNED)[:3]
-        tau[s] += J.T @ (PUSH * min(t / 0.4, 1.0))
-        return tau
-
-
 @functools.cache
 def _pressed(name: str):
     kind, offset, size, normal = SURFACES[name]
     obj = ContactObject.make(kind, TELE.home_placements[1].translation + offset, size=size, normal=normal)
     plant = MujocoPlant(TELE, objects=[obj], tool_radius=R_TOOL)
-    log = rt.simulate(TELE, Push(TELE), TELE.q_home, duration=1.5, dt=DT, plant=plant)
+    log = rt.simulate(TELE, ToolPush(TELE, PUSH, damping=4.0, fade=0.4), TELE.q_home, duration=1.5, dt=DT, plant=plant)
     return obj, log
 
 
