@@ -106,7 +106,8 @@ def rise_implicit_into(e, e0, int_e, int_sgn, K, beta, on, dt):
     theta_f_hat_{k-1} + dt u_{k-1} - theta_f,k on entry and theta_f_tilde,k on return;
     the integrals int_e, int_sgn are advanced to include step k (int_sgn by dt sigma), so
     that :func:`rise_estimate_into` then gives F_hat_k. K, beta (= beta_1 + beta_2) and
-    ``on`` as there (``on`` = 0: no estimate, e = p, the integrals unchanged)."""
+    ``on`` as there (``on`` = 0: no estimate, e = p, the sgn integral unchanged; int_e
+    still advances by dt p, as on the explicit path)."""
     K1 = (K + 1.0) * on
     b = beta * on
     c = 1.0 + dt * K1 * (1.0 + dt)
