@@ -212,7 +212,9 @@ class RealtimeRunner:
     ``before_step``, ``after_step``: hooks around the controller step (module docstring).
     ``meta``: added to the log's metadata. ``start_ns``: the ``time.perf_counter_ns`` of
     step 0's deadline (two sites of a split teleoperator start together; an instant already
-    past starts as soon as the loop is ready, as None does).
+    past starts as soon as the loop is ready, as None does). ``clock``, ``sleep``: the loop's
+    clock (ns, default ``time.perf_counter_ns``) and sleep (s, default ``time.sleep``), for a
+    test that runs the schedule on a fake clock.
 
     :meth:`run` blocks and returns the :class:`~redteleop.Log`; :meth:`start` runs it in a
     thread (a notebook, whose main thread must stay free for its widgets), :meth:`stop`
@@ -228,7 +230,8 @@ class RealtimeRunner:
                  before_step: Callable[[int, float, np.ndarray, np.ndarray], None] | None = None,
                  after_step: Callable[[int, float, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
                  velocity_factor: float = 3.0, torque_factor: float = 5.0, meta: dict | None = None,
-                 start_ns: int | None = None) -> None:
+                 start_ns: int | None = None, clock: Callable[[], int] | None = None,
+                 sleep: Callable[[float], None] | None = None) -> None:
         try:
             dt = float(dt)
         except (TypeError, ValueError) as err:
@@ -263,6 +266,8 @@ class RealtimeRunner:
         self.velocity_factor, self.torque_factor = velocity_factor, torque_factor
         self.extra_meta = dict(meta or {})
         self.start_at_ns = None if start_ns is None else int(start_ns)
+        self._clock = time.perf_counter_ns if clock is None else clock
+        self._sleep = time.sleep if sleep is None else sleep
         k_f = float(getattr(controller, "reflection", 0.0))
         self.reflection_on = float(reflection_on) if reflection_on is not None else (k_f if k_f > 0 else 1.0)
         self.hand = HandTarget(tele.task == "pose", filter_hz)
@@ -452,7 +457,7 @@ class RealtimeRunner:
         before, after = self.before_step, self.after_step
         view = self.view
         view_every = int(getattr(view, "every", 0) or 0) if view is not None else 0
-        perf_ns, sleep, quit_flag = time.perf_counter_ns, time.sleep, self._quit
+        perf_ns, sleep, quit_flag = self._clock, self._sleep, self._quit
         t0, max_steps, hold_steps = self.t0, self.max_steps, max(int(round(self.hold / dt)), 1)
         stall_ns = int(self.stall * 1e9)
         velocity = True

@@ -4,7 +4,11 @@ mock of the socket: a short run saves both logs and merges them; a handshake tha
 garbage and a stranger's packets are counted and move nothing; a killed master leaves
 the slave holding (log saved), and a restarted master re-engages without a torque step;
 a key file readable by others is refused. Runs are short (2-6 s at 1 kHz): what is checked
-is what the sites did, not how fast (benchmarks/two_process.py measures that)."""
+is what the sites did, not how fast (benchmarks/two_process.py measures that). A site may
+run slower than real time (a loaded machine, or the numpy law: REDTELEOP_NUMBA=0): the
+checks bound what crossed by the steps' own times (both sites' step times are logged on the
+one monotonic clock of this machine), and the kill test waits for the slave's steps, which
+it reads from the slave process, not for the wall clock."""
 
 from __future__ import annotations
 
@@ -42,16 +46,67 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "redteleop.cli", *args]
 
 
+#: ``python -c OBSERVED STEPFILE site ...``: the command line as it is, whose real-time loop
+#: also writes its number of completed steps into STEPFILE (one int64): what a test waits on
+#: when it needs the site to have run some steps, whatever its pace.
+OBSERVED = """
+import sys
+import numpy as np
+from redteleop.cli import main
+from redteleop.realtime import site
+steps = np.memmap(sys.argv[1], dtype=np.int64, mode="r+", shape=(1,))
+class Observed(site.RealtimeRunner):
+    def __init__(self, *args, after_step=None, **kw):
+        def counted(k, t, q, v, tau):
+            after_step(k, t, q, v, tau)
+            steps[0] = k + 1
+        super().__init__(*args, after_step=counted, **kw)
+site.RealtimeRunner = Observed
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+class StepCounter:
+    """The completed steps of an observed site (:data:`OBSERVED`)."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        np.zeros(1, dtype=np.int64).tofile(path)
+        self._steps = np.memmap(path, dtype=np.int64, mode="r", shape=(1,))
+
+    def __int__(self) -> int:
+        return int(self._steps[0])
+
+    def wait_for(self, steps: int, proc: subprocess.Popen, timeout: float = 600.0) -> None:
+        deadline = time.monotonic() + timeout
+        while int(self) < steps:
+            if proc.poll() is not None or time.monotonic() > deadline:
+                raise AssertionError(f"the site stopped or stalled at step {int(self)} (waited for {steps})")
+            time.sleep(0.05)
+
+
+def _step_times(log: Log) -> tuple[np.ndarray, np.ndarray]:
+    """When each step began and ended (ns of perf_counter_ns, the same clock for both
+    processes on one machine): its deadline start_ns + k dt plus its lateness, plus its
+    compute time."""
+    dt_ns = int(round(log.meta["dt"] * 1e9))
+    begin = log.meta["timing"]["start_ns"] + np.arange(log.steps) * dt_ns + np.round(np.asarray(log["late"]) * 1e9)
+    return begin, begin + np.round(np.asarray(log["compute"]) * 1e9)
+
+
 @pytest.fixture(scope="module")
 def key(tmp_path_factory) -> Path:
     return keygen(tmp_path_factory.mktemp("key") / "site.key")
 
 
-def _slave(key: Path, out: Path, duration: float, *extra: str) -> tuple[subprocess.Popen, int]:
-    """A slave listening on a free port of 127.0.0.1: (its process, the port)."""
-    p = subprocess.Popen(_cli("site", "slave", SCENARIO, "--listen", "127.0.0.1:0", "--key", str(key),
-                              "--duration", str(duration), "--out", str(out), "--wait", "120", *RELAXED, *extra),
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, cwd=ROOT)
+def _slave(key: Path, out: Path, duration: float, *extra: str,
+           observed: StepCounter | None = None) -> tuple[subprocess.Popen, int]:
+    """A slave listening on a free port of 127.0.0.1: (its process, the port); ``observed``:
+    it counts its steps there."""
+    args = ("site", "slave", SCENARIO, "--listen", "127.0.0.1:0", "--key", str(key), "--duration", str(duration),
+            "--out", str(out), "--wait", "120", *RELAXED, *extra)
+    cmd = _cli(*args) if observed is None else [sys.executable, "-c", OBSERVED, str(observed.path), *args]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, cwd=ROOT)
     assert p.stdout is not None
     deadline = time.monotonic() + 300   # a cold numba cache compiles first
     while time.monotonic() < deadline:
@@ -95,37 +150,63 @@ def _tool(log: Log, arm: int) -> np.ndarray:
 
 
 def test_run_saves_both_logs_and_merges(key, tmp_path):
+    """Both sites run 3000 steps and save; every packet the other site sent while this one
+    still ran arrived (localhost: nothing refused, nothing lost) and no watchdog held before
+    the other had stopped; the slave's stream through an emulated 20 ms channel is that
+    much older, the master's as old as the wire and the slave's last step; what crossed is
+    the other site's state bit for bit; the clock offset is within NTP's bound; the merged
+    log is the two sites' rows."""
     # the slave's received stream through an emulated 20 ms channel, the master's as it is
     slave, port = _slave(key, tmp_path / "slave.npz", 3.0, "--delay", "0.02")
     master = _master(key, port, tmp_path / "master.npz", 3.0)
     (rm, _out_m, err_m), (rs, _out_s, err_s) = _wait(master), _wait(slave)
     assert rm == 0 and rs == 0, (err_m, err_s)
     logs = [Log.load(tmp_path / f"{role}.npz") for role in ("master", "slave")]
-    for log, role in zip(logs, ("master", "slave")):
+    times = [_step_times(log) for log in logs]
+    # same machine, same clock: each site's offset estimate is off by at most half its round
+    # trip (NTP); the bound enters the ages below, which each site reads on its estimate
+    rtt_ns = []
+    for log in logs:
+        clock = log.meta["site"]["clock"]
+        assert clock["samples"] > 0 and abs(clock["offset_s"]) <= clock["rtt_s"] / 2 + 1e-9, clock
+        rtt_ns.append(clock["rtt_s"] * 1e9)
+    for i, (log, role) in enumerate(zip(logs, ("master", "slave"))):
         site = log.meta["site"]
-        assert site["role"] == role and log.steps == 3000
+        assert site["role"] == role and log.steps == 3000 and site["sent"] == 3000
         assert site["rejected_total"] == 0 and site["lost"] == 0       # localhost: nothing refused, nothing lost
-        # the loops start together (the handshake's instant); a loop that fell behind on a
-        # loaded machine sends its last packets after the other has stopped
-        assert site["received"] >= 2700 and not [e for e in site["events"] if e["kind"] == "hold"]
-        assert np.all(np.asarray(log["link_hold"]) == 0.0)
+        # a packet is sent within its step: the other's packets of the steps that ended before
+        # this site's last step began (less 0.1 s for the kernel to deliver) were received; a
+        # loop that fell behind sends its last packets after the other has stopped
+        (begin, _), (_, peer_end) = times[i], times[1 - i]
+        assert np.count_nonzero(peer_end < begin[-1] - 1e8) <= site["received"] <= 3000
+        # the watchdog held only once the other site's loop had ended
+        holds = [e for e in site["events"] if e["kind"] == "hold"]
+        assert all(e["time_ns"] > peer_end[-1] for e in holds), (holds, peer_end[-1])
+        first_hold = holds[0]["step"] if holds else log.steps
+        assert np.all(np.asarray(log["link_hold"])[:first_hold] == 0.0)
     master_log, slave_log = logs
-    # the emulated delay: the master data the slave used is 20 ms old and more (the wire on
-    # top; the channel runs in step time, so a loop catching up after a stall sees less)
-    age_s, age_m = np.asarray(slave_log["link_age"])[500:], np.asarray(master_log["link_age"])[500:]
-    assert np.median(age_s) >= 0.02 and np.median(age_m) < 0.02
+    (begin_m, end_m), (begin_s, end_s) = times
+    age_s, age_m = np.asarray(slave_log["link_age"]), np.asarray(master_log["link_age"])
     assert slave_log.meta["site"]["channel"]["delay"] == [0.02, 0.02] and master_log.meta["site"]["channel"] is None
-    # same machine, same clock: the measured offset is the error of NTP's estimate only
-    assert abs(master_log.meta["site"]["clock"]["offset_s"]) < 1e-3
+    # the emulated delay (20 steps, in step time): the master data the slave used at step k
+    # was read from the socket at step k - 20 or before, so it is at least that old
+    k = np.arange(500, 3000)
+    assert np.all(age_s[k] >= (begin_s[k] - end_s[k - 20] - rtt_ns[1] / 2) * 1e-9)
+    assert np.median(age_s[k]) >= 0.02
+    # the loops start together (the handshake's instant)
     assert abs(master_log.meta["timing"]["start_ns"] - slave_log.meta["timing"]["start_ns"]) < 1e6
-    # what crossed is what the other site had, bit for bit: the master's copy of the slave's
-    # state is the slave's own state of a step near (a step of the same instant less the delay
-    # on the wire; a loop that fell behind and catches up sees the other's later steps)
+    # what crossed is what the other site had, bit for bit, and the newest it had: the
+    # master's copy of the slave's state at step k is the slave's own state of a step that
+    # began before the master's step k ended and no older than the last slave step that
+    # ended 0.1 s before the master's began (the master's data: as old as that, no more)
     n1 = master_log.teleoperator().n[0]
     held = np.asarray(master_log["q"])[:, n1:]
     own = np.asarray(slave_log["q"])[:, n1:]
-    for k in range(1000, 2900, 50):
-        assert any(np.array_equal(own[j], held[k]) for j in range(k - 300, min(k + 300, len(own)))), k
+    for k in range(1000, 3000, 50):
+        lo = max(int(np.count_nonzero(end_s < begin_m[k] - 1e8)) - 1, 0)
+        hi = int(np.count_nonzero(begin_s < end_m[k]))
+        assert any(np.array_equal(own[j], held[k]) for j in range(lo, hi)), (k, lo, hi)
+        assert age_m[k] <= (end_m[k] - begin_s[lo] + rtt_ns[0] / 2) * 1e-9, (k, age_m[k])
     rc = subprocess.run(_cli("merge", str(tmp_path / "master.npz"), str(tmp_path / "slave.npz"), "--out",
                              str(tmp_path / "run.npz")), capture_output=True, text=True, env=ENV, cwd=ROOT)
     assert rc.returncode == 0, rc.stderr
@@ -232,38 +313,55 @@ def test_bad_packets_counted_and_harmless(key, tmp_path):
 
 
 def test_killed_master_slave_holds_then_restart_reengages(key, tmp_path):
-    # the watchdog at 0.2 s rather than 0.05: a loaded machine's stalls must not hold it
-    # before the kill (benchmarks/two_process.py measures the default)
+    # the watchdog at 0.2 s rather than 0.05 (benchmarks/two_process.py measures the default):
+    # a loaded machine's stalls should not hold it before the kill; one that does (a master
+    # silent for 0.2 s) must have resumed, and the hold checked is the kill's
     # the slave runs until told to stop (SIGTERM: its partial log saved, exit 143), however
-    # long a loaded machine takes to start the second master
+    # long a loaded machine takes to start the second master; the test waits for the
+    # slave's steps (it counts them: OBSERVED), so that the log holds a steady run before
+    # the kill (2 s of steps, as the master's operator has long ramped up) and a hold of 0.6 s
+    # and more before the restart, at any pace
     # Both arms start at home and the operator moves the master slowly (a 2 cm circle at
     # 0.1 Hz, 1.3 cm/s): the clutch's release holds the slave at its reference, which it
     # still travels to, so what the slave moves after the kill is its coordination error
     # ||e2|| then (measured: 7.0 mm at the scenario's 7.9 cm/s), plus its braking
+    timeout = 0.2
     slow = (*AT_HOME, "--set", "operator.amplitude=[0.0, 0.02, 0.02]", "--set", "operator.frequency=[0.0, 0.1, 0.1]")
-    slave, port = _slave(key, tmp_path / "slave.npz", 120.0, "--timeout", "0.2", *slow)
+    steps = StepCounter(tmp_path / "slave.steps")
+    slave, port = _slave(key, tmp_path / "slave.npz", 120.0, "--timeout", str(timeout), *slow, observed=steps)
     first = _master(key, port, tmp_path / "m1.npz", 120.0, *slow)
     _running(first)
-    time.sleep(3.0)      # the loop starts a second after this line (the handshake's lead)
+    steps.wait_for(2000, slave)
     first.send_signal(signal.SIGKILL)
     first.wait()
-    second = _master(key, port, tmp_path / "m2.npz", 2.0, *slow)
+    # the hold comes after `timeout` s of silence (at most 200 steps at the pace of real time,
+    # fewer behind it, plus what a loop catches up), then 0.6 s of it is checked
+    steps.wait_for(int(steps) + 2000, slave)
+    # the second master runs until the slave has stepped through its re-engagement (its
+    # loop starts at most the handshake's lead, 1000 steps, after this line, then the clutch
+    # ramp), then stops on SIGTERM like the slave (its partial log saved, exit 143)
+    second = _master(key, port, tmp_path / "m2.npz", 120.0, *slow)
+    _running(second)
+    steps.wait_for(int(steps) + 2500, slave)
+    second.send_signal(signal.SIGTERM)
     r2, _, err2 = _wait(second)
     time.sleep(0.5)
     slave.send_signal(signal.SIGTERM)
     rs, _, err_s = _wait(slave)
-    assert r2 == 0 and rs == 143, (err2, err_s)
-    assert "interrupted" in err_s and "partial log saved" in err_s
+    assert r2 == 143 and rs == 143, (err2, err_s)
+    assert "interrupted" in err_s and "partial log saved" in err_s and "partial log saved" in err2
+    assert Log.load(tmp_path / "m2.npz").meta["stop"]["kind"] == "interrupt"
     assert not (tmp_path / "m1.npz").exists()   # killed: nothing saved, nothing half-written
     log = Log.load(tmp_path / "slave.npz")
     events = log.meta["site"]["events"]
     kinds = [e["kind"] for e in events]
-    assert kinds[:3] == ["hold", "session", "resume"], kinds
+    i = kinds.index("session")   # the second master's first packet
+    assert kinds[i - 1:i + 2] == ["hold", "session", "resume"], kinds
+    assert all(kinds[j + 1] == "resume" for j in range(i - 1) if kinds[j] == "hold"), kinds
     dt = log.meta["dt"]
-    hold = next(e for e in events if e["kind"] == "hold")
-    resume = next(e for e in events if e["kind"] == "resume")
+    hold, resume = events[i - 1], events[i + 1]
     k_hold, k_resume = hold["step"], resume["step"]
-    assert hold["silent_s"] >= 0.2
+    assert hold["silent_s"] >= timeout and 2000 <= k_hold and k_hold + 700 < k_resume
     # held: the slave's tool moves less than 5 mm from the hold on, and is at rest 0.5 s later
     tool = _tool(log, 1)
     moved = np.linalg.norm(tool[k_hold:k_resume] - tool[k_hold], axis=1)
@@ -278,12 +376,22 @@ def test_killed_master_slave_holds_then_restart_reengages(key, tmp_path):
     e2_then = np.linalg.norm(np.asarray(log["e_T"])[k_hold + rest, 3:6])
     drift = np.linalg.norm(after - after[0], axis=1).max()
     assert drift < e2_then + 5e-4, (drift, e2_then)
-    # re-engaged without a torque step: the slave's largest step-to-step torque change after
-    # the resume is within the largest of the steady run before the kill
+    # re-engaged without a torque step: the slave's step-to-step torque change at the switch
+    # to the new master (whose first state is 2 cm and more from the old one's last) is
+    # within the largest of the steady run before the kill, and the coupling kappa comes
+    # back from 0 along the clutch ramp, never faster than the ramp's steepest (35/16 per
+    # ramp, the septic's), to 1 after it. (Later in the ramp the torque's steps follow the
+    # new master's packets, which a loop slower than the other receives in bunches: a
+    # machine's pace, not the re-engagement.)
     s2 = log.teleoperator().slices[1]
     dtau = np.abs(np.diff(np.asarray(log["tau"])[:, s2], axis=0)).max(axis=1)
     steady = dtau[500:k_hold - 100].max()
-    assert dtau[k_resume:k_resume + int(1.0 / dt)].max() <= steady
+    assert dtau[k_resume - 1:k_resume + 10].max() <= steady
+    ramp = int(round(log.meta["clutch_ramp"] / dt))
+    kappa = np.asarray(log["kappa"])
+    assert kappa[k_resume - 1] == 0.0 and np.all(kappa[k_resume + ramp + 1:k_resume + ramp + 100] == 1.0)
+    assert np.all(np.diff(kappa[k_resume - 1:k_resume + ramp + 1]) >= 0.0)
+    assert np.diff(kappa[k_resume - 1:k_resume + ramp + 1]).max() <= 35 / 16 / ramp * (1 + 1e-9)
     assert np.asarray(log["link_hold"])[k_hold + 1:k_resume].min() == 1.0
 
 

@@ -1,13 +1,17 @@
-"""The real-time loop and the person's inputs (redteleop.realtime), with no display and no
-device: the HID and joystick decoding on report bytes, the keyboard's key handling, a short
-real-time run's timing statistics, record -> replay bit for bit, the safe stop of an input
-that fails or stalls, and the Jupyter widgets set from Python. The terminal keyboard
-through a pseudo-terminal is in tests/realtime/test_teleop_terminal.py. No timing claim is made
-here (benchmarks/realtime.py): the checks are on what the loop did, not how fast."""
+"""The real-time loop on the wall clock (redteleop.realtime), with no display and no
+device: a short real-time run's timing statistics, record -> replay bit for bit, the safe
+stop of an input that fails or stalls, quit and stop, and the Jupyter widgets set from
+Python while the loop runs. The loop's logic on a fake clock is in
+tests/realtime/test_runner.py, the inputs' decoders binding by binding in
+tests/realtime/test_inputs.py, the terminal keyboard through a pseudo-terminal in
+tests/realtime/test_teleop_terminal.py. No timing claim is made here
+(benchmarks/realtime.py): the checks are on what the loop did, not how fast; the loop may
+run slower than real time (a loaded machine, or the numpy law: REDTELEOP_NUMBA=0), so the
+overrun stop and the stall limit are off where a test is not about them, and the tests
+wait for the loop's steps, not for the wall clock."""
 
 from __future__ import annotations
 
-import struct
 import time
 
 import numpy as np
@@ -16,71 +20,8 @@ import pytest
 import redteleop as rt
 from redteleop.realtime import RealtimeRunner, Session, live_setup, recorded_scenario
 from redteleop.realtime.inputs import Command, InputBase, RecordedInput
-from redteleop.realtime.inputs import gamepad, keyboard, spacemouse
 from redteleop.realtime.inputs.base import TARGET
 from redteleop.sim import scenario as scn
-
-
-# -- decoding --------------------------------------------------------------------------------
-def test_spacemouse_reports_decode():
-    """Report 1 (translation, and on newer devices the rotation too), report 2 (rotation),
-    report 3 (buttons) of 3Dconnexion's HID format: little-endian int16 counts."""
-    r1 = bytes([1]) + struct.pack("<hhh", 350, -175, 20)
-    r2 = bytes([2]) + struct.pack("<hhh", -350, 0, 100)
-    state = spacemouse.decode_report(r1)
-    assert state == ((350, -175, 20), (0, 0, 0), 0)
-    state = spacemouse.decode_report(r2, state)
-    assert state == ((350, -175, 20), (-350, 0, 100), 0)
-    state = spacemouse.decode_report(bytes([3, 0b101, 0]), state)
-    assert state[2] == 0b101
-    wireless = bytes([1]) + struct.pack("<hhhhhh", 10, 20, 30, 40, 50, 60)
-    assert spacemouse.decode_report(wireless, state)[:2] == ((10, 20, 30), (40, 50, 60))
-    assert spacemouse.decode_report(bytes([0x17, 100]), state) == state   # battery: ignored
-    # HID x right, y toward the user, z down -> world x forward, y left, z up
-    v = spacemouse.to_world((350, -175, 10), (0, 350, 0), speed=0.1, angular_speed=1.0)
-    assert v[:3] == pytest.approx((0.05, -0.1, 0.0))   # z below the dead zone
-    assert v[3:] == pytest.approx((-1.0, 0.0, 0.0))
-    assert spacemouse.to_world((1000, 0, 0), (0, 0, 0), 0.1, 1.0)[1] == pytest.approx(-0.1)  # clipped
-
-
-def test_gamepad_events_decode():
-    """Linux js_event bytes: u32 time, s16 value, u8 type, u8 number; the driver's initial
-    state (type | 0x80) sets a button without pressing it."""
-    ev = gamepad.decode_js_event(struct.pack("<IhBB", 1234, -32767, gamepad.JS_AXIS, gamepad.LEFT_Y))
-    assert ev == (1234, -32767, gamepad.JS_AXIS, gamepad.LEFT_Y)
-    axes, buttons = {}, {}
-    assert gamepad.apply_js_event(axes, buttons, ev) is None
-    init = gamepad.decode_js_event(struct.pack("<IhBB", 0, 1, gamepad.JS_BUTTON | gamepad.JS_INIT, 0))
-    assert gamepad.apply_js_event(axes, buttons, init) is None and buttons[0]
-    release = (5, 0, gamepad.JS_BUTTON, 0)
-    press = (6, 1, gamepad.JS_BUTTON, 0)
-    assert gamepad.apply_js_event(axes, buttons, release) is None
-    assert gamepad.apply_js_event(axes, buttons, press) == "clutch"
-    assert gamepad.apply_js_event(axes, buttons, press) is None   # still held: no new press
-    assert gamepad.apply_js_event(axes, buttons, (7, 1, gamepad.JS_BUTTON, 7)) == "quit"
-    gamepad.apply_js_event(axes, buttons, (8, 16000, gamepad.JS_AXIS, gamepad.RIGHT_X))
-    gamepad.apply_js_event(axes, buttons, (9, 2000, gamepad.JS_AXIS, gamepad.LEFT_X))  # in the dead zone
-    v = gamepad.gamepad_motion(axes, speed=0.1, angular_speed=1.0)
-    assert v[0] == pytest.approx(0.1) and v[1] == 0.0 and v[5] == pytest.approx(-16000 / 32767)
-    with pytest.raises(ValueError):
-        gamepad.decode_js_event(b"\x00" * 7)
-
-
-def test_keyboard_keys_and_held_window():
-    """Escape sequences (arrows) are not Escape; a key counts as held for FIRST_HOLD after
-    an isolated press and REPEAT_HOLD after a repeated one."""
-    assert keyboard.parse_keys(b"Wq\x1b[A \x1bOP+\x1b") == ["w", "q", " ", "+", keyboard.ESC]
-    held = keyboard.HeldKeys()
-    held.press("w", 10.0)
-    assert held.held(10.0 + keyboard.FIRST_HOLD - 0.01) == ["w"] and held.held(10.0 + keyboard.FIRST_HOLD + 1e-6) == []
-    for t in (20.0, 20.4, 20.43):   # the first auto-repeat after 0.4 s, then 30 ms apart
-        held.press("w", t)
-    assert held.held(20.43 + keyboard.REPEAT_HOLD - 0.01) == ["w"] and held.held(20.43 + keyboard.REPEAT_HOLD + 1e-6) == []
-    held.press("a", 30.0)
-    held.press("d", 30.0)
-    assert held.velocity(30.1, 0.05, 0.5)[:3] == (0.0, 0.0, 0.0)   # opposite keys cancel
-    held.press("q", 30.0)
-    assert held.velocity(30.1, 0.05, 0.5)[2] == pytest.approx(0.05)
 
 
 # -- the loop --------------------------------------------------------------------------------
@@ -103,6 +44,11 @@ def _commands(K, k_f=1.0):
     return cmd
 
 
+#: A loop slower than real time neither stops (overruns) nor sees its device stall: off
+#: where a test is not about them.
+RELAXED = {"max_overruns": 10**9, "stall": 60.0}
+
+
 def _live(name="stiff-contact-feedback", task="position", duration=2.0, device=None, **kw):
     sc = scn.apply_settings(scn.load_scenario(name), {"task": task})
     setup, coupling, plant = live_setup(sc)
@@ -110,8 +56,16 @@ def _live(name="stiff-contact-feedback", task="position", duration=2.0, device=N
     if device is None:
         device = RecordedInput(_targets(K, task == "pose"), _commands(K, setup.controller.reflection), setup.dt)
     runner = RealtimeRunner(setup.tele, setup.controller, plant, setup.q0, setup.dt, input=device,
-                            coupling=coupling, duration=duration, **kw)
+                            coupling=coupling, duration=duration, **{**RELAXED, **kw})
     return setup, runner
+
+
+def _wait_steps(runner, steps: int, timeout: float = 300.0) -> None:
+    """Until the running loop has completed ``steps`` steps (a loaded machine may be slow)."""
+    deadline = time.monotonic() + timeout
+    while runner.latest + 1 < steps:
+        assert time.monotonic() < deadline and runner.stopped is None, (runner.latest, runner.stopped)
+        time.sleep(0.01)
 
 
 def test_a_realtime_run_logs_its_timing():
@@ -119,7 +73,7 @@ def test_a_realtime_run_logs_its_timing():
     and controller times (the controller's within the step's), and meta["timing"] with
     ordered percentiles, consistent with the per-step arrays: the overruns are the steps
     whose lateness + compute passed the period."""
-    setup, runner = _live(duration=2.0, max_overruns=10**9)   # (a loaded machine must not stop it)
+    setup, runner = _live(duration=2.0)
     log = runner.run()
     tm, dt = log.meta["timing"], setup.dt
     assert log.steps == tm["steps"] == 2000 and log.meta["stop"]["kind"] == "duration"
@@ -158,27 +112,15 @@ def test_record_then_replay_bit_for_bit(tmp_path, name, task):
         assert np.array_equal(replay[key], log[key]), key
 
 
-class _Clocked(InputBase):
-    """A scripted input whose clock starts at the loop's first read of it."""
-
-    _t0 = None
-
-    def read(self):
-        if self._t0 is None:
-            self._t0 = time.perf_counter()
-        return super().read()
-
-    def elapsed(self) -> float:
-        return 0.0 if self._t0 is None else time.perf_counter() - self._t0
-
-
-class _Failing(_Clocked):
+class _Failing(InputBase):
     """An input that moves the hand sideways, then raises (``mode="raise"``) or stops
-    publishing its heartbeat (``mode="stall"``) after ``after`` s."""
+    publishing its heartbeat (``mode="stall"``) once the loop has run ``after`` steps (its
+    ``runner``; a loaded machine may be slow to get there)."""
 
     name = "failing"
+    runner = None
 
-    def __init__(self, mode, after=0.6):
+    def __init__(self, mode, after=600):
         super().__init__()
         self.mode, self.after = mode, after
 
@@ -187,7 +129,7 @@ class _Failing(_Clocked):
 
     def _poll_once(self):
         time.sleep(0.01)
-        if self.elapsed() > self.after:
+        if self.runner.latest + 1 >= self.after:
             if self.mode == "raise":
                 raise OSError("device unplugged")
             while not self._stop.is_set():   # stalled: no more heartbeats
@@ -198,17 +140,19 @@ class _Failing(_Clocked):
 def test_a_failing_input_stops_the_run_safely(mode):
     """The loop sees the error (or the heartbeat older than STALL), releases the clutch,
     holds for HOLD s and returns the log with a one-line reason: the clutch column goes to
-    0 at the stop, the slave, moving at several cm/s before, comes to rest (its tool speed
+    0 at the stop, the slave, moving at several cm/s after 0.6 s of the hand's motion, comes to rest (its tool speed
     at the end below 1 % of its peak: the release ramp, a fifth of the clutch ramp, is
     over well within the hold)."""
-    # (the raising device gets a long stall limit: a loaded machine must not make it a stall)
-    setup, runner = _live(device=_Failing(mode), duration=5.0, stall=0.3 if mode == "stall" else 3.0, hold=0.6,
-                          max_overruns=10**9)
+    # (the raising device gets no stall limit: a loaded machine must not make it a stall)
+    device = _Failing(mode)
+    setup, runner = _live(device=device, duration=5.0, stall=0.3 if mode == "stall" else 60.0, hold=0.6)
+    device.runner = runner
     log = runner.run()
     stop = log.meta["stop"]
     assert stop["kind"] == "input" and stop["safe"] and "\n" not in stop["message"]
     assert ("device unplugged" in stop["message"]) if mode == "raise" else ("stalled" in stop["message"])
     k = stop["step"]
+    assert k >= 600
     assert log.steps == k + int(round(0.6 / setup.dt))
     assert np.all(log["command"][:k, 0] == 1.0) and np.all(log["command"][k:, 0] == 0.0)
     xdot = np.linalg.norm(log["xdot"][:, 3:6], axis=1)
@@ -219,53 +163,59 @@ def test_a_failing_input_stops_the_run_safely(mode):
 def test_quit_and_stop_end_at_once():
     """Quit from the device stops before the step it is seen at (no hold), and so does
     stop() from another thread: the log is every completed step."""
-    class Quitter(_Clocked):
+    class Quitter(InputBase):
+        """Quits once the loop has run 100 steps (a loaded machine may be slow to get there)."""
+
         name = "quitter"
+        runner = None
 
         def _poll_once(self):
             time.sleep(0.01)
-            if self.elapsed() > 0.3:
+            if self.runner.latest >= 99:
                 self._publish(quit=True)
-    setup, runner = _live(device=Quitter(), duration=5.0)
+    quitter = Quitter()
+    setup, runner = _live(device=quitter, duration=5.0)
+    quitter.runner = runner
     log = runner.run()
     assert log.meta["stop"]["kind"] == "quit" and not log.meta["stop"]["safe"]
-    assert log.steps == log.meta["stop"]["step"] and 0 < log.steps < 5000
+    assert log.steps == log.meta["stop"]["step"] and 100 <= log.steps < 5000
     assert np.all(log["command"][:, 0] == 1.0)
     setup, runner = _live(duration=5.0)
     runner.start()
     # stop once it has stepped (a loaded machine may take a while to start the loop), well
     # before its 5000 steps
-    deadline = time.monotonic() + 60
-    while runner.latest < 100 and time.monotonic() < deadline:
-        time.sleep(0.01)
+    _wait_steps(runner, 101)
     runner.stop()
-    log = runner.join(timeout=10)
+    log = runner.join(timeout=120)
     assert log.meta["stop"]["kind"] == "quit" and 100 <= log.steps < 5000
 
 
 def test_widgets_move_the_target():
-    """Slider values set from Python reach the hand target (the smoothed target converges
-    on them); the clutch toggle releases the clutch; the stop button quits."""
+    """Slider values set from Python while the loop runs reach the hand target (the smoothed
+    target converges on them within 1 s of the loop's time); the clutch toggle releases the
+    clutch; the stop button quits."""
     pytest.importorskip("ipywidgets")
     from redteleop.realtime.inputs.widgets import WidgetsInput
 
     inp = WidgetsInput(task="position")
-    setup, runner = _live(device=inp, duration=10.0)
+    setup, runner = _live(device=inp, duration=120.0)
     runner.start()
-    deadline = time.time() + 30
-    while runner.latest < 0 and time.time() < deadline:
-        time.sleep(0.05)
+    _wait_steps(runner, 1)
     inp.sliders["x"].value = 0.05
     inp.sliders["z"].value = -0.04
-    time.sleep(1.0)
+    _wait_steps(runner, runner.latest + 1 + 1000)
     inp.clutch.value = False
-    time.sleep(0.3)
+    deadline = time.monotonic() + 300
+    while runner.COMMAND[max(runner.latest, 0), 0] != 0.0:   # until the loop has acted on it
+        assert time.monotonic() < deadline and runner.stopped is None
+        time.sleep(0.01)
     inp.quit_button.click()
-    log = runner.join(timeout=10)
+    log = runner.join(timeout=120)
     assert log.meta["stop"]["kind"] == "quit"
     hand = log["hand"]
     assert hand[0] == pytest.approx([0.0, 0.0, 0.0], abs=1e-3)
-    # the 3 Hz filter settles within 1 s to 1e-4 of the step
+    # the 3 Hz filter settles within 1 s to 1e-4 of the step (critically damped: (1 + w t)
+    # e^(-w t) = 1.4e-7 at w t = 6 pi)
     assert hand[-1] == pytest.approx([0.05, 0.0, -0.04], abs=1e-3)
     assert log["command"][0, 0] == 1.0 and log["command"][-1, 0] == 0.0
 
@@ -318,7 +268,7 @@ def test_hooks_see_and_set_the_controller_inputs():
     are what the controller saw, and ``after_step`` gets that step's torque. Here the
     "received" slave is held at its start, so the logged slave rows never move, while the
     plant's next state of the slave (what the hook overwrites) does."""
-    setup, runner = _live(duration=0.3, max_overruns=10**9)
+    setup, runner = _live(duration=0.3)
     tele = setup.tele
     s = tele.slices[1]
     held_q, held_v = setup.q0[s].copy(), np.zeros(tele.n[1])

@@ -2,7 +2,14 @@
 terminal would: keys move the hand target, space releases the clutch, Esc quits and saves
 the session, and the terminal's settings are what they were before, after Esc, after
 Ctrl-C (SIGINT) and after SIGTERM. A terminal that goes away stops the session safely
-with one line."""
+with one line.
+
+The loop may run slower than real time (a loaded machine, or the numpy law:
+REDTELEOP_NUMBA=0): the overrun stop is off, and what the keys did is read off the session
+by step, not by the wall clock: the raw hand target's velocity at each step (recovered from
+the smoothed target the session records) is the keyboard's speed or zero, and the steps at
+which it moved are placed against the instants the test typed the keys by each step's own
+start time (its deadline plus its lateness, on this machine's one monotonic clock)."""
 
 from __future__ import annotations
 
@@ -66,15 +73,21 @@ class Terminal:
                 raise AssertionError(f"no {marker!r} on the terminal; it shows:\n{self.text[-2000:]}")
             time.sleep(0.05)
 
-    def keys(self, data: bytes) -> None:
+    def keys(self, data: bytes) -> int:
+        """Type ``data``; returns the perf_counter_ns just before."""
+        now = time.perf_counter_ns()
         os.write(self.master, data)
+        return now
 
-    def hold(self, key: bytes, seconds: float, every: float = 0.03) -> None:
-        """A held key as a terminal sends it: one press, then auto-repeat every ``every`` s."""
+    def hold(self, key: bytes, seconds: float, every: float = 0.03) -> tuple[int, int]:
+        """A held key as a terminal sends it: one press, then auto-repeat every ``every`` s;
+        returns the perf_counter_ns of the first and of the last press."""
         end = time.perf_counter() + seconds
+        first = last = self.keys(key)
         while time.perf_counter() < end:
-            self.keys(key)
             time.sleep(every)
+            last = self.keys(key)
+        return first, last
 
     def finish(self, timeout: float = 60.0) -> int:
         return self.proc.wait(timeout)
@@ -95,8 +108,9 @@ def terminal(tmp_path):
     made = []
 
     def start(*extra, pipe_output=False):
+        # (no overrun stop: a loop slower than real time is not what these tests are about)
         t = Terminal(["teleop", SCENARIO, "--input", "keyboard", "--no-view", "--record", "session.npz",
-                      "--duration", "120", *extra], tmp_path, pipe_output)
+                      "--duration", "120", "--max-overruns", "1000000000", *extra], tmp_path, pipe_output)
         made.append(t)
         return t
     yield start
@@ -104,19 +118,51 @@ def terminal(tmp_path):
         t.close()
 
 
+def _raw_velocity(log: rt.Log) -> np.ndarray:
+    """The raw hand target's velocity at each step (m/s), from the smoothed target the
+    session records: the hand filter's step (redteleop.realtime.hand.hand_step: y' += dt
+    (w^2 (raw - y) - 2 w y'), y += dt y', from rest at home) solved for raw."""
+    dt = log.meta["dt"]
+    w = 2 * np.pi * log.meta["session"]["coupling"]["filter_hz"]
+    y = np.vstack([np.zeros((1, 3)), np.asarray(log["hand"])[:, :3]])
+    rate = np.vstack([np.zeros((1, 3)), np.diff(y, axis=0) / dt])
+    raw = y[:-1] + ((rate[1:] - rate[:-1]) / dt + 2 * w * rate[:-1]) / w ** 2
+    return np.diff(np.vstack([np.zeros((1, 3)), raw]), axis=0) / dt
+
+
+def _moving_steps(log: rt.Log, axis: int) -> np.ndarray:
+    """The steps at which the raw target moved; at each, its velocity is the keyboard's speed
+    along +``axis``, at every other step zero: the direction of the key and its speed,
+    nothing else moved. (The recovered velocity is exact to the rounding of the recorded
+    target, 1e-17 m, amplified by 1 / (w^2 dt^3): about 1e-10 m/s.)"""
+    v = _raw_velocity(log)
+    tol = 1e-6 * SPEED
+    moving = np.abs(v[:, axis] - SPEED) < tol
+    assert np.all(moving | (np.abs(v[:, axis]) < tol)), v[~moving][:5]
+    assert np.abs(np.delete(v, axis, axis=1)).max() < tol
+    return np.flatnonzero(moving)
+
+
+def _step_begins(log: rt.Log) -> np.ndarray:
+    """perf_counter_ns at which each step started: its deadline plus its lateness."""
+    dt_ns = int(round(log.meta["dt"] * 1e9))
+    return log.meta["timing"]["start_ns"] + np.arange(log.steps) * dt_ns + np.round(np.asarray(log["late"]) * 1e9)
+
+
 def test_keys_move_the_hand_clutch_releases_esc_quits(terminal, tmp_path):
     """W held for 1 s (auto-repeat every 30 ms) moves the hand target +x at the keyboard's
-    speed for 1 s plus the repeat hold (REPEAT_HOLD), 5.5 cm; space releases the clutch
-    after that; Esc quits with exit 0 and the session saved; during the run the terminal
-    is in cbreak mode (no canonical input, no echo), after it exactly as before."""
+    speed, from no earlier than the first press until REPEAT_HOLD after the last (less the
+    loop's longest gap between two steps, which it cannot see within); space releases the
+    clutch after that; Esc quits with exit 0 and the session saved; during the run the
+    terminal is in cbreak mode (no canonical input, no echo), after it exactly as before."""
     term = terminal()
     term.wait_for("keys:")
     term.wait_for(" | ")   # the status line: the loop runs
     running = termios.tcgetattr(term.slave)
     assert not running[3] & termios.ICANON and not running[3] & termios.ECHO
-    term.hold(b"w", 1.0)
+    first, last = term.hold(b"w", 1.0)
     time.sleep(REPEAT_HOLD + 0.5)
-    term.keys(b" ")
+    space = term.keys(b" ")
     time.sleep(0.5)
     term.keys(b"\x1b")
     assert term.finish() == 0, term.text
@@ -124,30 +170,34 @@ def test_keys_move_the_hand_clutch_releases_esc_quits(terminal, tmp_path):
     assert "session saved to session.npz" in term.text
     log = rt.Log.load(tmp_path / "session.npz")
     assert log.meta["stop"]["kind"] == "quit"
-    hand, cmd = log["hand"], log["command"]
-    moved = SPEED * (1.0 + REPEAT_HOLD)
-    # the test's own key timing jitters under load: 30 % of the motion
-    assert abs(hand[-1, 0] - moved) < 0.3 * moved, hand[-1]
-    assert np.abs(hand[-1, 1:]).max() < 1e-9    # only W was pressed
+    cmd, begin = log["command"], _step_begins(log)
+    moving = _moving_steps(log, 0)
+    assert len(moving) > 0 and np.abs(log["hand"][-1, 1:]).max() < 1e-9    # only W was pressed
+    assert begin[moving[0]] >= first
+    assert begin[moving[-1]] >= last + REPEAT_HOLD * 1e9 - np.diff(begin).max()
     assert cmd[0, 0] == 1.0 and cmd[-1, 0] == 0.0
     released = int(np.flatnonzero(cmd[:, 0] == 0.0)[0])
-    started = int(np.flatnonzero(hand[:, 0] > 0)[0])
-    assert released > started + int(1.0 / log.meta["dt"])   # after the hold, as typed
+    assert begin[released] >= space and released > moving[-1]   # after the hold, as typed
+    assert np.all(cmd[released:, 0] == 0.0)
     assert log.meta["scenario"]["operator"]["type"] == "recorded"
 
 
 def test_an_isolated_press_moves_for_the_first_hold(terminal, tmp_path):
-    """One press of Q (no auto-repeat) moves the target +z for FIRST_HOLD: the window that
-    bridges a terminal's auto-repeat delay."""
+    """One press of Q (no auto-repeat) moves the target +z at the keyboard's speed for
+    FIRST_HOLD: the window that bridges a terminal's auto-repeat delay (the last step that
+    moved is no earlier than FIRST_HOLD after the press, less the loop's longest gap between
+    two steps)."""
     term = terminal()
     term.wait_for(" | ")
-    term.keys(b"q")
+    pressed = term.keys(b"q")
     time.sleep(FIRST_HOLD + 0.5)
-    term.keys(b"\x1b")
+    esc = term.keys(b"\x1b")
     assert term.finish() == 0, term.text
-    hand = rt.Log.load(tmp_path / "session.npz")["hand"]
-    moved = SPEED * FIRST_HOLD
-    assert abs(hand[-1, 2] - moved) < 0.2 * moved, hand[-1]
+    log = rt.Log.load(tmp_path / "session.npz")
+    begin = _step_begins(log)
+    moving = _moving_steps(log, 2)
+    assert len(moving) > 0 and begin[moving[0]] >= pressed and begin[moving[-1]] < esc
+    assert begin[moving[-1]] >= pressed + FIRST_HOLD * 1e9 - np.diff(begin).max()
 
 
 @pytest.mark.parametrize("sig,status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
@@ -166,7 +216,7 @@ def test_a_signal_saves_the_session_and_restores_the_terminal(terminal, tmp_path
     assert len(lines) == 1 and "session saved to session.npz" in lines[0]
     log = rt.Log.load(tmp_path / "session.npz")
     assert log.steps > 0 and log.meta["stop"]["kind"] == "interrupt"
-    assert log["hand"][-1, 1] > 0.0   # A moved it +y
+    assert log["hand"][-1, 1] > 0.0 and len(_moving_steps(log, 1)) > 0   # A moved it +y
 
 
 def test_a_closed_terminal_stops_the_session_safely(terminal, tmp_path):

@@ -27,12 +27,13 @@ class RecordedInput(InputBase):
     """``targets``: K x 3 or K x 6 hand targets (offsets from the master's home tool
     pose), ``commands``: K x 3 (clutch engaged, k_f, k_p) or None, one row per ``dt`` s;
     ``rate``: publications per second; ``loop``: start over at the end (else hold the
-    last target)."""
+    last target); ``clock``, ``sleep``: the wall clock (s, default ``time.perf_counter``) and
+    the sleep of its thread (default ``time.sleep``), for a test on a fake clock."""
 
     name = "recorded"
 
     def __init__(self, targets: Any, commands: Any = None, dt: float = 1e-3, rate: float = 200.0,
-                 loop: bool = False) -> None:
+                 loop: bool = False, clock: Any = None, sleep: Any = None) -> None:
         super().__init__()
         targets = np.asarray(targets, dtype=float)
         if targets.ndim != 2 or targets.shape[1] not in (3, 6) or not len(targets):
@@ -44,6 +45,8 @@ class RecordedInput(InputBase):
             raise RedteleopError(f"RecordedInput: commands must be {len(targets)} x 3, got {self.commands.shape}")
         self.dt, self.loop = float(dt), bool(loop)
         self.period = 1.0 / float(rate)
+        self._clock = time.perf_counter if clock is None else clock
+        self._sleep = time.sleep if sleep is None else sleep
         self._t_start = 0.0
         self._i = 0
         self._counts = {"clutch": 0, "reflection": 0, "faster": 0, "slower": 0}
@@ -55,12 +58,12 @@ class RecordedInput(InputBase):
         return cls(s.hand, s.command, s.dt, **kw)
 
     def _open(self) -> None:
-        self._t_start = time.perf_counter()
+        self._t_start = self._clock()
         self._publish(mode=TARGET, motion=tuple(self.targets[0]))
 
     def _poll_once(self) -> None:
-        time.sleep(self.period)
-        i = int((time.perf_counter() - self._t_start) / self.dt)
+        self._sleep(self.period)
+        i = int((self._clock() - self._t_start) / self.dt)
         if self.loop:
             i %= len(self.targets)
         i = min(i, len(self.targets) - 1)
