@@ -53,8 +53,9 @@ def _statistics():
             _nrt_python.memsys_disable_stats()
 
 
-def count(task: str, gamma: int, subtask: str, steps: int = 100) -> float:
-    tele = rt.Teleoperator("panda", "ur5", task=task)
+def count(task: str, gamma: int, subtask: str, steps: int = 100, slave: str = "ur5") -> float:
+    """Allocations per step of panda/``slave`` in ``task`` (module docstring)."""
+    tele = rt.Teleoperator("panda", slave, task=task)
     c = rt.RedundantTeleopController(tele, 1e-3, subtask=(lambda arm: NoSubTask(arm)) if subtask == "none" else None,
                                      assist=((None, CircleField, _ArraysField)[gamma])(m=tele.m) if gamma else None,
                                      reflection=0.5,

@@ -1,5 +1,7 @@
-"""Shared fixtures: the six Teleoperators (built once per session) and a seeded rng; and,
-under pytest-xdist (``make test`` runs two workers), one compile per kernel across workers."""
+"""Shared fixtures: the six Teleoperators (built once per session) and a seeded rng; the
+numpy path by default and numba for the tests marked ``compiled`` (``tests/compiled.py``);
+and, under pytest-xdist (``make test`` runs two workers), one compile per kernel across
+workers."""
 
 from __future__ import annotations
 
@@ -28,9 +30,41 @@ def rng() -> np.random.Generator:
     return np.random.default_rng(20240611)
 
 
+#: What the caller set REDTELEOP_NUMBA to (None: nothing; the suite then chooses per test,
+#: see pytest_runtest_setup). Kept in a variable of its own for pytest-xdist's workers, which
+#: inherit the environment of this process.
+_CALLER = "_REDTELEOP_TESTS_CALLER_NUMBA"
+os.environ.setdefault(_CALLER, os.environ.get("REDTELEOP_NUMBA", "<unset>"))
+CALLER_NUMBA = None if os.environ[_CALLER] == "<unset>" else os.environ[_CALLER]
+
+
 def pytest_configure(config) -> None:
+    config.addinivalue_line("markers", "compiled: a test of the compiled step, run with numba (tests/compiled.py)")
     if os.environ.get("PYTEST_XDIST_WORKER") is not None:
         _one_compile_per_kernel_across_workers()
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    from redteleop.law.jit import HAVE_NUMBA
+
+    caller_off = CALLER_NUMBA is not None and CALLER_NUMBA.strip().lower() in {"0", "false", "no", "off"}
+    if HAVE_NUMBA and not caller_off:
+        return
+    reason = "numba is not installed" if not HAVE_NUMBA else "REDTELEOP_NUMBA=0: the numpy path only"
+    for item in items:
+        if item.get_closest_marker("compiled") is not None:
+            item.add_marker(pytest.mark.skip(reason=reason))
+
+
+def pytest_runtest_setup(item) -> None:
+    """A ``compiled`` test runs with numba (its fixtures of any scope made for it and its
+    subprocesses too); every other test's law on the numpy path, unless the caller chose
+    with REDTELEOP_NUMBA. Set per test, before its fixtures are made, so a module fixture
+    that a compiled test makes first is compiled (those tests assert their backend). The
+    package's small compiled helpers (the plant's update, the force models, the log's
+    Jacobians) are made when their modules are imported, at collection, with numba on."""
+    if CALLER_NUMBA is None:
+        os.environ["REDTELEOP_NUMBA"] = "1" if item.get_closest_marker("compiled") is not None else "0"
 
 
 def _one_compile_per_kernel_across_workers() -> None:

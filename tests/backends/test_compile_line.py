@@ -8,6 +8,7 @@ from __future__ import annotations
 import time
 
 from redteleop.backends import compile as comp
+from tests.compiled import compiled
 
 
 def test_the_compile_line_and_its_progress(monkeypatch, capsys):
@@ -24,6 +25,7 @@ def test_the_compile_line_and_its_progress(monkeypatch, capsys):
     assert lines[-1] == "redteleop: compiled the control step for panda/panda, position task (about 1.5 min) in 0 s"
 
 
+@compiled
 def test_a_users_class_is_announced_as_a_recompile(monkeypatch):
     """The README's Posture (jit_terms: inside the kernel) on the slave: the compile's
     description names it; the shipped joint-limit sub-task on the master is not named."""
@@ -32,7 +34,7 @@ def test_a_users_class_is_announced_as_a_recompile(monkeypatch):
     from redteleop.controllers import law_model
     from redteleop.subtasks import JointLimits
 
-    from user_classes import Posture
+    from tests.user_classes import Posture
 
     said = []
     monkeypatch.setattr(law_model, "compiled_step",

@@ -14,15 +14,12 @@ import redteleop
 from redteleop import Gains, RedundantTeleopController, Teleoperator, simulate
 from redteleop.fields import CircleField
 from redteleop.law.coordinates import frame_jacobians_into
-from redteleop.law.jit import HAVE_NUMBA, numba_disabled
 from redteleop.law.layouts import COORDINATES
 from redteleop.forces import SoftWall, SpringOperator
 from redteleop.plants.euler import Plant, semi_implicit_euler
 
 from benchmarks.reference import ReferenceController
-
-numba_only = pytest.mark.skipif(not HAVE_NUMBA or numba_disabled(), reason="numba not available")
-BACKENDS = ["numpy"] + (["numba"] if HAVE_NUMBA and not numba_disabled() else [])
+from tests.compiled import BACKENDS, compiled
 TOL = 1e-9
 DT = 1e-3
 
@@ -32,6 +29,24 @@ CASES = [("panda", "panda", "position", False, False), ("panda", "panda", "posit
          ("panda", "ur5", "pose", False, False), ("panda", "ur5", "position", True, False),
          ("panda", "panda", "pose", False, True)]
 IDS = ["free", "circle", "ur5-pose", "ur5-circle", "pose-wall"]
+#: The cases the compiled step is compared on: the shipped kernels' sizes (panda/panda, each
+#: task, each observer: a compile each, shared with the rest of the suite) and one pair of
+#: different sizes with the default observer (n1 != n2: loop bounds of one arm used for the
+#: other show there). The numpy step is compared on every case with either observer.
+COMPILED = {"free": ("paper", "implicit"), "circle": ("paper", "implicit"), "pose-wall": ("paper", "implicit"),
+            "ur5-circle": ("implicit",)}
+
+
+def _step_cases(ids=IDS):
+    out = []
+    for case, case_id in zip(CASES, IDS):
+        if case_id not in ids:
+            continue
+        for observer in ("paper", "implicit"):
+            out.append(pytest.param(case, "numpy", observer, id=f"{case_id}-numpy-{observer}"))
+            if observer in COMPILED.get(case_id, ()):
+                out.append(pytest.param(case, "numba", observer, id=f"{case_id}-numba-{observer}", marks=compiled))
+    return out
 
 
 def _run(case, steps=400, gains=None):
@@ -47,14 +62,19 @@ def _run(case, steps=400, gains=None):
     q0 = tele.q_home.copy()
     q0[tele.slices[0]][[1, 3]] += (0.08, 0.08)
     q0[tele.slices[1]][[1, 3]] += (-0.08, 0.1)
-    ctrl = RedundantTeleopController(tele, DT, gains=gains, assist=field)
+    ctrl = RedundantTeleopController(tele, DT, gains=gains, assist=field, backend="numpy")
     log = simulate(tele, ctrl, q0, duration=steps * DT, operator=op, environment=env)
     return tele, field, log
 
 
-@pytest.fixture(scope="module", params=CASES, ids=IDS)
-def run(request):
-    return (request.param, *_run(request.param))
+_RUNS: dict = {}
+
+
+def _logged(case):
+    """One closed-loop run per case, on the numpy step (shared by the backends' tests)."""
+    if case not in _RUNS:
+        _RUNS[case] = _run(case)
+    return _RUNS[case]
 
 
 def _rel(a, b):
@@ -62,18 +82,19 @@ def _rel(a, b):
     return float(np.max(np.abs(a - b))) / max(1.0, float(np.max(np.abs(b))))
 
 
-@pytest.mark.parametrize("observer", ["paper", "implicit"])
-def test_backends_and_reference_agree_step_by_step(run, observer):
-    """Every step of a closed-loop run, from the same controller state: equal torques
-    and signals, with either observer (Gains.observer). (With the paper's exact sgn a
-    free-running replay is not a fair comparison: theta_f_tilde(t0) = 0 exactly, so some
-    components start at rounding level and their sign, hence beta dt of F_hat, is decided
-    by the last bit.)"""
-    _, tele, field, log = run
+@pytest.mark.parametrize("case, backend, observer", _step_cases())
+def test_backends_and_reference_agree_step_by_step(case, backend, observer):
+    """Every step of a closed-loop run, from the same controller state: the step of
+    ``backend`` and the literal reference give the numpy step's torques and signals, with
+    either observer (Gains.observer). (With the paper's exact sgn a free-running replay is
+    not a fair comparison: theta_f_tilde(t0) = 0 exactly, so some components start at
+    rounding level and their sign, hence beta dt of F_hat, is decided by the last bit.)"""
+    tele, field, log = _logged(case)
     T, Q, V = log["t"], log["q"], log["v"]
     gains = Gains(observer=observer)
-    lead = RedundantTeleopController(tele, DT, gains, assist=field)
-    others = [RedundantTeleopController(tele, DT, gains, assist=field, backend=b) for b in BACKENDS]
+    lead = RedundantTeleopController(tele, DT, gains, assist=field, backend="numpy")
+    others = [RedundantTeleopController(tele, DT, gains, assist=field, backend=backend)]
+    assert others[0].backend == backend
     ref = ReferenceController(tele, DT, gains, assist=field)
     for c in (lead, *others, ref):
         c.reset(Q[0], V[0], T[0])
@@ -95,15 +116,15 @@ def test_backends_and_reference_agree_step_by_step(run, observer):
     assert max(worst.values()) < 1e-7, worst
 
 
-@pytest.mark.parametrize("case", CASES[:3], ids=IDS[:3])
-def test_free_running_replay_agrees_with_smooth_sign(case):
+@pytest.mark.parametrize("case, backend, observer", [p for p in _step_cases(IDS[:3]) if p.values[2] == "paper"])
+def test_free_running_replay_agrees_with_smooth_sign(case, backend, observer):
     """With the smooth sgn (sign_epsilon > 0) the law is continuous: fresh controllers of
-    both backends and the reference, fed the logged (t, q, v), give the same torques over
-    the whole run without any resynchronisation."""
-    gains = Gains(sign_epsilon=0.05, observer="paper")
+    ``backend`` and the reference, fed the logged (t, q, v) of the numpy step's run, give
+    the same torques over the whole run without any resynchronisation."""
+    gains = Gains(sign_epsilon=0.05, observer=observer)
     tele, field, log = _run(case, steps=300, gains=gains)
     T, Q, V = log["t"], log["q"], log["v"]
-    ctrls = [RedundantTeleopController(tele, DT, gains=gains, assist=field, backend=b) for b in BACKENDS]
+    ctrls = [RedundantTeleopController(tele, DT, gains=gains, assist=field, backend=backend)]
     ctrls.append(ReferenceController(tele, DT, gains=gains, assist=field))
     for c in ctrls:
         c.reset(Q[0], V[0], T[0])
@@ -160,22 +181,21 @@ def test_step_into_writes_what_step_returns():
         b.step_into(0.0, q, v, np.empty(b.output_size, dtype=np.float32))
 
 
-@numba_only
+@compiled
 def test_the_compiled_step_allocates_nothing():
-    """With no sub-task, with the shipped joint-limit sub-task and with the circle field,
-    compiled steps make no numba allocation beyond the ones any compiled call with the
-    same arguments makes (``redteleop._allocations``, numba's allocation statistics):
+    """With the shipped joint-limit sub-task, without and with the circle field, in both
+    tasks, compiled steps make no numba allocation beyond the ones any compiled call with
+    the same arguments makes (``redteleop._allocations``, numba's allocation statistics):
     every intermediate lives in the work buffer. Reflection and motion scaling are on so
-    that their branches run too. With a user's field whose kernel function returns arrays
-    the count is not zero (the count is live; checked once, on the position task: each
-    user kernel is one more compilation, about 20 s)."""
+    that their branches run too. On panda/panda, whose kernels the suite compiles anyway
+    (``benchmarks/allocations.py`` measures panda/ur5 and the other sub-tasks). The count is
+    live: ``count`` refuses to answer unless the same statistics counted the argument
+    adaptations of a no-op compiled call of the step's arguments."""
     from benchmarks.allocations import count
 
     for task in ("position", "pose"):
-        assert count(task, 0, "none") == 0.0
-        assert count(task, 0, "limits") == 0.0
-        assert count(task, 1, "limits") == 0.0
-    assert count("position", 2, "limits") > 0.0
+        assert count(task, 0, "limits", slave="panda") == 0.0
+        assert count(task, 1, "limits", slave="panda") == 0.0
 
 
 @pytest.mark.parametrize("backend", BACKENDS)

@@ -13,7 +13,8 @@ import redteleop as rt
 from redteleop import RedundantTeleopController, Teleoperator
 from redteleop.subtasks import JointLimits
 
-from tests.law._fixtures import BACKENDS, DT, MyCircle, MyJointLimits, _q0
+from tests.compiled import compiled
+from tests.law._fixtures import DT, MyCircle, MyJointLimits, _q0
 from tests.user_classes import Posture
 
 
@@ -25,11 +26,14 @@ class LoggedJointLimits(JointLimits):
         return super().evaluate(q, v)
 
 
+@compiled
 def test_subclasses_keep_the_fast_path_and_overrides_warn_once():
     """A subclass without changes runs in the kernel; one that overrides the evaluation
-    falls back to Python, says why once (FastPathWarning) and computes the same torque."""
+    falls back to Python, says why once (FastPathWarning) and computes the same torque.
+    (Both steps are the shipped kernel of panda/panda's position task: a Python sub-task
+    leaves the shipped kernel function in its place.)"""
     tele = Teleoperator("panda", "panda")
-    backend = BACKENDS[-1]
+    backend = "numba"
     plain = RedundantTeleopController(tele, DT, subtask=MyJointLimits, assist=MyCircle(), backend=backend)
     assert plain.fast_path == (backend == "numba") and plain.fast_path_reasons == ()
     rt.controllers.law_model._WARNED.clear()

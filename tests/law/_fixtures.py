@@ -1,14 +1,12 @@
 """Set-ups shared by the law's free-running test, the fast path's fallbacks and the copies
-of a controller: the backends to run on, subclasses that keep the kernel's functions, and a
+of a controller: subclasses that keep the kernel's functions, and a
 start with the master and the slave apart."""
 
 from __future__ import annotations
 
 from redteleop.fields import CircleField
-from redteleop.law.jit import HAVE_NUMBA, numba_disabled
 from redteleop.subtasks import JointLimits
 
-BACKENDS = ["numpy"] + (["numba"] if HAVE_NUMBA and not numba_disabled() else [])
 DT = 1e-3
 
 

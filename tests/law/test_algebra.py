@@ -10,9 +10,12 @@ import numpy as np
 import pytest
 
 from redteleop.law import algebra
-from redteleop.law.jit import HAVE_NUMBA, jitable, numba_disabled
+from redteleop.law.jit import jitable
 
-pytestmark = pytest.mark.skipif(not HAVE_NUMBA or numba_disabled(), reason="numba not available")
+from tests.compiled import compiled
+
+#: each primitive against its own compiled loops (small functions, compiled in seconds)
+pytestmark = compiled
 
 
 def _compiled(name):

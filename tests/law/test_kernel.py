@@ -15,12 +15,11 @@ import pytest
 
 import redteleop as rt
 from redteleop.forces import SoftWall, SpringOperator
-from redteleop.law.jit import HAVE_NUMBA, numba_disabled
 
 from benchmarks.reference import ReferenceController
+from tests.compiled import compiled
 from tests.paths import GOLDEN, ROOT
 
-numba_only = pytest.mark.skipif(not HAVE_NUMBA or numba_disabled(), reason="numba not available")
 
 
 #: The stored golden's tolerance, relative to each array's largest magnitude. The file was
@@ -103,7 +102,7 @@ def _storm(sizes, value=7.0, rounds=4):
         del junk
 
 
-@numba_only
+@compiled
 @pytest.mark.parametrize("task", ["position", "pose"])
 def test_the_compiled_step_reads_only_memory_its_data_owns(task):
     """Every address the compiled step reads is an array the data holds (its state, work,
@@ -114,6 +113,7 @@ def test_the_compiled_step_reads_only_memory_its_data_owns(task):
     tele = rt.Teleoperator("panda", "panda", task=task)
     a = rt.RedundantTeleopController(tele, 1e-3, reflection=0.5)
     b = rt.RedundantTeleopController(tele, 1e-3, reflection=0.5)
+    assert a.backend == b.backend == "numba"
     owned = [a.data.state_vector, a.data.work, a.data.commands, a.model.consts, *a.data.subs, *a.data.phi]
     for arr, address in zip(a.data.inputs, a.data.args):
         assert arr.ctypes.data == address
@@ -131,6 +131,7 @@ def test_the_compiled_step_reads_only_memory_its_data_owns(task):
     assert np.array_equal(a.state.vector, b.state.vector)
 
 
+@compiled
 def test_the_logs_derived_signals_survive_allocator_reuse():
     """The log derives F_T, F_T_bar and xdot with the law's compiled functions over buffers
     it owns: deriving again after an allocation storm gives the same numbers."""

@@ -14,6 +14,7 @@ from tests.lockstep import worst_torque_difference
 from redteleop.analysis.metrics import summary
 from redteleop.forces import SoftWall, SpringOperator
 from redteleop.law.layouts import COMMANDS
+from tests.compiled import compiled
 
 #: (time, setter, value): reflection off in contact, the motion scale halved, reflection on.
 EVENTS = ((2.0, "set_reflection", 0.0), (3.0, "set_motion_scale", 0.5), (4.0, "set_reflection", 1.0))
@@ -84,6 +85,7 @@ def test_live_changes_reach_their_values_and_reanchor(runs):
     assert summary(log, tele)["F_T_hat_rel_err_late"] < 0.1
 
 
+@compiled
 def test_kernel_agrees_with_reference_across_live_changes():
     """From the same state at every step, both backends and the literal reference give the
     same torques while k_f and k_p change (short ramps, so each change ramps in and

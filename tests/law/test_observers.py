@@ -29,6 +29,7 @@ from redteleop.analysis.ripple import ripple_metrics, ripple_rms
 from redteleop.sim import scenario as scn
 
 from benchmarks.reference import ReferenceController
+from tests.compiled import compiled
 
 DT = 1e-3
 G = Gains()
@@ -141,6 +142,7 @@ def _lockstep_run(task, observer, steps=300):
     return tele, gains, log
 
 
+@compiled
 @pytest.mark.parametrize("task", ["position", "pose"])
 @pytest.mark.parametrize("observer", ["implicit", "paper"])
 def test_observer_against_the_reference_in_lock_step(task, observer):

@@ -20,7 +20,8 @@ from redteleop.plants.euler import Plant
 from redteleop.subtasks import JointLimits, Manipulability, NoSubTask, ObstacleDistance
 
 from benchmarks.reference import ReferenceController
-from tests.law._fixtures import BACKENDS, DT, MyCircle, MyJointLimits, _q0
+from tests.compiled import compiled
+from tests.law._fixtures import DT, MyCircle, MyJointLimits, _q0
 from tests.user_classes import Posture, Sink
 
 TOL = 1e-9
@@ -58,6 +59,13 @@ def _case(name):
 
 
 CASES = ["pose-xarm7-python-subtasks", "user-classes", "ur5-subclasses"]
+#: Every case on the numpy step; the compiled twins where they cost no kernel of their own
+#: (the Python sub-tasks run beside the pose task's shipped kernel) or are the point (the
+#: user's own kernel functions compiled into the step: one compile). The ur5 case's
+#: NoSubTask on the master would be a kernel of its own: its law is the numpy step's.
+RUNS = [pytest.param(name, "numpy", id=f"{name}-numpy") for name in CASES] + \
+    [pytest.param(name, "numba", id=f"{name}-numba", marks=compiled)
+     for name in ("pose-xarm7-python-subtasks", "user-classes")]
 
 
 def _rel(a, b):
@@ -65,8 +73,7 @@ def _rel(a, b):
     return float(np.max(np.abs(a - b))) / max(1.0, float(np.max(np.abs(b))))
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
-@pytest.mark.parametrize("name", CASES)
+@pytest.mark.parametrize("name, backend", RUNS)
 def test_free_running_against_the_reference(name, backend):
     """The library and the literal reference, each from its own reset (t0, xi_d0), fed the
     same closed-loop (t, q, v), give the same torque and signals at every step to 1e-9:
@@ -77,6 +84,7 @@ def test_free_running_against_the_reference(name, backend):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", rt.FastPathWarning)
         lib = RedundantTeleopController(tele, DT, gains=gains, subtask=subtasks, assist=assist, backend=backend)
+    assert lib.backend == backend
     ref = ReferenceController(tele, DT, gains=gains, subtask=subtasks, assist=assist)
     if name != "pose-xarm7-python-subtasks":
         assert lib.fast_path == (backend == "numba"), lib.fast_path_reasons

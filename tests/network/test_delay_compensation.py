@@ -18,6 +18,7 @@ from redteleop.controllers.impedance import CartesianImpedance
 from redteleop.network import ContactWeight, Predictor, TwoSites
 from redteleop.sim import scenario as scn
 from tests.old_package import old_and_new
+from tests.compiled import compiled
 
 DT = 1e-3
 #: The package before the delay compensation (and before its core was reorganised).
@@ -197,6 +198,7 @@ def test_scenario_chooses_the_compensation():
     assert none.meta["delay_compensation"] == "none" and "f_reflected" not in none
 
 
+@compiled
 def test_add_torque_is_applied_and_known_to_the_observer():
     """add_torque: the torque reaches the arms on top of (30) and enters (32) as a known
     input, the same in both backends and in the literal reference (benchmarks/reference.py):

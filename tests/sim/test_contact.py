@@ -20,6 +20,7 @@ from redteleop.analysis.contact import tool_forces
 from redteleop.analysis.metrics import summary
 from tests.lockstep import worst_torque_difference
 from tests.old_package import old_and_new
+from tests.compiled import compiled
 
 #: The last commit before force reflection, limits, scaling and the clutch: k_f = 0 must
 #: reproduce its torques bit for bit.
@@ -143,6 +144,7 @@ np.savez(sys.argv[1], **out)
         assert np.array_equal(a[key], b[key]), key
 
 
+@compiled
 @pytest.mark.parametrize("observer", ["paper", "implicit"])
 def test_kernel_agrees_with_reference_with_everything_on(observer):
     """Reflection, motion scaling, a torque limit low enough to clip and a task-force

@@ -8,6 +8,8 @@ import json
 import subprocess
 import sys
 
+from tests.compiled import compiled
+
 CODE = """
 import json, resource
 from redteleop.sim import scenario as scn
@@ -28,6 +30,7 @@ print(json.dumps({"growth": peak_mb() - before, "full_mb": full_mb, "rows": log.
 """
 
 
+@compiled
 def test_200_s_thinned_run_in_bounded_memory():
     """Unthinned, the log of 200,000 steps takes ~200 MB; thinned by 100, 2 MB. The peak
     RSS may grow by the thinned log, the controller's 1024-row buffer and allocator

@@ -8,6 +8,7 @@ import re
 
 import pytest
 from tests.paths import NOTEBOOKS
+from tests.compiled import compiled
 
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
@@ -55,6 +56,7 @@ def test_notebook_is_stored_without_outputs(path):
             assert not cell.get("outputs") and cell.get("execution_count") is None, f"cell {i} has outputs"
 
 
+@compiled
 @pytest.mark.parametrize("path", PATHS, ids=[p.stem for p in PATHS])
 def test_notebook_runs_and_shows_its_figures(path, monkeypatch):
     monkeypatch.setenv("MPLBACKEND", INLINE)
