@@ -30,12 +30,14 @@ def rng() -> np.random.Generator:
     return np.random.default_rng(20240611)
 
 
-#: What the caller set REDTELEOP_NUMBA to (None: nothing; the suite then chooses per test,
-#: see pytest_runtest_setup). Kept in a variable of its own for pytest-xdist's workers, which
-#: inherit the environment of this process.
-_CALLER = "_REDTELEOP_TESTS_CALLER_NUMBA"
-os.environ.setdefault(_CALLER, os.environ.get("REDTELEOP_NUMBA", "<unset>"))
-CALLER_NUMBA = None if os.environ[_CALLER] == "<unset>" else os.environ[_CALLER]
+#: What the caller chose, if anything: REDTELEOP_NUMBA=0 (no numba anywhere: the compiled
+#: tests are skipped) or REDTELEOP_BACKEND (what backend="auto" means, for every test). Kept
+#: in a variable of its own for pytest-xdist's workers, which inherit this process's
+#: environment, and the per-test setting below with it.
+_CALLER = "_REDTELEOP_TESTS_CALLER"
+os.environ.setdefault(_CALLER, "{}|{}".format(os.environ.get("REDTELEOP_NUMBA", "<unset>"),
+                                              os.environ.get("REDTELEOP_BACKEND", "<unset>")))
+CALLER_NUMBA, CALLER_BACKEND = (None if v == "<unset>" else v for v in os.environ[_CALLER].split("|"))
 
 
 def pytest_configure(config) -> None:
@@ -45,10 +47,9 @@ def pytest_configure(config) -> None:
 
 
 def pytest_collection_modifyitems(config, items) -> None:
-    from redteleop.law.jit import HAVE_NUMBA
+    from redteleop.law.jit import HAVE_NUMBA, numba_disabled
 
-    caller_off = CALLER_NUMBA is not None and CALLER_NUMBA.strip().lower() in {"0", "false", "no", "off"}
-    if HAVE_NUMBA and not caller_off:
+    if HAVE_NUMBA and not numba_disabled():
         return
     reason = "numba is not installed" if not HAVE_NUMBA else "REDTELEOP_NUMBA=0: the numpy path only"
     for item in items:
@@ -57,14 +58,14 @@ def pytest_collection_modifyitems(config, items) -> None:
 
 
 def pytest_runtest_setup(item) -> None:
-    """A ``compiled`` test runs with numba (its fixtures of any scope made for it and its
-    subprocesses too); every other test's law on the numpy path, unless the caller chose
-    with REDTELEOP_NUMBA. Set per test, before its fixtures are made, so a module fixture
-    that a compiled test makes first is compiled (those tests assert their backend). The
+    """A ``compiled`` test's law runs compiled (backend="auto" is numba); every other test's
+    on the numpy path (REDTELEOP_BACKEND=numpy), unless the caller chose. Set per test,
+    before its fixtures are made (a module fixture that a compiled test makes first is
+    compiled: those tests assert their backend), and inherited by its subprocesses. The
     package's small compiled helpers (the plant's update, the force models, the log's
-    Jacobians) are made when their modules are imported, at collection, with numba on."""
-    if CALLER_NUMBA is None:
-        os.environ["REDTELEOP_NUMBA"] = "1" if item.get_closest_marker("compiled") is not None else "0"
+    Jacobians) are compiled in every test, as they are in every run of the package."""
+    if CALLER_BACKEND is None:
+        os.environ["REDTELEOP_BACKEND"] = "auto" if item.get_closest_marker("compiled") is not None else "numpy"
 
 
 def _one_compile_per_kernel_across_workers() -> None:

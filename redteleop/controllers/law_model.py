@@ -18,6 +18,7 @@ Copying a controller is copying its data (:meth:`LawData.copy`); the two sites o
 
 from __future__ import annotations
 
+import os
 import warnings
 from typing import Any, Callable, NamedTuple, Sequence
 
@@ -128,6 +129,20 @@ class ControllerState:
         return list(self._slices)
 
 
+#: The environment variable that says what ``backend="auto"`` means.
+BACKEND_VARIABLE = "REDTELEOP_BACKEND"
+
+
+def default_backend() -> str:
+    """What ``backend="auto"`` runs: ``REDTELEOP_BACKEND`` = "numpy" (the law as numpy code,
+    while the plant's and the force models' small compiled helpers stay compiled, unlike
+    ``REDTELEOP_NUMBA=0``), "numba", or unset / "auto" (numba when installed)."""
+    value = os.environ.get(BACKEND_VARIABLE, "auto").strip().lower() or "auto"
+    if value not in ("auto", "numba", "numpy"):
+        raise RedteleopError(f"{BACKEND_VARIABLE}={value!r}: must be 'auto', 'numba' or 'numpy'")
+    return value
+
+
 class LawModel:
     """The immutable part of the paper's controller (module docstring). ``subtasks``: a
     pair (master, slave) of sub-tasks; ``assist``: None (gamma = 0) or a velocity field;
@@ -154,6 +169,8 @@ class LawModel:
         self.tele, self.dt, self.gains, self.teleop, self.limits = tele, float(dt), gains, teleop, limits
         self.subtasks, self.assist, self.backend_arg = tuple(subtasks), assist, backend
         self.xi_d0 = xi_d0
+        if backend == "auto":
+            backend = default_backend()
         self.backend = "numba" if HAVE_NUMBA and backend != "numpy" and not numba_disabled() else "numpy"
         n1, n2 = tele.n
         m = tele.m

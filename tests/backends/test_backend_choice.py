@@ -34,3 +34,15 @@ def test_numba_disabled_with_numba_backend_runs_numpy(monkeypatch):
     assert ctrl.backend == "numpy" and not ctrl.fast_path
     ctrl.reset(tele.q_home)
     assert np.all(np.isfinite(ctrl.step(0.0, tele.q_home, np.zeros(tele.nv))))
+
+
+def test_the_backend_variable_says_what_auto_means(monkeypatch):
+    """REDTELEOP_BACKEND=numpy: backend="auto" runs the numpy law (an explicit backend is
+    kept); a value that is no backend is one error naming the variable and the choices."""
+    tele = Teleoperator("panda", "panda")
+    monkeypatch.setenv("REDTELEOP_BACKEND", "numpy")
+    assert RedundantTeleopController(tele, DT).backend == "numpy"
+    assert RedundantTeleopController(tele, DT, backend="numpy").backend == "numpy"
+    monkeypatch.setenv("REDTELEOP_BACKEND", "cuda")
+    with pytest.raises(rt.RedteleopError, match="REDTELEOP_BACKEND='cuda': must be 'auto', 'numba' or 'numpy'"):
+        RedundantTeleopController(tele, DT)
