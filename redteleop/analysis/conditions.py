@@ -147,7 +147,9 @@ def rate_bound(signal: np.ndarray, dt: float, smoothing: float = DEFAULT_SMOOTHI
         signal = signal[skip:].reshape(-1, factor, *signal.shape[1:]).mean(axis=1)
         start = max(0, start - skip) // factor
         dt *= factor
-        window = int(round(smoothing / dt)) | 1
+        # the odd window in blocks, never more blocks than there are (a run just longer than
+        # the window has fewer blocks than round(smoothing / dt) | 1)
+        window = min(int(round(smoothing / dt)) | 1, len(signal) - 1 + len(signal) % 2)
     d1, d2 = savgol_derivatives(signal, window, dt)
     return np.max(np.abs(d1[start:]), axis=0) + np.max(np.abs(d2[start:]), axis=0)
 

@@ -92,3 +92,16 @@ def test_savgol_derivatives_are_scipys(rows, window):
     for got, deriv in ((d1, 1), (d2, 2)):
         want = savgol_filter(y, window, 3, deriv=deriv, delta=0.005, axis=0)
         assert np.allclose(got, want, rtol=1e-8, atol=1e-8 * np.max(np.abs(want)))
+
+
+@pytest.mark.parametrize("rows", [201, 202, 203, 204, 260])
+def test_a_run_just_longer_than_the_window_is_measured(rows):
+    """A run of at least the derivative window (201 steps of 0.2 s at dt 1e-3, e.g. a run
+    interrupted early) is measured, not refused and not a traceback: its block means are
+    fewer than round(smoothing / block dt) | 1, so the window shrinks to the blocks there
+    are. The bound of sin(3t) is sup|x_dot| + sup|x_ddot| = 3 + 9 sin(3 t_end) (within the
+    smoothing's bias, 20 %)."""
+    t = np.arange(rows) * 1e-3
+    bound = rate_bound(np.sin(3.0 * t)[:, None], 1e-3)
+    want = 3.0 + 9.0 * np.sin(3.0 * t[-1])
+    assert np.all(np.isfinite(bound)) and abs(bound[0] - want) < 0.2 * want, (bound, want)

@@ -22,6 +22,10 @@ from tests.lockstep import worst_torque_difference
 from tests.old_package import old_and_new
 from tests.compiled import compiled
 
+#: contact runs of the shipped panda/panda scenarios, seconds to tens of seconds each: on the
+#: shipped kernels, which the suite compiles anyway, they take a fraction of the numpy step's time
+pytestmark = compiled
+
 #: The last commit before force reflection, limits, scaling and the clutch: k_f = 0 must
 #: reproduce its torques bit for bit.
 BEFORE = "88fa790"

@@ -28,6 +28,11 @@ from redteleop.errors import ScenarioError, SweepError  # noqa: E402
 from redteleop.sim import sweep as sw  # noqa: E402
 from redteleop.analysis.metrics import summary  # noqa: E402
 from tests.paths import ROOT  # noqa: E402
+from tests.compiled import compiled  # noqa: E402
+
+#: sweeps of the shipped free-motion scenario in worker processes: on its shipped kernel,
+#: which the suite compiles anyway (each worker loads it from the cache)
+pytestmark = compiled
 
 GRID = {"scenario": "free-motion", "duration": 1.0, "dt": 1e-3,
         "grid": {"gains.Ks": [30.0, 60.0], "operator.stiffness": [100.0, 150.0, 250.0]}}
