@@ -129,6 +129,8 @@ class ControllerState:
         return list(self._slices)
 
 
+#: The backends a model runs on ("auto": :func:`default_backend`).
+BACKENDS = ("auto", "numba", "numpy")
 #: The environment variable that says what ``backend="auto"`` means.
 BACKEND_VARIABLE = "REDTELEOP_BACKEND"
 
@@ -138,7 +140,7 @@ def default_backend() -> str:
     while the plant's and the force models' small compiled helpers stay compiled, unlike
     ``REDTELEOP_NUMBA=0``), "numba", or unset / "auto" (numba when installed)."""
     value = os.environ.get(BACKEND_VARIABLE, "auto").strip().lower() or "auto"
-    if value not in ("auto", "numba", "numpy"):
+    if value not in BACKENDS:
         raise RedteleopError(f"{BACKEND_VARIABLE}={value!r}: must be 'auto', 'numba' or 'numpy'")
     return value
 
@@ -160,7 +162,7 @@ class LawModel:
             raise RedteleopError(f"limits must be a redteleop.SafetyLimits or None, got {type(limits).__name__}")
         if assist is not None and not callable(assist):
             raise RedteleopError("assist must be a velocity field: a callable xi_1 -> (phi, dphi)")
-        if backend not in ("auto", "numba", "numpy"):
+        if backend not in BACKENDS:
             raise RedteleopError(f"backend must be 'auto', 'numba' or 'numpy', got {backend!r}")
         if backend == "numba" and not HAVE_NUMBA:
             raise RedteleopError("backend='numba' needs numba (pip install 'redteleop[fast]')")

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -33,7 +33,8 @@ class RecordedInput(InputBase):
     name = "recorded"
 
     def __init__(self, targets: Any, commands: Any = None, dt: float = 1e-3, rate: float = 200.0,
-                 loop: bool = False, clock: Any = None, sleep: Any = None) -> None:
+                 loop: bool = False, clock: Callable[[], float] | None = None,
+                 sleep: Callable[[float], None] | None = None) -> None:
         super().__init__()
         targets = np.asarray(targets, dtype=float)
         if targets.ndim != 2 or targets.shape[1] not in (3, 6) or not len(targets):
