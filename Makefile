@@ -19,11 +19,11 @@ demo: $(STAMP)
 	@echo "  compiles the control law with numba once (about 1.5 min on 2 free cores, up to 9 min on busy ones)"
 	$(BIN)/redteleop run free-motion
 
-# two pytest workers (pytest-xdist): the suite's time is mostly numba compiling the
-# law's kernels, one process per kernel, so two cores compile two at once
+# two pytest workers (pytest-xdist); the tests of the compiled step are one group
+# (tests/conftest.py), so one worker compiles the kernels while the other runs the rest
 test: $(STAMP)
 	$(BIN)/python -m mypy
-	$(BIN)/python -m pytest -q -n 2
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/control_rate.py

@@ -47,9 +47,16 @@ def pytest_configure(config) -> None:
 
 
 def pytest_collection_modifyitems(config, items) -> None:
+    """The ``compiled`` tests are skipped where numba is off; where it is on, they are one
+    pytest-xdist group (``make test`` runs ``--dist loadgroup``): one worker compiles the
+    kernels one after another, paying numba's first compile in a process once and never
+    waiting on the other's lock, while the other worker runs the numpy-path tests."""
     from redteleop.law.jit import HAVE_NUMBA, numba_disabled
 
     if HAVE_NUMBA and not numba_disabled():
+        for item in items:
+            if item.get_closest_marker("compiled") is not None:
+                item.add_marker(pytest.mark.xdist_group("compiled"))
         return
     reason = "numba is not installed" if not HAVE_NUMBA else "REDTELEOP_NUMBA=0: the numpy path only"
     for item in items:

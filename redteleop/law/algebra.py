@@ -106,9 +106,21 @@ def shift_jacobians_into(J6, J6_dot, J, J_dot, support, p, v):
     Js = J * support
     Jds = J_dot * support
     ang, ang_dot = Js[3:], Jds[3:]
-    lin = Js[:3] + np.cross(ang, p, axis=0)         # -[p]x w = w x p
-    lin_dot = Jds[:3] + np.cross(ang_dot, p, axis=0) + np.cross(ang, lin @ v, axis=0)
-    J6[...], J6_dot[...] = np.vstack((lin, ang)), np.vstack((lin_dot, ang_dot))
+    lin = Js[:3] + _cross_columns(ang, p)         # -[p]x w = w x p
+    J6[:3], J6[3:] = lin, ang
+    J6_dot[:3] = Jds[:3] + _cross_columns(ang_dot, p) + _cross_columns(ang, lin @ v)
+    J6_dot[3:] = ang_dot
+
+
+def _cross_columns(a, b):
+    """a x b for each column of the 3 x k ``a`` and the 3-vector ``b``: np.cross(a, b,
+    axis=0)'s products and differences in its order (so the same bits), without its axis
+    handling, which cost more than the rest of the numpy step's Jacobian work."""
+    out = np.empty_like(a)
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+    return out
 
 
 def tanh_into(out, e, eps):
@@ -366,37 +378,6 @@ if HAVE_NUMBA:
                 J6d[0, j] += wy * pz - wz * py
                 J6d[1, j] += wz * px - wx * pz
                 J6d[2, j] += wx * py - wy * px
-        return impl
-
-    @overload(tanh_into, jit_options={"fastmath": False})
-    def _tanh_into_loop(out, e, eps):
-        def impl(out, e, eps):
-            for i in range(e.shape[0]):
-                out[i] = np.tanh(e[i] / eps)
-        return impl
-
-    @overload(sign_into, jit_options={"fastmath": False})
-    def _sign_into_loop(out, e):
-        def impl(out, e):
-            for i in range(e.shape[0]):
-                x = e[i]
-                out[i] = 1.0 if x > 0.0 else (-1.0 if x < 0.0 else x)
-        return impl
-
-    @overload(axpy_into, jit_options={"fastmath": False})
-    def _axpy_into_loop(out, x, alpha, y):
-        def impl(out, x, alpha, y):
-            for i in range(x.shape[0]):
-                out[i] = x[i] + alpha * y[i]
-        return impl
-
-    @overload(all_within, jit_options={"fastmath": False})
-    def _all_within_loop(x, bound):
-        def impl(x, bound):
-            for i in range(x.shape[0]):
-                if not abs(x[i]) <= bound[i]:
-                    return False
-            return True
         return impl
 
     @overload(tanh_into, jit_options={"fastmath": False})
