@@ -86,15 +86,17 @@ class SingularityError(RedteleopError):
 
 
 class DivergenceError(RedteleopError):
-    """A closed-loop run left the safe envelope. ``log`` holds the run up to that step."""
+    """A closed-loop run left the safe envelope. ``log`` holds the run up to that step;
+    ``rows``, how many rows of it are complete (None: the rows before ``step``)."""
 
     def __init__(self, message: str, log: Any = None, step: int = -1, time: float = float("nan"),
-                 quantity: str = ""):
+                 quantity: str = "", rows: int | None = None):
         super().__init__(message)
         self.log = log
         self.step = step
         self.time = time
         self.quantity = quantity
+        self.rows = rows
 
 
 class ReproducibilityWarning(UserWarning):

@@ -92,6 +92,76 @@ class HasSignals(Protocol):
         ...
 
 
+@runtime_checkable
+class Clutched(Protocol):
+    """A controller with a clutch: what the real-time loop's clutch press and safe stop, and
+    a split teleoperator's master site, use."""
+
+    @property
+    def engaged(self) -> bool:
+        """Whether the clutch is (or is being) engaged."""
+        ...
+
+    def clutch(self, engaged: bool) -> None:
+        """Engage or release the clutch from the next step on."""
+        ...
+
+
+@runtime_checkable
+class Reflecting(Protocol):
+    """A controller that reflects a force to the master with a k_f (``reflection``) set live:
+    what the real-time loop's reflection press uses."""
+
+    @property
+    def reflection(self) -> float:
+        """The commanded k_f."""
+        ...
+
+    def set_reflection(self, k_f: float) -> None:
+        """Change k_f live, from the next step on."""
+        ...
+
+
+@runtime_checkable
+class ForceReflecting(Reflecting, Protocol):
+    """A reflecting controller whose reflected force can be given from outside: a master
+    site reflects the slave site's estimate."""
+
+    def reflect_force(self, f_e: Any = None) -> None:
+        """The environment force to reflect from the next step on (None: the own estimate)."""
+        ...
+
+
+@runtime_checkable
+class MotionScaled(Protocol):
+    """A controller whose motion scale k_p is set live."""
+
+    @property
+    def motion_scale(self) -> float:
+        """The commanded k_p."""
+        ...
+
+    def set_motion_scale(self, k_p: float) -> None:
+        """Change k_p live, from the next step on."""
+        ...
+
+
+@runtime_checkable
+class TorqueAdding(Protocol):
+    """A controller that adds a known torque to its own and tells its observer (the
+    network's passivity controller damps through it)."""
+
+    def add_torque(self, tau: Any = None) -> None:
+        """The torque (2n values) added from the next step on; None: none."""
+        ...
+
+
+def reflects(controller: Any) -> bool:
+    """Whether ``controller`` reflects a force given from outside now: it is
+    :class:`ForceReflecting` and its k_f is above 0 (the one place this is decided)."""
+    return isinstance(controller, ForceReflecting) and float(controller.reflection) > 0.0
+
+
 def check_controller(obj: Any) -> Controller:
     """``obj`` if it has callable ``reset`` and ``step``, else a RedteleopError naming what
     is missing (``isinstance`` only checks that the attributes exist)."""

@@ -84,10 +84,11 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from ..controllers.protocol import TorqueAdding
 from ..errors import RedteleopError
 from ..law.coordinates import task_coordinates_into
 from ..law.layouts import COORDINATES
-from .names import COMPENSATIONS
+from .names import COMPENSATIONS, REGISTRY
 
 #: The names ``TwoSites(delay_compensation=...)`` accepts, besides "auto" and an instance
 #: (declared in ``names``: the scenario schema reads them without loading this module).
@@ -257,7 +258,7 @@ class ObservedPassivity:
 
     def reset(self, sites: Any) -> None:
         for site in sites.sites:
-            if not callable(getattr(site, "add_torque", None)):
+            if not isinstance(site, TorqueAdding):
                 raise RedteleopError(f"TwoSites: the observed passivity controller needs site controllers with "
                                      f"add_torque (the paper's law), got {type(site).__name__}")
         base = self._contact if self._contact is not None else ContactWeight()
@@ -296,15 +297,23 @@ class Combined(DelayCompensation):
         return {} if self.reflection is None else self.reflection.signals()
 
 
+def observed_passivity() -> DelayCompensation:
+    """"observed-passivity": the observed passivity controller alone, reflection as received."""
+    return Combined("observed-passivity", None, ObservedPassivity())
+
+
+def predictor_and_passivity() -> DelayCompensation:
+    """"predictor+passivity": the predictor, and the passivity controller in contact only."""
+    return Combined("predictor+passivity", Predictor(), ObservedPassivity(contact_only=True))
+
+
 def make(name: str) -> DelayCompensation:
-    """The compensation called ``name`` (:data:`NAMES`), with its default parameters."""
-    if name == "none":
-        return DelayCompensation()
-    if name == "predictor":
-        return Predictor()
-    if name == "observed-passivity":
-        return Combined(name, None, ObservedPassivity())
-    if name == "predictor+passivity":
-        return Combined(name, Predictor(), ObservedPassivity(contact_only=True))
-    raise RedteleopError(f"TwoSites: delay_compensation must be 'auto', one of {list(NAMES)} or a "
-                         f"DelayCompensation, got {name!r}")
+    """The compensation called ``name`` (:data:`NAMES`, registered in
+    ``redteleop.network.names.REGISTRY``), with its default parameters."""
+    if not isinstance(name, str) or name not in REGISTRY:
+        raise RedteleopError(f"TwoSites: delay_compensation must be 'auto', one of {list(REGISTRY.names())} or a "
+                             f"DelayCompensation, got {name!r}")
+    compensation = REGISTRY.make(name)
+    if not isinstance(compensation, DelayCompensation):
+        raise RedteleopError(f"the delay compensation {name!r} made {compensation!r}, not a DelayCompensation")
+    return compensation

@@ -44,6 +44,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..errors import RedteleopError
+from ..plants.protocol import port_plant
 from . import compensation as _compensation
 from . import packets as pk
 from .channel import MASTER_TO_SLAVE, SLAVE_TO_MASTER, Channel
@@ -377,9 +378,10 @@ class SitePlant:
     per-step values are log keys of this plant."""
 
     def __init__(self, plant: Any, link: SiteLink) -> None:
+        self.port = port_plant(plant, "SitePlant")
         self.plant, self.link = plant, link
         self.other = link.other
-        self.log_keys = tuple(getattr(plant, "log_keys", ())) + link.log_keys
+        self.log_keys = self.port.log_keys + link.log_keys
 
     def __getattr__(self, name: str) -> Any:
         link = self.__dict__.get("link")
@@ -388,8 +390,7 @@ class SitePlant:
         return getattr(self.__dict__["plant"], name)
 
     def reset(self) -> None:
-        if callable(getattr(self.plant, "reset", None)):
-            self.plant.reset()
+        self.port.reset()
 
     def force_into(self, t: float, q: np.ndarray, v: np.ndarray, out: np.ndarray) -> np.ndarray:
         self.plant.force_into(t, q, v, out)

@@ -114,6 +114,7 @@ import pinocchio as pin
 
 from ..controllers.impedance import CartesianImpedance
 from ..controllers.paper import RedundantTeleopController
+from ..controllers.protocol import Clutched, reflects
 from ..errors import ChannelError, RedteleopError
 from ..law.layouts import OUTPUT
 from ..model import Teleoperator
@@ -227,7 +228,7 @@ class TwoSites:
         self._cap: np.ndarray | None = None
         self._signals: dict = {}
         self._ready = False
-        self._clutchable = all(callable(getattr(c, "clutch", None)) for c in self.sites)
+        self._clutchable = all(isinstance(c, Clutched) for c in self.sites)
         self._engaged = True
         self.compensation = self._compensation(delay_compensation)
 
@@ -236,9 +237,7 @@ class TwoSites:
         if isinstance(choice, DelayCompensation):
             compensation = choice
         elif isinstance(choice, str) and choice == "auto":
-            master = self.sites[0]
-            reflects = callable(getattr(master, "reflect_force", None)) and getattr(master, "reflection", 0.0) > 0.0
-            auto = reflects and not self.channel.ideal and not self.passivity
+            auto = reflects(self.sites[0]) and not self.channel.ideal and not self.passivity
             compensation = _compensation.make(_compensation.DEFAULT if auto else "none")
         elif isinstance(choice, str):
             compensation = _compensation.make(choice)
@@ -316,8 +315,7 @@ class TwoSites:
         # force, which a master site with force reflection feeds back
         self.channel.reset(t0, self.dt, np.concatenate([q0[s1], v0[s1], [0.0], [float(self._engaged)]]),
                            np.concatenate([q0[s2], v0[s2], [0.0], np.zeros(self._m), [t0]]))
-        self._reflects = callable(getattr(self.sites[0], "reflect_force", None)) and \
-            getattr(self.sites[0], "reflection", 0.0) > 0.0
+        self._reflects = reflects(self.sites[0])
         self._E_in = np.zeros(2)
         self._E_out = np.zeros(2)
         self._E_pc = np.zeros(2)

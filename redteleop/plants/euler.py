@@ -61,6 +61,9 @@ def _euclidean(model: pin.Model) -> bool:
 class Plant:
     """Master and slave under T + F, with F = [F_H; F_E] from the force models."""
 
+    #: The Euler plant logs nothing of its own (PlantLike.log_keys).
+    log_keys: tuple[str, ...] = ()
+
     def __init__(self, tele: Teleoperator, operator=None, environment=None):
         self.tele = tele
         self.forces = (operator or FreeSpace(tele.master), environment or FreeSpace(tele.slave))
@@ -80,6 +83,9 @@ class Plant:
         self._fast = _euclidean(tele.model)
         self._ddq = self._mdata.ddq
         self._inf = np.full(tele.nv, np.inf)
+
+    def reset(self) -> None:
+        """Nothing to reset: the plant's state is the (q, v) it is given (PlantLike.reset)."""
 
     def force_into(self, t: float, q: np.ndarray, v: np.ndarray, out: np.ndarray) -> np.ndarray:
         """F = [F_H; F_E] at (t, q, v) (14) written into ``out``; the rows of force-free

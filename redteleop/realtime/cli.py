@@ -19,8 +19,10 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import RedteleopError
+from .devices import REGISTRY as _DEVICES
 
-INPUTS = ("keyboard", "widgets", "spacemouse", "gamepad")
+#: The input devices by name (``redteleop.realtime.devices.REGISTRY``).
+INPUTS = _DEVICES.names()
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
@@ -28,8 +30,10 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p = sub.add_parser("teleop", help="drive the master yourself in real time (keyboard, SpaceMouse, gamepad); "
                                       "the session is saved and replays as a scenario")
     p.add_argument("scenario", help="scenario name or FILE.toml (its operator is replaced by you)")
-    p.add_argument("--input", choices=INPUTS, default="keyboard", help="the input device (default keyboard; "
-                                                                       "widgets: in Jupyter, see notebooks/10)")
+    # checked in teleop(), not by argparse: an unknown name is one line listing the known ones
+    p.add_argument("--input", metavar="NAME", default="keyboard",
+                   help=f"the input device: {', '.join(INPUTS)} (default keyboard; widgets: in Jupyter, see "
+                        "notebooks/10)")
     p.add_argument("--record", type=Path, metavar="FILE.npz",
                    help="where the session is saved (default teleop-DATE-TIME.npz); replay: redteleop run --from FILE")
     p.add_argument("--duration", type=float, help="the longest session, s (default 600; quit with Esc before)")
@@ -55,17 +59,21 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     return p
 
 
-def _device(args: argparse.Namespace) -> Any:
-    from . import inputs
-
-    if args.input == "keyboard":
-        return inputs.KeyboardInput(speed=args.speed, angular_speed=args.angular_speed)
-    if args.input == "widgets":
+def _check_input(name: str) -> None:
+    """An input a terminal session can open (one line otherwise: an unknown name lists the
+    known ones)."""
+    if name not in _DEVICES:
+        raise _DEVICES.unknown(name, "--input: ")
+    if name == "widgets":
         raise RedteleopError("--input widgets runs in Jupyter (notebooks/10_teleoperate.ipynb: "
                              "redteleop.realtime.inputs.WidgetsInput); in a terminal use --input keyboard")
-    if args.input == "spacemouse":
-        return inputs.SpaceMouseInput(speed=args.speed, angular_speed=args.angular_speed)
-    return inputs.GamepadInput(speed=args.speed, angular_speed=args.angular_speed)
+
+
+def _device(args: argparse.Namespace) -> Any:
+    from .devices import make_input
+
+    _check_input(args.input)
+    return make_input(args.input, speed=args.speed, angular_speed=args.angular_speed)
 
 
 def _save(log: Any, path: Path) -> None:
@@ -83,6 +91,7 @@ def _bindings(task: str) -> str:
 
 def teleop(args: argparse.Namespace) -> int:
     """The ``teleop`` command (module docstring); returns the exit status."""
+    _check_input(args.input)   # before anything is loaded
     # imported here, as the other commands do theirs: the parser is built on every command
     from ..sim import scenario as scn
     from ..sim.session import recorded_scenario

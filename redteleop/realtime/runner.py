@@ -48,11 +48,13 @@ from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
-from ..errors import DivergenceError, RedteleopError
+from ..controllers.protocol import Clutched, MotionScaled, Reflecting
+from ..errors import RedteleopError
 from ..model import Teleoperator
-from ..plants.euler import TORQUE_EXCEEDED
+from ..plants.protocol import port_plant
 from ..sim import logfile
-from ..sim.simulation import Log, _log_bytes, versions
+from ..sim.recording import PlantRecorder, divergence_error, keep_partial, log_bytes, rows_kept, run_meta
+from ..sim.simulation import Log
 from .hand import HandTarget
 from .inputs.base import K_P_RANGE, K_P_STEP, TARGET, Command
 
@@ -250,6 +252,7 @@ class RealtimeRunner:
         if not (np.isfinite(duration) and duration >= dt):
             raise RedteleopError(f"RealtimeRunner: duration must be at least one step dt = {dt:g} s, got {duration}")
         self.tele, self.controller, self.plant, self.dt = tele, controller, plant, dt
+        self._plant = port_plant(plant, "RealtimeRunner")
         #: Where each logged output lies in a row of :attr:`OUT`: name -> slice or index.
         self.outputs: dict[str, Any] = dict(spec.fields)
         self._width = int(spec.size)
@@ -268,13 +271,13 @@ class RealtimeRunner:
         self.start_at_ns = None if start_ns is None else int(start_ns)
         self._clock = time.perf_counter_ns if clock is None else clock
         self._sleep = time.sleep if sleep is None else sleep
-        k_f = float(getattr(controller, "reflection", 0.0))
+        k_f = float(controller.reflection) if isinstance(controller, Reflecting) else 0.0
         self.reflection_on = float(reflection_on) if reflection_on is not None else (k_f if k_f > 0 else 1.0)
         self.hand = HandTarget(tele.task == "pose", filter_hz)
         if coupling is not None and getattr(coupling, "size", self.hand.size) != self.hand.size:
             raise RedteleopError(f"RealtimeRunner: the coupling's target has {coupling.size} values, the "
                                  f"{tele.task} task {self.hand.size}")
-        need = _log_bytes(self.max_steps, tele, self._width) + self.max_steps * (8 * (self.hand.size + 3) + 24)
+        need = log_bytes(self.max_steps, tele, self._width) + self.max_steps * (8 * (self.hand.size + 3) + 24)
         bound = logfile.max_log_bytes()
         if need > bound:
             raise RedteleopError(f"RealtimeRunner: a session of {duration:g} s at dt = {dt:g} would take "
@@ -303,8 +306,13 @@ class RealtimeRunner:
         self.LATE = np.zeros(K, dtype=np.int64)
         self.COMPUTE = np.zeros(K, dtype=np.int64)
         self.CONTROL = np.zeros(K, dtype=np.int64)
-        self._plant_keys = tuple(getattr(self.plant, "log_keys", ()))
-        self.PLANT = {key: np.zeros((K,) + np.shape(getattr(self.plant, key))) for key in self._plant_keys}
+        try:
+            self._plant_rec = PlantRecorder(self._plant, K, ("hand", "command", "late", "compute", "control",
+                                                             *self.outputs))
+        except RedteleopError as err:
+            raise RedteleopError(f"RealtimeRunner: {err}") from None
+        #: The plant's own signals (its log_keys), a row per step.
+        self.PLANT = self._plant_rec.arrays
 
     # -- public ----------------------------------------------------------------------------
     def run(self) -> Log:
@@ -349,12 +357,13 @@ class RealtimeRunner:
         return self.latest >= 0 and self.stopped is None
 
     # -- the loop --------------------------------------------------------------------------
-    def _warm_up(self) -> None:
+    def warm_up(self) -> None:
         """One step of everything the loop calls, on scratch memory, before the clock
-        starts: numba compiles (or loads) the plant's and the hand's functions at their
-        first call, which must not be the loop's first step. The controller steps on a
-        copy (a second data of its model) where it has one."""
-        ctrl, plant, tele = self.controller, self.plant, self.tele
+        starts (:meth:`run` does it first; a site calls it before agreeing on a start):
+        numba compiles (or loads) the plant's and the hand's functions at their first call,
+        which must not be the loop's first step. The controller steps on a copy (a second
+        data of its model) where it has one."""
+        ctrl, plant, tele = self.controller, self._plant, self.tele
         tau = np.zeros(tele.nv)
         if callable(getattr(ctrl, "copy", None)):
             scratch_ctrl = ctrl.copy()
@@ -368,16 +377,16 @@ class RealtimeRunner:
         scratch.step(False, self.dt)
 
     def _run(self) -> None:
-        ctrl, plant, dt = self.controller, self.plant, self.dt
-        self._warm_up()
-        if callable(getattr(plant, "reset", None)):
-            plant.reset()
+        ctrl, dt = self.controller, self.dt
+        self.warm_up()
+        self._plant.reset()
         if self.xi_d0 is None:
             ctrl.reset(self.q0.copy(), self.v0.copy(), self.t0)
         else:
             ctrl.reset(self.q0.copy(), self.v0.copy(), self.t0, xi_d0=self.xi_d0)
-        engaged = bool(getattr(ctrl, "engaged", True))
-        k_f, k_p = float(getattr(ctrl, "reflection", 0.0)), float(getattr(ctrl, "motion_scale", 1.0))
+        engaged = bool(ctrl.engaged) if isinstance(ctrl, Clutched) else True
+        k_f = float(ctrl.reflection) if isinstance(ctrl, Reflecting) else 0.0
+        k_p = float(ctrl.motion_scale) if isinstance(ctrl, MotionScaled) else 1.0
         device = self.input
         self._load_before = os.getloadavg()
         k = 0
@@ -413,13 +422,11 @@ class RealtimeRunner:
             err.log, err.step, err.time = self._result, k, stop.time  # type: ignore[attr-defined]
             raise
         except RedteleopError as err:
-            k = getattr(err, "_rows", self.latest + 1)
+            k = rows_kept(err, self.latest + 1)
             stop = Stop("error", str(err).splitlines()[0], k, self.t0 + k * dt, rows=k)
             self.stopped = stop
             self._result = self._log(k, stop)
-            err.log = self._result
-            if getattr(err, "step", -1) < 0:
-                err.step, err.time = k, stop.time
+            keep_partial(err, self._result, k, stop.time)
             raise
         finally:
             self.stopped = self.stopped or stop
@@ -442,7 +449,7 @@ class RealtimeRunner:
         self._result = self._log(stop.rows, stop)
 
     def _loop(self, engaged: bool, k_f: float, k_p: float) -> Stop:
-        ctrl, plant, tele, dt = self.controller, self.plant, self.tele, self.dt
+        ctrl, plant, tele, dt = self.controller, self._plant, self.tele, self.dt
         dt_ns = int(round(dt * 1e9))
         spin_ns = int(self.spin * 1e9)
         vmax = self.velocity_factor * tele.velocity_limit
@@ -450,7 +457,7 @@ class RealtimeRunner:
         step_into, force_into, advance = ctrl.step_into, plant.force_into, plant.advance
         T, Q, V, FF, OUT, HAND, COMMAND = self.T, self.Q, self.V, self.FF, self.OUT, self.HAND, self.COMMAND
         LATE, COMPUTE, CONTROL = self.LATE, self.COMPUTE, self.CONTROL
-        plant_rows = tuple((key, self.PLANT[key]) for key in self._plant_keys)
+        record_plant = self._plant_rec.record
         hand, size = self.hand, self.hand.size
         target = self.coupling.target if self.coupling is not None else np.zeros(size)
         device = self.input
@@ -461,6 +468,9 @@ class RealtimeRunner:
         t0, max_steps, hold_steps = self.t0, self.max_steps, max(int(round(self.hold / dt)), 1)
         stall_ns = int(self.stall * 1e9)
         velocity = True
+        # what the person's presses can reach: a controller without a clutch, a reflection
+        # or a motion scale ignores that press (the log's commands say what was in effect)
+        clutched, reflecting, scaled = (isinstance(ctrl, P) for P in (Clutched, Reflecting, MotionScaled))
         last = device.read() if device is not None else Command()
         seen = last            # counters already acted on (presses before the run do nothing)
         if last.mode == TARGET:
@@ -511,16 +521,16 @@ class RealtimeRunner:
                             for i in range(6):
                                 hand.motion[i] = m[i]
                             if k > 0:
-                                if cmd.clutch != seen.clutch:
+                                if clutched and cmd.clutch != seen.clutch:
                                     if (cmd.clutch - seen.clutch) % 2:
                                         engaged = not engaged
                                         ctrl.clutch(engaged)
-                                if cmd.reflection != seen.reflection:
+                                if reflecting and cmd.reflection != seen.reflection:
                                     if (cmd.reflection - seen.reflection) % 2:
                                         k_f = 0.0 if k_f > 0.0 else self.reflection_on
                                         ctrl.set_reflection(k_f)
                                 steps = (cmd.faster - seen.faster) - (cmd.slower - seen.slower)
-                                if steps:
+                                if scaled and steps:
                                     new = min(max(k_p * K_P_STEP ** steps, K_P_RANGE[0]), K_P_RANGE[1])
                                     if new != k_p:
                                         k_p = new
@@ -536,7 +546,7 @@ class RealtimeRunner:
                 if stopping is not None and stop_at == max_steps:
                     # the safe stop: release the clutch, hold the hand, run hold_steps more
                     # (a controller without a clutch keeps its coupling: only the hand holds)
-                    if callable(getattr(ctrl, "clutch", None)):
+                    if clutched:
                         engaged = False
                         ctrl.clutch(False)
                     for i in range(6):
@@ -558,10 +568,11 @@ class RealtimeRunner:
                 CONTROL[k] = perf_ns() - c0
                 F = force_into(t, q, v, FF[k])
                 status = advance(q, v, tau, F, dt, vmax, tmax, Q[k + 1], V[k + 1])
-                for key, row in plant_rows:
-                    row[k] = getattr(plant, key)
+                record_plant(k)
                 if status:
-                    self._diverged(status, k, t, tau, Q[k + 1], V[k + 1], vmax, tmax)
+                    self.latest = k
+                    raise divergence_error(status, k, t, dt, tau, Q[k + 1], V[k + 1], vmax, tmax, tele,
+                                           self.velocity_factor, self.torque_factor)
                 if after is not None:
                     after(k, t, q, v, tau)
                 self.latest = k
@@ -596,25 +607,6 @@ class RealtimeRunner:
                             "cpu_process": time.process_time() - cpu0, "cpu_loop_thread": time.thread_time() - thread0,
                             "wall": (perf_ns() - start_ns) * 1e-9,
                             "loop_thread": {k: ru1[k] - ru0[k] for k in ru0} if ru0 and ru1 else {}}
-
-    def _diverged(self, status, k, t, tau, q_next, v_next, vmax, tmax) -> None:
-        """The simulate's divergence errors (the step's row is complete: it is kept)."""
-        tele, dt = self.tele, self.dt
-        self.latest = k
-        if status == TORQUE_EXCEEDED:
-            i = int(np.flatnonzero(~(np.abs(tau) <= tmax))[0])
-            err = DivergenceError(f"t = {t:.4f} s (step {k}): |tau[{i}]| = {abs(tau[i]):.3g} N m exceeds "
-                                  f"{self.torque_factor:g} x the effort limit {tele.effort_limit[i]:.3g}",
-                                  step=k, time=t, quantity=f"tau[{i}]")
-        else:
-            bad = np.flatnonzero(~(np.abs(v_next) <= vmax))
-            i = int(bad[0]) if bad.size else 0
-            err = DivergenceError(f"t = {t + dt:.4f} s (step {k + 1}): |v[{i}]| = {abs(v_next[i]):.3g} rad/s "
-                                  f"exceeds {self.velocity_factor:g} x the velocity limit "
-                                  f"{tele.velocity_limit[i]:.3g} (or a non-finite state)",
-                                  step=k + 1, time=t + dt, quantity=f"v[{i}]")
-        err._rows = k + 1  # type: ignore[attr-defined]
-        raise err
 
     # -- the log ---------------------------------------------------------------------------
     def timing(self, n: int) -> dict[str, Any]:
@@ -652,24 +644,16 @@ class RealtimeRunner:
         rows = {"t": self.T[:n], "q": self.Q[:n], "v": self.V[:n], "F": self.FF[:n]}
         for key, where in self.outputs.items():
             rows[key] = np.ascontiguousarray(self.OUT[:n, where])
-        for key, arr in self.PLANT.items():
-            rows[key] = arr[:n]
+        rows.update(self._plant_rec.upto(n))
         rows["hand"], rows["command"] = self.HAND[:n], self.COMMAND[:n]
         for key, arr in (("late", self.LATE), ("compute", self.COMPUTE), ("control", self.CONTROL)):
             rows[key] = arr[:n] * 1e-9
-        meta = {"dt": self.dt, "duration": n * self.dt, "t0": self.t0, "steps": n, "log_every": 1,
-                "versions": versions(),
-                "teleoperator": {"master": str(self.tele.master.spec.file), "slave": str(self.tele.slave.spec.file),
-                                 "task": self.tele.task,
-                                 "bases": [b.homogeneous.tolist() for b in (self.tele.master.base, self.tele.slave.base)]},
-                "robot_files": {a.spec.name: a.spec.file.read_text() for a in self.tele.arms},
-                **ctrl.log_meta(), "realtime": True,
-                "timing": self.timing(n),
-                "stop": {"kind": stop.kind, "message": stop.message, "step": stop.step, "time": stop.time,
-                         "safe": stop.safe},
-                "session": {"hand": "hand", "command": "command", "columns": ["engaged", "k_f", "k_p"],
-                            "input": getattr(self.input, "name", None),
-                            "coupling": self._coupling_meta()}}
+        meta = run_meta(self.tele, ctrl.log_meta(), dt=self.dt, duration=n * self.dt, t0=self.t0, steps=n, extra={
+            "realtime": True, "timing": self.timing(n),
+            "stop": {"kind": stop.kind, "message": stop.message, "step": stop.step, "time": stop.time,
+                     "safe": stop.safe},
+            "session": {"hand": "hand", "command": "command", "columns": ["engaged", "k_f", "k_p"],
+                        "input": getattr(self.input, "name", None), "coupling": self._coupling_meta()}})
         if n:   # the k_f and k_p the session started with (the log_meta's are the model's)
             meta["reflection"], meta["motion_scale"] = float(self.COMMAND[0, 1]), float(self.COMMAND[0, 2])
         meta.update(self.extra_meta)

@@ -34,9 +34,9 @@ def live_setup(scenario: dict, backend: str = "auto") -> tuple[scn.Setup, Virtua
     setup.scenario["operator"] = op   # what the person replaced, recorded as given
     tele = setup.tele
     coupling = VirtualCoupling(tele.master, pose=tele.task == "pose", **coupling_options(op))
-    if setup.plant is not None:   # MuJoCo: the same objects, the coupling as its operator
-        plant: Any = scn._mujoco_plant(sc, tele, coupling, setup.environment, setup.scene)
-    else:
+    # the scenario's plant (MuJoCo: the same objects) with the coupling as its operator
+    plant: Any = scn.scenario_plant(sc, tele, coupling, setup.environment, setup.scene)
+    if plant is None:
         plant = Plant(tele, coupling, setup.environment)
     setup.operator = coupling
     setup.scene["hand"] = coupling

@@ -150,7 +150,7 @@ def run_site(role: str, args: Any) -> int:
                                 velocity_factor=setup.velocity_factor, torque_factor=setup.torque_factor)
         # everything the loop calls is compiled or loaded before the start is agreed: on a
         # loaded machine that takes longer than the handshake's lead
-        runner._warm_up()
+        runner.warm_up()
         rejected: dict[str, int] = {}
         if role == "slave":
             print(f"slave {setup.scenario.get('name', args.scenario)}: {tele.master.name}/{tele.slave.name}, "

@@ -32,7 +32,7 @@ from ..plants.objects import OBJECT_SIZES
 from ..robot import Arm, find_robot_file
 from ..subtasks import JointLimits, Manipulability, NoSubTask, ObstacleDistance
 # the schema and validation live apart (light to import); re-exported here
-from .schema import (DEFAULT_DT, DEFAULT_DURATION, PLANTS, SCENARIO_DIR, SCHEMA, TABLE_ARRAYS, _NUM,
+from .schema import (DEFAULT_DT, DEFAULT_DURATION, PLANT_REGISTRY, PLANTS, SCENARIO_DIR, SCHEMA, TABLE_ARRAYS, _NUM,
                      apply_settings, available_scenarios, load_scenario, parse_setting, validate)
 from .session import SessionSchedule, recorded_operator
 from .simulation import simulate, versions
@@ -239,7 +239,7 @@ def build(scenario: dict, *, master: str | None = None, slave: str | None = None
                                            limits=SafetyLimits.from_toml(sc),
                                            xi_d0=sc.get("initial", {}).get("xi_d0"))
     q0 = initial_configuration(tele, sc.get("initial", {}))
-    plant = _mujoco_plant(sc, tele, operator, environment, scene) if sc.get("plant") == "mujoco" else None
+    plant = scenario_plant(sc, tele, operator, environment, scene)
     ch_t = dict(sc.get("channel", {}))
     passivity = bool(ch_t.pop("passivity", False))
     compensation = ch_t.pop("compensation", "auto")
@@ -256,8 +256,22 @@ def build(scenario: dict, *, master: str | None = None, slave: str | None = None
                  channel=channel, passivity=passivity, compensation=compensation)
 
 
-def _mujoco_plant(sc: dict, tele: Teleoperator, operator, environment, scene: dict):
-    """The scenario's MujocoPlant, its ``[[objects]]`` placed from the slave's home tool
+def scenario_plant(sc: dict, tele: Teleoperator, operator, environment, scene: dict) -> Any:
+    """The plant the scenario names (``plant``, default "pinocchio": None, simulate's own
+    Euler plant on ``operator`` and ``environment``), built by its entry of
+    ``schema.PLANT_REGISTRY``."""
+    return PLANT_REGISTRY.make(sc.get("plant", "pinocchio"), sc, tele, operator, environment, scene,
+                               where="scenario key plant: ")
+
+
+def pinocchio_plant(sc: dict, tele: Teleoperator, operator, environment, scene: dict) -> None:
+    """"pinocchio": simulate's own plant (semi-implicit Euler on Pinocchio's aba), which it
+    builds from the force models itself."""
+    return None
+
+
+def mujoco_plant(sc: dict, tele: Teleoperator, operator, environment, scene: dict):
+    """"mujoco": the scenario's MujocoPlant, its ``[[objects]]`` placed from the slave's home tool
     point (also recorded in ``scene["objects"]``, world frame)."""
     try:
         from ..plants.mujoco import ContactObject, MujocoPlant

@@ -17,6 +17,7 @@ from ..law.params import Gains, SafetyLimits, Teleop
 from ..network.names import COMPENSATIONS
 from ..plants.objects import OBJECT_SIZES, solimp_ok
 from ..tasks import TASKS
+from ..registry import Registry
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 DEFAULT_DT = 1e-3        # s, when a scenario gives no dt
@@ -31,7 +32,12 @@ _VEC = "vector"
 # number or a list of positive numbers; "pos_pair": two positive numbers; "solimp": MuJoCo's
 # 3 to 5 impedance numbers; "tables": an array of tables, each checked against
 # TABLE_ARRAYS[key].
-PLANTS = ("pinocchio", "mujoco")
+#: The plants a scenario names (``plant = NAME``): each a builder (scenario, tele, operator,
+#: environment, scene) -> the plant, or None for simulate's own (imported when first built;
+#: a new plant is its own module and one line here).
+PLANT_REGISTRY: Registry = Registry("plant", {"pinocchio": "redteleop.sim.scenario:pinocchio_plant",
+                                              "mujoco": "redteleop.sim.scenario:mujoco_plant"})
+PLANTS = PLANT_REGISTRY.names()
 SCHEMA: dict[str, dict[str, Any]] = {
     "": {"name": str, "description": str, "master": str, "slave": str, "task": tuple(TASKS),
          "duration": "pos", "dt": "pos", "seed": int, "plant": PLANTS, "objects": "tables",

@@ -7,21 +7,17 @@ write the hidden force into its row, and the plant advances the state into the n
 
 from __future__ import annotations
 
-import functools
 import json
-import platform
 import sys
 from collections.abc import Mapping
-from importlib import metadata
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
 import numpy as np
 import pinocchio as pin
 
-from .._version import __version__
 from ..backends.compile import compile_law
-from ..errors import DivergenceError, RedteleopError
+from ..errors import RedteleopError
 from ..analysis.knots import KNOT_SPACING, knot_rows, spline_apply
 from ..law._layouts import coordinates_size, unpack_coordinates
 from ..law.jit import jitable
@@ -29,14 +25,14 @@ from ..law.coordinates import task_coordinates_into
 from ..law.task_space import apply_S_into
 from ..model import Teleoperator
 from ..network.sites import TwoSites
-from ..plants.euler import STEP_OK, TORQUE_EXCEEDED, Plant
+from ..plants.euler import STEP_OK, Plant
+from ..plants.protocol import port_plant
 from . import logfile
 from .ports import Adapter, ported
+from .recording import (BASE_KEYS, DERIVED_KEYS, PlantRecorder, divergence_error, keep_partial, log_bytes, rows_kept,
+                        run_meta, versions)
 
-#: Keys every log holds.
-BASE_KEYS = ("t", "q", "v", "tau", "F", "x")
-#: Keys computed from the logged state on first access.
-DERIVED_KEYS = ("F_T", "F_T_bar", "xdot")
+__all__ = ["BASE_KEYS", "DERIVED_KEYS", "Log", "simulate", "versions"]
 _DERIVED = DERIVED_KEYS
 
 
@@ -118,25 +114,6 @@ def _jacobians_at(tele: Teleoperator, q: np.ndarray) -> tuple[np.ndarray, np.nda
         # J M^-1 = (M^-1 J^T)^T, M symmetric
         JMinv[k0:k0 + n] = np.swapaxes(np.linalg.solve(Mb, np.swapaxes(J, 1, 2)), 1, 2)
     return J_all, JMinv
-
-
-def versions() -> dict[str, str]:
-    """The versions a log records (its rerun warns when they differ); read from the
-    installed distributions, so no package is imported for it (once per process: reading
-    the distributions' metadata takes milliseconds, a run's whole set-up otherwise)."""
-    return dict(_versions())
-
-
-@functools.cache
-def _versions() -> dict[str, str]:
-    out = {"redteleop": __version__, "pinocchio": pin.__version__, "numpy": np.__version__,
-           "python": platform.python_version()}
-    for name in ("scipy", "numba"):
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            pass
-    return out
 
 
 class Log(Mapping):
@@ -291,11 +268,6 @@ def _json_default(obj):
 _CHUNK = 1024
 
 
-def _log_bytes(rows: int, tele: Teleoperator, width: int) -> int:
-    """Bytes the log of ``rows`` rows preallocates (t, q, v, F and the controller's row)."""
-    return 8 * rows * (1 + tele.nq + 2 * tele.nv + width)
-
-
 def _check_number(name: str, value: Any) -> float:
     try:
         value = float(value)
@@ -357,16 +329,14 @@ def simulate(tele: Teleoperator, controller: Any, q0: Any, v0: Any = None, durat
         plant = Plant(tele, operator, environment)
     elif operator is not None or environment is not None:
         raise RedteleopError("simulate: give the force models to the plant, not to simulate, when passing plant=")
-    elif not (callable(getattr(plant, "force_into", None)) and callable(getattr(plant, "advance", None))):
-        raise RedteleopError(f"simulate: plant {plant!r} has no force_into(t, q, v, out) and advance(...) "
-                             "(redteleop.plants.PlantLike)")
+    port = port_plant(plant, "simulate")
     steps = int(round(duration / dt))
     n_rows = -(-steps // every)  # rows at steps 0, K, 2K, ...
     nv, nq = tele.nv, tele.nq
     bound = logfile.max_log_bytes() if max_log_bytes is None else max_log_bytes
 
     def check_size(width: int) -> None:
-        need = _log_bytes(n_rows, tele, width)
+        need = log_bytes(n_rows, tele, width)
         if need > bound:
             k_min = -(-need * every // bound)
             raise RedteleopError(
@@ -429,37 +399,23 @@ def simulate(tele: Teleoperator, controller: Any, q0: Any, v0: Any = None, durat
                 rows[key][flushed:upto] = SIG[:upto - flushed, where]
             flushed = upto
 
-    # a plant's own per-step signals (MujocoPlant: the contact force at the slave's tool):
-    # ``plant.log_keys`` names attributes that hold the values of the last advance
-    if callable(getattr(plant, "reset", None)):
-        plant.reset()  # a plant with state of its own (MuJoCo's MjData) starts each run afresh
-    plant_keys = tuple(getattr(plant, "log_keys", ()))
-    clash = sorted(set(plant_keys) & (set(rows) | set(BASE_KEYS) | set(DERIVED_KEYS)))
-    if clash:
-        raise RedteleopError(f"simulate: the plant's log_keys {clash} are already log keys")
-    plant_rows = tuple((key, rows.setdefault(key, np.zeros((n_rows + 1,) + np.shape(getattr(plant, key)))))
-                       for key in plant_keys)
-    step_into, force_into, advance = ctrl.step_into, plant.force_into, plant.advance
+    port.reset()  # a plant with state of its own (MuJoCo's MjData) starts each run afresh
+    try:
+        plant_rec = PlantRecorder(port, n_rows, rows)
+    except RedteleopError as err:
+        raise RedteleopError(f"simulate: {err}") from None
+    rows.update(plant_rec.arrays)
+    step_into, force_into, advance, record_plant = ctrl.step_into, port.force_into, port.advance, plant_rec.record
 
-    def run_meta() -> dict[str, Any]:
-        out = {"dt": dt, "duration": duration, "t0": t0, "steps": steps, "log_every": every,
-               "versions": versions(),
-               "teleoperator": {"master": str(tele.master.spec.file), "slave": str(tele.slave.spec.file),
-                                "task": tele.task, "delta": tele.delta,  # the guard the run used
-                                "bases": [b.homogeneous.tolist() for b in (tele.master.base, tele.slave.base)]},
-               "robot_files": {a.spec.name: a.spec.file.read_text() for a in tele.arms},
-               # which URDF each robot file resolved to (an example-robot-data name may map
-               # to another robot's file)
-               "urdf": {role: str(a.spec.urdf) for role, a in zip(("master", "slave"), tele.arms)}}
-        out.update(ctrl.log_meta())
-        out.update(meta or {})
-        return out
+    def meta_now() -> dict[str, Any]:
+        return run_meta(tele, ctrl.log_meta(), dt=dt, duration=duration, t0=t0, steps=steps, log_every=every,
+                        extra=meta)
 
     def log_so_far(k: int) -> Log:
         """The rows of the steps before step k (views: no copy)."""
         done = -(-k // every)
         flush(done)
-        return Log({key: arr[:done] for key, arr in rows.items()}, run_meta(), tele)
+        return Log({key: arr[:done] for key, arr in rows.items()}, meta_now(), tele)
 
     t = t0
     k = 0
@@ -489,26 +445,11 @@ def simulate(tele: Teleoperator, controller: Any, q0: Any, v0: Any = None, durat
             else:
                 q_next, v_next = state[0][(k + 1) & 1], state[1][(k + 1) & 1]
             status = advance(q, v, tau, F, dt, vmax, tmax, q_next, v_next)
-            for key, prow in plant_rows:
-                prow[j] = getattr(plant, key)
-            if status == TORQUE_EXCEEDED:
-                if not np.isfinite(tau).all():
-                    raise DivergenceError(f"t = {t:.4f} s (step {k}): non-finite torque", step=k, time=t,
-                                          quantity="tau")
-                i = int(np.flatnonzero(np.abs(tau) > tmax)[0])
-                raise DivergenceError(
-                    f"t = {t:.4f} s (step {k}): |tau[{i}]| = {abs(tau[i]):.3g} N m exceeds {torque_factor:g} x "
-                    f"the effort limit {tele.effort_limit[i]:.3g}", step=k, time=t, quantity=f"tau[{i}]")
-            q, v = q_next, v_next
+            record_plant(j)
             if status != STEP_OK:
-                if not (np.isfinite(q).all() and np.isfinite(v).all()):
-                    raise DivergenceError(f"t = {t + dt:.4f} s (step {k + 1}): non-finite state", step=k + 1,
-                                          time=t + dt, quantity="q/v")
-                i = int(np.flatnonzero(np.abs(v) > vmax)[0])
-                raise DivergenceError(
-                    f"t = {t + dt:.4f} s (step {k + 1}): |v[{i}]| = {abs(v[i]):.3g} rad/s exceeds "
-                    f"{velocity_factor:g} x the velocity limit {tele.velocity_limit[i]:.3g}",
-                    step=k + 1, time=t + dt, quantity=f"v[{i}]")
+                raise divergence_error(status, k, t, dt, tau, q_next, v_next, vmax, tmax, tele, velocity_factor,
+                                       torque_factor)
+            q, v = q_next, v_next
             if logged and j + 1 - flushed == sig_scratch:
                 flush(j + 1)
             if monitor is not None:
@@ -516,20 +457,12 @@ def simulate(tele: Teleoperator, controller: Any, q0: Any, v0: Any = None, durat
             if bar is not None and (k + 1) % chunk == 0:
                 bar.update(chunk)
     except (RedteleopError, KeyboardInterrupt) as err:
-        # keep every complete row (rows before the failing step, plus that step's row if
-        # it was written: the state at the failure is what a user wants to see); an
-        # interrupt can land anywhere in a step, so its row is dropped
-        done = k + 1 if isinstance(err, DivergenceError) and err.quantity.startswith(("tau", "q", "v")) else k
-        err.log = log_so_far(done)  # type: ignore[union-attr]
-        if getattr(err, "step", -1) < 0:
-            err.step = k  # type: ignore[union-attr]
-            err.time = t  # type: ignore[union-attr]
+        keep_partial(err, log_so_far(rows_kept(err, k)), k, t)
         raise
     finally:
         if bar is not None:
             bar.close()
     flush(n_rows)
     rows["F"] = FF[:n_rows]
-    for key, _ in plant_rows:
-        rows[key] = rows[key][:n_rows]
-    return Log(rows, run_meta(), tele)
+    rows.update(plant_rec.upto(n_rows))
+    return Log(rows, meta_now(), tele)

@@ -11,6 +11,7 @@ The optional ones import their library when opened and say which extra to instal
 it is missing.
 """
 
+from ..devices import REGISTRY, make_input
 from .base import TARGET, VELOCITY, Command, InputBase, InputDevice
 from .gamepad import GamepadInput
 from .keyboard import KeyboardInput
@@ -18,5 +19,5 @@ from .recorded import RecordedInput
 from .spacemouse import SpaceMouseInput
 from .widgets import WidgetsInput
 
-__all__ = ["Command", "GamepadInput", "InputBase", "InputDevice", "KeyboardInput", "RecordedInput", "SpaceMouseInput",
-           "TARGET", "VELOCITY", "WidgetsInput"]
+__all__ = ["Command", "GamepadInput", "InputBase", "InputDevice", "KeyboardInput", "REGISTRY", "RecordedInput",
+           "SpaceMouseInput", "TARGET", "VELOCITY", "WidgetsInput", "make_input"]
