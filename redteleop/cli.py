@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import signal
 import sys
 import threading
@@ -90,8 +91,9 @@ def _parser() -> argparse.ArgumentParser:
     rn = rsub.add_parser("new", help="write a robot TOML for a URDF, with a home chosen for you")
     rn.add_argument("urdf", metavar="URDF_OR_NAME", help="a URDF file or an example-robot-data robot name")
     rn.add_argument("--frame", required=True, help="the end-effector frame (a link of the URDF)")
-    rn.add_argument("--lock", default="", metavar="JOINTS",
-                    help="joints to lock (comma separated, e.g. a gripper's), at 0 or the nearest limit")
+    rn.add_argument("--lock", action="append", default=[], metavar="JOINTS",
+                    help="joints to lock (comma or space separated, or --lock once per joint; e.g. a gripper's), "
+                         "at 0 or the nearest limit")
     rn.add_argument("--out", type=Path, required=True, help="the robot TOML to write")
     rn.add_argument("--name", help="the robot's name (default: the --out file's stem)")
     rn.add_argument("--task", choices=["position", "pose"], default="position",
@@ -419,8 +421,12 @@ def _robot(args) -> int:
         if rep.refusals:
             raise RobotConfigError(f"{arm.spec.file}: {rep.refusals[0]}")
         return 0
-    locked = [j.strip() for j in args.lock.split(",") if j.strip()]
+    # every --lock counts (argparse keeps only the last of a plain option)
+    locked = [j for given in args.lock for j in re.split(r"[,\s]+", given) if j]
     result = write_robot(args.urdf, args.frame, args.out, locked=locked, name=args.name, task=args.task)
+    alias = result.alias_line()
+    if alias:
+        print(alias)
     print(f"robot file written to {args.out}: home {result.home_text()}")
     print(result.report.format())
     return 0

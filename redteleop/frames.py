@@ -12,6 +12,7 @@ robot file means the link's (body) frame, as it did for every URDF without dupli
 from __future__ import annotations
 
 from collections import Counter
+from difflib import get_close_matches
 
 import pinocchio as pin
 
@@ -73,8 +74,9 @@ def disambiguate(model: pin.Model) -> dict[str, str]:
 def frame_id(model: pin.Model, name: str, prefix: str = "", owner: str = "") -> int:
     """The id of the frame ``prefix + name`` in ``model``: the body (link) frame when a
     link has that name, else the one frame of that name; a :class:`FrameError` naming
-    ``owner`` and a few candidates otherwise. Every frame look-up by name in redteleop
-    goes through here (robot files, log derivation, sub-tasks, forces, plants, viewer)."""
+    ``owner`` and the closest names (:func:`close_frames`) otherwise. Every frame look-up
+    by name in redteleop goes through here (robot files, log derivation, sub-tasks,
+    forces, plants, viewer)."""
     full = prefix + name
     if model.existFrame(full, pin.FrameType.BODY):
         return model.getFrameId(full, pin.FrameType.BODY)
@@ -84,5 +86,16 @@ def frame_id(model: pin.Model, name: str, prefix: str = "", owner: str = "") -> 
     where = f"{owner}: " if owner else ""
     if matches:
         raise FrameError(f"{where}several frames are named {name!r} and none is a link's")
-    candidates = [f.name[len(prefix):] for f in model.frames if f.name.startswith(prefix)][-6:]
-    raise FrameError(f"{where}unknown frame {name!r}; e.g. {candidates}")
+    raise FrameError(f"{where}unknown frame {name!r}; e.g. {close_frames(model, name, prefix)}")
+
+
+def close_frames(model: pin.Model, name: str, prefix: str = "", count: int = 6) -> list[str]:
+    """The ``count`` frame names (without ``prefix``) closest to ``name``, the closest
+    first (difflib's ratio: a name one letter away comes before the rest). Only frames a
+    joint moves (``parentJoint > 0``) are offered while there are any: a frame fixed to
+    the base (a laser, a camera mount) cannot be a tool, and offering them by the model's
+    order hid the name the user had misspelt."""
+    own = [f for f in model.frames if f.name.startswith(prefix) and f.name != "universe"]
+    pool = [f for f in own if f.parentJoint > 0] or own
+    names = list(dict.fromkeys(f.name[len(prefix):] for f in pool))  # a raw URDF may hold a name twice
+    return get_close_matches(name, names, n=count, cutoff=0.0)

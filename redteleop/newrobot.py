@@ -28,7 +28,7 @@ from .errors import RobotConfigError
 from .frames import disambiguate
 from .joints import JointCoordinates
 from .preflight import HomeReport, check_home, task_jacobian
-from .robot import Arm, RobotSpec, _reduce, example_robot_data_urdf
+from .robot import Arm, RobotSpec, _reduce, example_robot_data_alias, example_robot_data_urdf
 
 #: Distance from the joint limits the optimiser keeps (fraction of the range), and where
 #: the gravity penalty starts.
@@ -39,15 +39,51 @@ LOAD_TARGET = 0.5
 @dataclass
 class NewRobot:
     """What :func:`write_robot` wrote: the file, the home (joint angles), its pre-flight
-    report and the notes written into the file."""
+    report and the notes written into the file; the URDF loaded, and ``alias_of``, the
+    example-robot-data name whose robot it is when the name given loads another robot's
+    (``ur3``: ``ur5``)."""
 
     path: Path
     home: np.ndarray
     report: HomeReport
     notes: list[str] = field(default_factory=list)
+    urdf: Path | None = None
+    source: str = ""
+    alias_of: str | None = None
 
     def home_text(self) -> str:
         return "[" + ", ".join(f"{x:.4f}" for x in self.home) + "]"
+
+    def alias_line(self) -> str | None:
+        """One line naming the file loaded when the name given loads another robot's
+        URDF (the file's first comment says it too), else None."""
+        if self.alias_of is None:
+            return None
+        return (f"example-robot-data's {self.source!r} loads the {self.alias_of!r} robot's URDF, {self.urdf}: "
+                f"{self.path} describes that robot")
+
+
+def _locked_values(full: pin.Model, locked: tuple[str, ...], renamed: dict[str, str]) -> list[float]:
+    """Where each locked joint is held: 0, or its nearest limit when 0 is outside it. A
+    joint not in the URDF, or named twice (perhaps once by its URDF name and once by its
+    renamed one, :func:`disambiguate`), is refused in terms of ``--lock``."""
+    resolved = [renamed.get(j, j) for j in locked]
+    for j, jn in zip(locked, resolved):
+        if not full.existJointName(jn):
+            raise RobotConfigError(f"--lock: unknown joint {j!r}; joints are {list(full.names)[1:]}")
+    for jn in dict.fromkeys(resolved):
+        given = [j for j, r in zip(locked, resolved) if r == jn]
+        if len(given) > 1:
+            raise RobotConfigError(f"--lock names one joint {len(given)} times ({', '.join(map(repr, given))}): "
+                                   "lock each joint once")
+    values = []
+    for jn in resolved:
+        jm = full.joints[full.getJointId(jn)]
+        if jm.nq == 1:
+            values.append(float(np.clip(0.0, full.lowerPositionLimit[jm.idx_q], full.upperPositionLimit[jm.idx_q])))
+        else:
+            values.append(0.0)
+    return values
 
 
 def _urdf(source: str) -> tuple[Path, list[str], dict]:
@@ -119,26 +155,19 @@ def write_robot(source: str, frame: str, out: str | Path, locked=(), name: str |
     with tool frame ``frame`` and the joints ``locked`` locked (at 0, or at the nearest
     limit when 0 is outside it); returns what was written (:class:`NewRobot`)."""
     out = Path(out)
+    locked = tuple(locked)
     urdf, dirs, table = _urdf(source)
+    alias = example_robot_data_alias(source) if "example_robot_data" in table else None
     try:
         full = pin.buildModelFromUrdf(str(urdf))
     except Exception as err:  # Pinocchio raises plain RuntimeError/ValueError
         raise RobotConfigError(f"URDF {urdf} does not load: {err}") from err
     renamed = disambiguate(full)
-    values = []
-    for j in locked:
-        jn = renamed.get(j, j)
-        if not full.existJointName(jn):
-            raise RobotConfigError(f"--lock: unknown joint {j!r}; joints are {list(full.names)[1:]}")
-        jm = full.joints[full.getJointId(jn)]
-        if jm.nq == 1:
-            values.append(float(np.clip(0.0, full.lowerPositionLimit[jm.idx_q], full.upperPositionLimit[jm.idx_q])))
-        else:
-            values.append(0.0)
+    values = _locked_values(full, locked, renamed)
     name = name or out.stem
     notes: list[str] = []
     draft = RobotSpec(name=name, file=out.resolve(), urdf=urdf, package_dirs=tuple(dirs),
-                      locked_joints=tuple(locked), locked_values=tuple(values), frame=frame,
+                      locked_joints=locked, locked_values=tuple(values), frame=frame,
                       home=np.zeros(0), armature=np.zeros(0))
     reduced = _reduce(full, draft, renamed=renamed)
     n = reduced.nv
@@ -166,6 +195,8 @@ def write_robot(source: str, frame: str, out: str | Path, locked=(), name: str |
         raise RobotConfigError(f"robot new: no usable home found for {name}: {report.refusals[0]}")
     notes.append(f"home chosen by redteleop robot new ({task} task): {report.line()}")
     origin = f"example-robot-data's {urdf.name}" if "example_robot_data" in table else str(urdf)
+    if alias is not None:
+        origin += f" (its name {source!r} loads the {alias!r} robot's URDF)"
     lines = [f"# {name}: written by redteleop robot new from {origin}", f'name = "{name}"',
              f'description = "{name} (n = {n}), from {urdf.name}"', "", "[urdf]"]
     key, value = next(iter(table.items()))
@@ -182,7 +213,7 @@ def write_robot(source: str, frame: str, out: str | Path, locked=(), name: str |
             lines.append(f"{k} = {_toml_list([float(x) for x in v], '{:g}')}")
     lines += ["", "# Notes"] + [f"# - {note}" for note in notes if note != notes[-2]]
     out.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return NewRobot(out, home, report, notes)
+    return NewRobot(out, home, report, notes, urdf=urdf, source=source, alias_of=alias)
 
 
 def arm_mid_home(model: pin.Model, spec: RobotSpec) -> np.ndarray:

@@ -18,8 +18,8 @@ from .frames import disambiguate, frame_id
 from .joints import JointCoordinates
 from .robot_files import available_robots, find_robot_file, robot_dirs
 
-__all__ = ["Arm", "RobotSpec", "available_robots", "example_robot_data_urdf", "find_robot_file",
-           "load_robot_spec", "robot_dirs"]
+__all__ = ["Arm", "RobotSpec", "available_robots", "example_robot_data_alias", "example_robot_data_urdf",
+           "find_robot_file", "load_robot_spec", "robot_dirs"]
 
 _SPEC_KEYS = {"name", "description", "urdf", "model", "limits"}
 _URDF_KEYS = {"example_robot_data", "path", "package_dirs"}
@@ -60,22 +60,50 @@ def _vector(value, key: str, file: Path) -> np.ndarray:
     return arr
 
 
+def _example_robot_data_loaders() -> dict[str, Any]:
+    try:
+        from example_robot_data.robots_loader import ROBOTS
+    except ImportError as err:  # pragma: no cover
+        raise RobotConfigError("example-robot-data-loaders is not installed") from err
+    return ROBOTS
+
+
+def _loader_file(loader) -> str:
+    return f"{loader.path}/{loader.urdf_subpath}/{loader.urdf_filename}"
+
+
 def example_robot_data_urdf(name: str) -> tuple[Path, list[str]]:
     """The URDF file of an example-robot-data robot and the folders its package:// URIs
     resolve from. (The loader's table maps some names to another robot's file: "ur3"
-    gives the UR5's; the run header says which file was loaded.)"""
-    try:
-        from example_robot_data.robots_loader import ROBOTS
-        import example_robot_data
-    except ImportError as err:  # pragma: no cover
-        raise RobotConfigError("example-robot-data-loaders is not installed") from err
-    loader = ROBOTS.get(name)
+    gives the UR5's (:func:`example_robot_data_alias`); the run header says which file
+    was loaded.)"""
+    loader = _example_robot_data_loaders().get(name)  # one line when the package is missing
+    import example_robot_data
+
     if loader is None:
         raise RobotConfigError(f"example_robot_data = {name!r} is not an example-robot-data robot")
-    sub = f"{loader.path}/{loader.urdf_subpath}/{loader.urdf_filename}"
+    sub = _loader_file(loader)
     root = Path(example_robot_data.getModelPath(sub))
     # package://example-robot-data/robots/... URIs resolve from its share/ folder
     return (root / sub).resolve(), [str(root), str(root.resolve().parent.parent)]
+
+
+def example_robot_data_alias(name: str) -> str | None:
+    """The other example-robot-data name whose robot ``name`` loads, or None when it loads
+    its own: "ur3" gives "ur5" (its loader is the UR5's). Of the names that load one file,
+    the robot's own is the one the file is named after (ur5_robot.urdf: "ur5"); a name
+    only one entry loads is its own, whatever its file is called (talos_arm's
+    talos_left_arm.urdf)."""
+    loaders = _example_robot_data_loaders()
+    loader = loaders.get(name)
+    if loader is None or not loader.urdf_filename:
+        return None
+    stem = Path(loader.urdf_filename).stem
+    sharing = [other for other, ld in loaders.items() if ld.urdf_filename and _loader_file(ld) == _loader_file(loader)]
+    owners = sorted((other for other in sharing if stem.startswith(other)), key=len)
+    if stem.startswith(name) or not owners:
+        return None
+    return owners[-1]
 
 
 def load_robot_spec(name_or_path: str | os.PathLike) -> RobotSpec:
@@ -154,6 +182,8 @@ def _reduce(full: pin.Model, spec: RobotSpec, geoms: list | None = None, renamed
             raise FrameError(f"{spec.file}: unknown joint {name!r} in locked_joints; "
                              f"joints are {list(full.names)[1:]}")
         jid = full.getJointId(name)
+        if jid in ids:  # buildReducedModel's own refusal is a bare ValueError
+            raise RobotConfigError(f"{spec.file}: locked_joints names joint {name!r} twice")
         ids.append(jid)
         jm = full.joints[jid]
         if jm.nq == 2:  # a continuous joint locked at an angle: its (cos, sin)
@@ -209,10 +239,7 @@ class Arm:
         self.joints = JointCoordinates(model, f"{spec.file}: ")
         self.nq = model.nq
         self.frame = frame or spec.frame
-        try:
-            self.frame_id = frame_id(model, self.frame, owner=spec.name)
-        except FrameError as err:
-            raise FrameError(f"{err}; end-effector candidates: {[f.name for f in model.frames][-6:]}") from None
+        self.frame_id = frame_id(model, self.frame, owner=spec.name)  # its message lists the closest names
         if model.frames[self.frame_id].parentJoint == 0:
             moving = [f.name for f in model.frames if f.parentJoint == model.njoints - 1][-3:]
             raise RobotConfigError(f"{spec.file}: frame {self.frame!r} is attached to the base (universe): no joint "

@@ -108,3 +108,13 @@ def test_toml_that_is_not_text(tmp_path):
     path.write_bytes(b"\xff\xfe\x00 not utf-8")
     with pytest.raises(RobotConfigError, match="binary.toml"):
         redteleop.Teleoperator(path, "panda")
+
+
+def test_a_joint_locked_twice(tmp_path):
+    """Pinocchio's reduction refuses it with a bare ValueError; the file's error names it."""
+    text = PANDA_TOML.replace('"panda_finger_joint2"]', '"panda_finger_joint1"]')
+    assert text != PANDA_TOML
+    path = write_toml(tmp_path, text)
+    with pytest.raises(RobotConfigError, match="locked_joints names joint 'panda_finger_joint1' twice") as err:
+        redteleop.Arm(path)
+    assert str(path) in str(err.value)
