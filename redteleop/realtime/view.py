@@ -31,7 +31,7 @@ import pinocchio as pin
 
 from ..errors import RedteleopError
 from ..model import Teleoperator
-from ..viz import Viewer, _import_meshcat, normalize_scene, stop_server
+from ..viz import Viewer, import_meshcat, normalize_scene, stop_server
 
 #: Arrow length per newton, m.
 FORCE_SCALE = 0.02
@@ -79,7 +79,7 @@ class LiveProcess:
 
     def __init__(self, tele, scene=None, fps: float = 30.0, viewer=None, force_scale: float = FORCE_SCALE,
                  every: int | None = None, open: bool = False):
-        meshcat, _, _ = _import_meshcat()
+        meshcat, _, _ = import_meshcat()
         if not fps > 0:
             raise RedteleopError(f"LiveProcess: fps must be > 0, got {fps!r}")
         self.tele, self.fps, self.force_scale = tele, float(fps), float(force_scale)
@@ -221,7 +221,7 @@ def arrow_transforms(origin, vector, scale: float, head: float = 0.04):
 def _draw_main(shm_name, nv, spec, scene, zmq_url, fps, force_scale, stop, ready) -> None:
     """The viewer process: draw the latest published frame about ``fps`` times a second."""
     try:
-        meshcat, mg, _ = _import_meshcat()
+        meshcat, mg, _ = import_meshcat()
         shm = shared_memory.SharedMemory(name=shm_name)
         where = layout(nv)
         block = np.ndarray((where["size"],), dtype=np.float64, buffer=shm.buf)

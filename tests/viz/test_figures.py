@@ -1,7 +1,7 @@
 """Every kind of figure renders (Agg) and says what it shows: titles, axis labels with
 units, legend entries; and no legend covers the data it would hide.
 
-The overlap check here is independent of the placement code (``redteleop.plot_layout``):
+The overlap check here is independent of the placement code (``redteleop.plots.layout``):
 it walks every drawn curve in display coordinates at sub-pixel steps and asks whether any
 point falls inside a legend's box."""
 
@@ -14,7 +14,7 @@ pytest.importorskip("matplotlib")
 pd = pytest.importorskip("pandas")
 
 from redteleop import plots  # noqa: E402
-from redteleop.plot_layout import BACKGROUND, LEGEND_SIZE  # noqa: E402
+from redteleop.plots.layout import BACKGROUND, LEGEND_SIZE  # noqa: E402
 from redteleop.sim import scenario as scn  # noqa: E402
 from redteleop.sim.simulation import Log  # noqa: E402
 

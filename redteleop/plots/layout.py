@@ -7,11 +7,12 @@ curve, marker and filled region of its axes (and of their twins) in display coor
 and moves a legend that still covers something below its axes; the constrained layout then
 makes room for it. Artists whose gid is :data:`BACKGROUND` (shaded time spans, the inside
 of a wall or an object's footprint under the paths) may be covered: they are context, not
-data, and usually span the whole panel.
+data, and usually span the whole panel. :func:`saved` settles a figure and writes it.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
@@ -173,3 +174,14 @@ def _under_labels(fig) -> None:
         leg.set_bbox_to_anchor((0.0, 0.0, 1.0, 0.0), transform=offset_copy(ax.transAxes, fig=fig, x=0.0, y=-drop,
                                                                             units="points"))
     fig.canvas.draw()
+
+
+def saved(fig, path: str | Path | None):
+    """``fig`` with its legends settled (moved off the data they would cover), also written
+    to ``path`` (PNG, PDF, SVG: by the suffix) when one is given."""
+    settle(fig)
+    if path is not None:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=100)
+    return fig
