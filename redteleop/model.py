@@ -243,8 +243,9 @@ class Teleoperator:
         self.home = np.concatenate([a.home for a in self.arms])
         self._data = tuple(a.create_data() for a in self.arms)
         self.home_placements = tuple(a.frame_placement(a.q_home) for a in self.arms)
-        self._home_p = tuple(np.array(h.translation) for h in self.home_placements)
-        self._home_R = tuple(np.array(h.rotation) for h in self.home_placements)
+        #: each arm's home tool point and orientation (world frame), as arrays
+        self.home_p = tuple(np.array(h.translation) for h in self.home_placements)
+        self.home_R = tuple(np.array(h.rotation) for h in self.home_placements)
         self.lower = np.concatenate([a.lower for a in self.arms])
         self.upper = np.concatenate([a.upper for a in self.arms])
         self.effort_limit = np.concatenate([a.effort_limit for a in self.arms])
@@ -282,7 +283,7 @@ class Teleoperator:
         oMf = data.oMi[frame.parentJoint] * frame.placement
         x, J, J_dot, angle = task_coordinates(self.task == "pose", np.array(oMf.translation),
                                               np.array(oMf.rotation), J6, J6_dot, v,
-                                              self._home_p[i], self._home_R[i])
+                                              self.home_p[i], self.home_R[i])
         return ArmTerms(M=M, C=C, gravity=g, x=x, J=J, J_dot=J_dot, angle=float(angle))
 
     def split(self, vec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -81,8 +81,8 @@ def merge(master: Log, slave: Log, names: tuple[str, str] = ("master log", "slav
     m = tele.m
     rows: dict[str, np.ndarray] = {"t": np.asarray(master["t"])[rm]}
     skip = set(_DERIVED) | set(_PER_SITE) | set(_MASTER_ONLY) | {"t", "E_site"}
-    for key in master._arrays:
-        if key in skip or key not in slave._arrays:
+    for key in master.arrays:
+        if key in skip or key not in slave.arrays:
             continue
         a, b = np.asarray(master[key])[rm], np.asarray(slave[key])[rs]
         kind = "N" if key in ("q", "v", "F", "tau") else _KINDS.get(key, "")
@@ -93,13 +93,13 @@ def merge(master: Log, slave: Log, names: tuple[str, str] = ("master log", "slav
         else:
             rows[key] = b.copy()
     for key in _PER_SITE:
-        if key in master._arrays and key in slave._arrays:
+        if key in master.arrays and key in slave.arrays:
             rows[key] = np.stack([np.asarray(master[key])[rm], np.asarray(slave[key])[rs]], axis=1)
     for key in _MASTER_ONLY:
-        if key in master._arrays:
+        if key in master.arrays:
             rows[key] = np.asarray(master[key])[rm]
     for key in ("contact_force", "contact_depth"):   # a MuJoCo plant's contact: the slave's
-        if key in slave._arrays:
+        if key in slave.arrays:
             rows[key] = np.asarray(slave[key])[rs]
     Em, Es = np.asarray(master["E_site"])[rm], np.asarray(slave["E_site"])[rs]
     rows["E_in"] = np.stack([Em[:, 0], Es[:, 0]], axis=1)

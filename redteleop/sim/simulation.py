@@ -106,7 +106,7 @@ def _jacobians_at(tele: Teleoperator, q: np.ndarray) -> tuple[np.ndarray, np.nda
         for i, (s, ts) in enumerate(zip(tele.slices, tele.task_slices)):
             P, R, J6, Jt, coords = frames[i]
             if pose:
-                _task_jacobians_into(Jt[:n], True, P[:n], R[:n], J6[:n], tele._home_p[i], tele._home_R[i], coords)
+                _task_jacobians_into(Jt[:n], True, P[:n], R[:n], J6[:n], tele.home_p[i], tele.home_R[i], coords)
                 J[:, ts, s] = Jt[:n]
             else:  # the position task's Jacobian is the frame Jacobian's linear rows
                 J[:, ts, s] = J6[:n, :3]
@@ -148,6 +148,12 @@ class Log(Mapping):
 
     def __contains__(self, key) -> bool:
         return key in self._arrays or (key in _DERIVED and "F" in self._arrays)
+
+    @property
+    def arrays(self) -> Mapping[str, np.ndarray]:
+        """The arrays the log holds now (recorded, loaded or already derived), by key: what
+        iterating it would not compute first (a merge of two sites' logs reads these)."""
+        return self._arrays
 
     @property
     def steps(self) -> int:
