@@ -122,9 +122,14 @@ class KeyFileError(RedteleopError, ValueError):
     """A site key file that is missing, malformed, or readable by others."""
 
 
+class PacketError(RedteleopError, ValueError):
+    """A packet layout declared wrongly, or a payload that does not fit its layout (the
+    message names the layout, the size found and the size its fields make)."""
+
+
 class HandshakeError(RedteleopError):
-    """Two sites that cannot run together: no answer, or a protocol, robot, task, dt or
-    parameter that differs (the message names it)."""
+    """Two sites that cannot run together: no answer, or a protocol, robot, task, dt, packet
+    layout or parameter that differs (the message names it)."""
 
 
 class FastPathWarning(UserWarning):

@@ -3,10 +3,11 @@ where is the other site's clock.
 
 The master sends HELLO (its :func:`site_info` and a nonce) until the slave answers. The
 slave compares the two descriptions (:func:`differences`): protocol version, robots (names
-and the robot files' contents), task, dt and every declared parameter (``Gains``,
-``Teleop``, ``SafetyLimits``, the start configuration and the scenario's sub-task and
-assist tables), and answers REFUSE naming what differs (both sites then stop with that
-line) or WELCOME with its own nonce. The run's session number is derived from the two
+and the robot files' contents), task, dt, the layouts of both sites' data packets
+(``redteleop.network.layouts``: field names, sizes, version) and every declared parameter
+(``Gains``, ``Teleop``, ``SafetyLimits``, the start configuration and the scenario's
+sub-task and assist tables), and answers REFUSE naming what differs (both sites then stop
+with that line) or WELCOME with its own nonce. The run's session number is derived from the two
 nonces under the key, so a packet of another run is refused. The master then measures the
 clock with :data:`PINGS` round trips (``redteleop.network.clock``) and proposes a start
 instant :data:`LEAD` s ahead (START, in the slave's clock); the slave confirms (STARTED),
@@ -26,6 +27,7 @@ from typing import Any, Callable, NamedTuple
 import numpy as np
 
 from ..errors import HandshakeError
+from . import layouts
 from . import packets as pk
 from .clock import ClockFilter
 from .transport import Address, Transport
@@ -52,8 +54,10 @@ def _digest(text: str) -> str:
 
 def site_info(controller: Any, q0: np.ndarray, extra: dict | None = None) -> dict[str, Any]:
     """What the two sites must agree on, JSON-safe: the protocol, the robots (names, robot
-    files' SHA-256), the task, dt, and the declared parameters of the controller's model
-    (``to_dict()``), the start configuration ``q0`` and ``extra`` (scenario tables)."""
+    files' SHA-256), the task, dt, the data packets' layouts at these arms
+    (:func:`redteleop.network.layouts.describe`), and the declared parameters of the
+    controller's model (``to_dict()``), the start configuration ``q0`` and ``extra``
+    (scenario tables). The fingerprint covers all but the protocol."""
     model = controller.model
     tele = model.tele
     params = {"gains": model.gains.to_dict(), "teleop": model.teleop.to_dict(),
@@ -62,9 +66,11 @@ def site_info(controller: Any, q0: np.ndarray, extra: dict | None = None) -> dic
     params.update(extra or {})
     robots = {role: {"name": arm.spec.name, "sha256": _digest(arm.spec.file.read_text())}
               for role, arm in zip(("master", "slave"), tele.arms)}
-    info = {"protocol": pk.VERSION, "robots": robots, "task": tele.task, "dt": float(model.dt), "parameters": params}
+    packets = layouts.describe(tele.n[0], tele.n[1], tele.m)
+    info = {"protocol": pk.VERSION, "robots": robots, "task": tele.task, "dt": float(model.dt), "packets": packets,
+            "parameters": params}
     info["fingerprint"] = _digest(json.dumps({"robots": robots, "task": tele.task, "dt": info["dt"],
-                                              "parameters": params}, sort_keys=True))
+                                              "packets": packets, "parameters": params}, sort_keys=True))
     return info
 
 
@@ -92,6 +98,8 @@ def differences(mine: dict, theirs: dict, me: str, them: str) -> list[str]:
         out.append(f"task: {me} {mine.get('task')}, {them} {theirs.get('task')}")
     if mine.get("dt") != theirs.get("dt"):
         out.append(f"dt: {me} {mine.get('dt'):g} s, {them} {theirs.get('dt')} s")
+    if not out:   # other robots or another task make other packets: that difference says it
+        out.extend(layouts.differences(mine.get("packets"), theirs.get("packets"), me, them))
     if not out and mine.get("fingerprint") != theirs.get("fingerprint"):
         a, b = _flat(mine.get("parameters", {})), _flat(theirs.get("parameters", {}))
         keys = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))

@@ -6,7 +6,10 @@ Each site runs its own copy of the controller (one model, built from the same sc
 the handshake checked that), on its own arm's fresh state and the other arm's as last
 received, and applies its own arm's rows of that copy's torque, as
 :class:`~redteleop.network.sites.TwoSites` does in one process. What crosses, one packet
-per period each way, is what crosses there (``redteleop.network.sites``):
+per period each way, is what crosses there (``redteleop.network.sites``), and each
+sender's step time, laid out as ``redteleop.network.layouts`` declares
+(:data:`~redteleop.network.layouts.MASTER_PACKET`,
+:data:`~redteleop.network.layouts.SLAVE_PACKET`; the handshake compared both sites'):
 
 - master -> slave: q_m, v_m, E_in,m, the clutch (engaged or not), the master's step time;
 - slave -> master: q_s, v_s, E_in,s, f_hat_e (the slave's estimate of the environment
@@ -49,6 +52,7 @@ from . import packets as pk
 from .channel import MASTER_TO_SLAVE, SLAVE_TO_MASTER, Channel
 from .clock import ClockFilter
 from .handshake import Handshake, Responder
+from .layouts import MASTER_PACKET, SLAVE_PACKET
 from .sites import JointPorts
 from .transport import Transport
 
@@ -106,10 +110,12 @@ class SiteLink:
         self.m = m
         self.own, self.other = (tele.slices if self.i == 0 else tele.slices[::-1])
         self.n_other = (n2, n1)[self.i]
-        # the payloads (module docstring)
-        self.tx_size = 2 * n1 + 3 if self.i == 0 else 2 * n2 + m + 3
-        self.rx_size = 2 * n2 + m + 3 if self.i == 0 else 2 * n1 + 3
-        self.tx = np.zeros(self.tx_size)
+        # the payloads (module docstring): this site's and the other's
+        sent, got = MASTER_PACKET.at(n1, m), SLAVE_PACKET.at(n2, m)
+        self.tx_format, self.rx_format = (sent, got) if self.i == 0 else (got, sent)
+        self.tx_size, self.rx_size = self.tx_format.size, self.rx_format.size
+        self.tx = self.tx_format.zeros()
+        self.tx_fields = self.tx_format.refs(self.tx)
         self.buf = bytearray(pk.MAX_PACKET + 1)
         self.out = bytearray(pk.MAX_PACKET)
         self.direction = SLAVE_TO_MASTER if self.i == 0 else MASTER_TO_SLAVE   # what this site receives
@@ -140,14 +146,14 @@ class SiteLink:
         reset the counters, the energies, the compensation and the emulated channel."""
         tele = self.tele
         q0, v0 = tele.check_state(q0, v0, "site: ")
-        held = np.zeros(self.rx_size)
-        n = self.n_other
-        held[:n], held[n:2 * n] = q0[self.other], v0[self.other]
+        held = self.rx_format.zeros()
+        h = self.held_fields = self.rx_format.refs(held)   # views of held: it is only ever written in place
+        h.q[:], h.v[:] = q0[self.other], v0[self.other]
         if self.i == 0:
-            held[2 * n + 1 + self.m] = t0   # the master data behind the slave's first estimate
-        held[-1] = t0
-        if self.i == 1:
-            held[2 * n + 1] = 1.0   # the master's clutch at start: engaged
+            h.stamp[0] = t0   # the master data behind the slave's first estimate
+        else:
+            h.clutch[0] = 1.0   # the master's clutch at start: engaged
+        h.t[0] = t0
         self.held = held
         self.held_tx = 0            # the sender's clock of the held data (ns, 0: the start state)
         self.rx = np.zeros(self.rx_size + 1)   # a received payload and its t_tx, through the channel
@@ -204,10 +210,10 @@ class SiteLink:
             if header.seq <= self.last_seq:
                 self._refuse("replay")
                 continue
-            if header.length != 8 * self.rx_size:
+            if header.length != self.rx_format.nbytes:
                 self._refuse("size")
                 continue
-            body = np.frombuffer(buf, dtype=np.float64, count=self.rx_size, offset=pk.HEADER.size)
+            body = self.rx_format.array(pk.payload(buf, header))
             if not np.isfinite(body).all():
                 self._refuse("nonfinite")
                 continue
@@ -296,20 +302,18 @@ class SiteLink:
             self.events.append({"kind": "resume", "step": k, "time": t, "time_ns": now})
             if self.i == 0 and self.reflects:
                 self.ctrl.set_reflection(self.k_f_hold)
-        held, n = self.held, self.n_other
-        q[self.other] = held[:n]
-        v[self.other] = held[n:2 * n]
+        held = self.held_fields
+        q[self.other] = held.q
+        v[self.other] = held.v
         if self.i == 1:   # the operator's clutch reaches the slave with the master's packet
-            want = bool(held[2 * n + 1] > 0.5) and not self.holding
+            want = bool(held.clutch[0] > 0.5) and not self.holding
             if want != self.ctrl.engaged:
                 self.ctrl.clutch(want)
-            self.reference_stamp = float(held[2 * n + 2])
+            self.reference_stamp = float(held.t[0])
         elif self.reflects:
-            m = self.m
-            f = held[2 * n + 1:2 * n + 1 + m]
             s1 = self.own
-            self.ctrl.reflect_force(self.compensation.reflect(self._shim, t, q[s1], v[s1], f, held[:n],
-                                                              held[n:2 * n], float(held[2 * n + 1 + m])))
+            self.ctrl.reflect_force(self.compensation.reflect(self._shim, t, q[s1], v[s1], held.f_e, held.q,
+                                                              held.v, float(held.stamp[0])))
             for key, value in self.compensation.signals().items():
                 values[key] = value
         values["link_age"] = np.float64((now - self.clock.local(self.held_tx)) * 1e-9) if self.held_tx else \
@@ -329,19 +333,18 @@ class SiteLink:
         self.E[0] += max(-P, 0.0) * dt
         self.E[1] += max(P, 0.0) * dt
         self.values["E_site"] = self.E.copy()
-        tx, n = self.tx, (own.stop - own.start)
-        tx[:n] = q[own]
-        tx[n:2 * n] = v[own]
-        tx[2 * n] = self.E[0]
+        tx = self.tx_fields
+        tx.q[:] = q[own]
+        tx.v[:] = v[own]
+        tx.E_in[0] = self.E[0]
         if self.i == 0:
-            tx[2 * n + 1] = 1.0 if self.ctrl.engaged else 0.0
+            tx.clutch[0] = 1.0 if self.ctrl.engaged else 0.0
         else:
-            m = self.m
-            tx[2 * n + 1:2 * n + 1 + m] = self._slave_force()
-            tx[2 * n + 1 + m] = self.reference_stamp
-        tx[-1] = t
+            tx.f_e[:] = self._slave_force()
+            tx.stamp[0] = self.reference_stamp
+        tx.t[0] = t
         size = pk.encode_into(self.out, self.key, pk.DATA, self.session, self.seq, self.now_ns(),
-                              self.echo_t1, self.echo_t2, memoryview(tx.data).cast("B"))
+                              self.echo_t1, self.echo_t2, memoryview(self.tx.data).cast("B"))
         self.seq += 1
         self.transport.send(memoryview(self.out)[:size], self.peer)
 

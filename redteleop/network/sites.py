@@ -16,6 +16,9 @@ arm's state as last received, and applies its own arm's rows of that copy's torq
   that force has made: ``redteleop.network.compensation``). The slave site steps first,
   so with no delay the master reflects this very step's estimate.
 
+Both payloads are declared once, in ``redteleop.network.layouts`` (:data:`MASTER_STATE`,
+:data:`SLAVE_STATE`; a site on a real network sends the same fields and its step time).
+
 Nothing else crosses: every other signal of the paper (x, J_f, θ_f = M θ̇, e_T, s_T, F̂,
 F̂_T, ξ_d, η_d, y_a, g) is a function of (θ, θ̇) and of integrals of them, which each site
 computes itself from what it has. Joint states are the smallest complete description of
@@ -120,6 +123,7 @@ from ..model import Teleoperator
 from . import compensation as _compensation
 from .channel import MASTER_TO_SLAVE, SLAVE_TO_MASTER, Channel
 from .compensation import DelayCompensation
+from .layouts import MASTER_STATE, SLAVE_STATE
 
 #: Signals the two sites add to the controller's (see the module docstring).
 CHANNEL_SIGNALS = ("E_channel", "E_in", "E_out", "E_pc", "alpha_pc", "q_recv", "v_recv", "age", "lost")
@@ -221,9 +225,10 @@ class TwoSites:
             raise RedteleopError("TwoSites: make() must build a new controller per site, it returned the same one")
         self.dt: float | None = getattr(self.sites[0], "dt", None)
         self.ports = default_ports(tele, self.sites[0]) if ports is None else ports
-        self._n = tele.n
         self._m = tele.m
         self._s1, self._s2 = tele.slices
+        #: what each site sends (the module docstring), at its arm's joints
+        self._payloads = (MASTER_STATE.at(tele.n[0], tele.m), SLAVE_STATE.at(tele.n[1], tele.m))
         self._cap: np.ndarray | None = None
         self._signals: dict = {}
         self._ready = False
@@ -311,11 +316,10 @@ class TwoSites:
         if self.dt is None:
             raise RedteleopError("TwoSites: the site controller has no dt (the channel's clock needs it)")
         s1, s2 = self._s1, self._s2
-        # master -> slave: (theta_m, theta_m_dot, E_in,m); slave -> master: (theta_s,
-        # theta_s_dot, E_in,s, f_e_hat), the slave site's own estimate of the environment
-        # force, which a master site with force reflection feeds back
-        self.channel.reset(t0, self.dt, np.concatenate([q0[s1], v0[s1], [0.0], [float(self._engaged)]]),
-                           np.concatenate([q0[s2], v0[s2], [0.0], np.zeros(self._m), [t0]]))
+        # each site holds the other's start state until its first packet arrives
+        master, slave = self._payloads
+        self.channel.reset(t0, self.dt, master.pack(q=q0[s1], v=v0[s1], E_in=0.0, clutch=float(self._engaged)),
+                           slave.pack(q=q0[s2], v=v0[s2], E_in=0.0, f_e=np.zeros(self._m), stamp=t0))
         self._reflects = callable(getattr(self.sites[0], "reflect_force", None)) and \
             getattr(self.sites[0], "reflection", 0.0) > 0.0
         self._E_in = np.zeros(2)
@@ -340,20 +344,21 @@ class TwoSites:
         f = self.sites[1].signals().get("f_hat") if hasattr(self.sites[1], "signals") else None
         return np.zeros(self._m) if f is None else np.asarray(f, dtype=float)[self._m:]
 
-    def _site_step(self, i: int, t: float, q: np.ndarray, v: np.ndarray, held):
-        """Site i's copy on (own fresh state, the other's held state): its arm's rows."""
+    def _site_step(self, i: int, t: float, q: np.ndarray, v: np.ndarray, held: Any):
+        """Site i's copy on (own fresh state, the other's held state, ``held``: the
+        fields of the other site's payload): its arm's rows."""
         own = (self._s1, self._s2)[i]
         other = (self._s2, self._s1)[i]
-        n_other = self._n[1 - i]
         q_site, v_site = q.copy(), v.copy()
-        q_site[other] = held.payload[:n_other]
-        v_site[other] = held.payload[n_other:2 * n_other]
+        q_site[other] = held.q
+        v_site[other] = held.v
         return np.asarray(self.sites[i].step(t, q_site, v_site), dtype=float)[own], q_site, v_site
 
     def step(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         if not self._ready:
             raise RedteleopError("call reset(q0, v0, t0) before step()")
-        ch, s1, s2, m = self.channel, self._s1, self._s2, self._m
+        ch, s1, s2 = self.channel, self._s1, self._s2
+        master, slave = self._payloads
         dt, cap = self.dt, self._cap
         assert dt is not None and cap is not None  # reset() refuses a site without dt
         observed = self._observed
@@ -361,31 +366,30 @@ class TwoSites:
         # reads what has arrived: with no delay, the packet of this very step
         # (the slave site steps first, so its packet carries this step's estimate of the
         # environment force)
-        ch.send(MASTER_TO_SLAVE, t, np.concatenate([q[s1], v[s1], [self._E_in[0]], [float(self._engaged)]]))
+        ch.send(MASTER_TO_SLAVE, t, master.pack(q=q[s1], v=v[s1], E_in=self._E_in[0], clutch=float(self._engaged)))
         at_slave = ch.receive(MASTER_TO_SLAVE, t)
-        n1, n2 = self._n
+        from_master = master.unpack(at_slave.payload)
         if self._clutchable:  # the operator's clutch reaches the slave site with the master's packet
-            engaged = bool(at_slave.payload[2 * n1 + 1])
+            engaged = bool(from_master.clutch)
             if engaged != self.sites[1].engaged:
                 self.sites[1].clutch(engaged)
-        received_E = [0.0, at_slave.payload[2 * n1]]   # E_in of the other site
+        received_E = [0.0, from_master.E_in]   # E_in of the other site
         alpha = np.zeros(2)
         damping: list[Any] = [None, None]
         if observed is not None:   # the slave site's damping, given to its law before its step
             damping[1] = self._observed_damping(1, v, received_E[1], self._slave_force(), alpha)
-        tau_s, qs_site, vs_site = self._site_step(1, t, q, v, at_slave)
-        f_e = self._slave_force()
-        ch.send(SLAVE_TO_MASTER, t, np.concatenate([q[s2], v[s2], [self._E_in[1]], f_e, [at_slave.stamp]]))
+        tau_s, qs_site, vs_site = self._site_step(1, t, q, v, from_master)
+        ch.send(SLAVE_TO_MASTER, t, slave.pack(q=q[s2], v=v[s2], E_in=self._E_in[1], f_e=self._slave_force(),
+                                               stamp=at_slave.stamp))
         at_master = ch.receive(SLAVE_TO_MASTER, t)
-        received_E[0] = at_master.payload[2 * n2]
-        f_received = at_master.payload[2 * n2 + 1:2 * n2 + 1 + m]
+        from_slave = slave.unpack(at_master.payload)
+        received_E[0] = from_slave.E_in
         if self._reflects:
-            self.sites[0].reflect_force(self.compensation.reflect(self, t, q[s1], v[s1], f_received,
-                                                                  at_master.payload[:n2], at_master.payload[n2:2 * n2],
-                                                                  at_master.payload[2 * n2 + 1 + m]))
+            self.sites[0].reflect_force(self.compensation.reflect(self, t, q[s1], v[s1], from_slave.f_e, from_slave.q,
+                                                                  from_slave.v, from_slave.stamp))
         if observed is not None:
-            damping[0] = self._observed_damping(0, v, received_E[0], f_received, alpha)
-        tau_m, qm_site, vm_site = self._site_step(0, t, q, v, at_master)
+            damping[0] = self._observed_damping(0, v, received_E[0], from_slave.f_e, alpha)
+        tau_m, qm_site, vm_site = self._site_step(0, t, q, v, from_slave)
         taus = (tau_m, tau_s)
         power = 0.0
         for i, (s, tau_i) in enumerate(zip((s1, s2), taus)):
