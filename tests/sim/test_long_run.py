@@ -13,7 +13,7 @@ from tests.compiled import compiled
 CODE = """
 import json, resource
 from redteleop.sim import scenario as scn
-from redteleop.sim.simulation import _log_bytes
+from redteleop.sim.recording import log_bytes
 
 def peak_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -24,7 +24,7 @@ before = peak_mb()
 setup = scn.build(scn.load_scenario("free-motion"), duration=200.0)
 log = scn.run(setup, progress=False, log_every=100)
 steps = int(round(200.0 / setup.dt))
-full_mb = _log_bytes(steps, setup.tele, setup.controller.output_size) / 2**20
+full_mb = log_bytes(steps, setup.tele, setup.controller.output_size) / 2**20
 print(json.dumps({"growth": peak_mb() - before, "full_mb": full_mb, "rows": log.steps,
                   "t_last": float(log["t"][-1])}))
 """
