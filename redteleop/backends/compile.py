@@ -129,8 +129,9 @@ def _cache_folder(folder: str) -> Iterator[None]:
 Announcer = Callable[[str], Callable[[float], None]]
 
 
-#: Measured on this project's 2-core machine (the position-task step of two Pandas, cold
-#: cache): 75 s alone, 537 s with its cores shared by other jobs; a first run says so.
+#: What a first compile of the whole law takes (the position-task step of two Pandas, cold
+#: cache, on two cores free or shared: ``benchmarks/results/measurements.md``); a first run
+#: says so.
 EXPECTED = "about 1.5 min on 2 free cores, up to 9 min on busy ones"
 #: Seconds between the "still compiling" lines (on a terminal the line updates in place).
 HEARTBEAT = 10.0

@@ -65,7 +65,8 @@ FIXED_N1, FIXED_N2, FIXED_M = 0, 0, 0
 #: The observers' discretisation (``redteleop.law.observers``: PAPER, IMPLICIT), a
 #: compile-time choice the backend binds per model (``Gains.observer``) for both backends:
 #: the other discretisation's code is then not in the step at all (a branch on a run-time
-#: code, never taken, cost the compiled pose step 15 %, code layout). Unbound: the paper's.
+#: code, even never taken, slowed the compiled step through its code layout:
+#: ``benchmarks/results/measurements.md``). Unbound: the paper's.
 FIXED_OBSERVER = PAPER
 
 

@@ -87,7 +87,7 @@ class Gains(Declared):
     explicit Euler, the law as written, bit for bit (with ``sign_epsilon``'s tanh
     option). Both are the same continuous-time law: Theorems 1 and 2 and their conditions
     are the same. It is a compile-time choice: the model compiles one kernel per observer
-    (a run-time branch on it, never taken, cost the compiled pose step 15 %)."""
+    (a run-time branch on it, even never taken, slowed the compiled step)."""
 
     error: ClassVar[type[RedteleopError]] = GainError
     label: ClassVar[str] = "gain {name}"

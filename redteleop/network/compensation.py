@@ -57,23 +57,15 @@ Candidates (the study's rows; the names are the keyword's values)
   predictor keeps the force transparent, the passivity controller bounds what the
   network can generate while in contact whatever the predictor's model error.
 
-Measured (``benchmarks/delay_study.py``, 3 s runs, light grip, one-way delays 0-300 ms,
-a clean and a jittered channel with 5 % loss; ``benchmarks/results/delay_study.json``):
-the predictor (the default, :data:`DEFAULT`) is stable at every delay in every case and
-keeps the stiff (2e4 N/m) wall's F_H/F_E within 25 % of its 0 ms value (1.32) up to
-200 ms (1.31 at 100 ms, 1.04 / 1.00 at 200 ms) with late ||e2|| <= 1.5 mm, free motion
-is the paper's law (k_f = 0: 9.85-10.3 mm); it does not settle the rigid MuJoCo box from
-100 ms (late ||e2|| 2.3-2.6 mm at 100 ms, 4.3-4.9 mm at 200 ms, F_H/F_E 1.1-1.5 against
-2.5 at 0 ms): the box's equilibrium contact force is 0.6 N, the size of the estimate's
-chatter and far below its impact peaks, and the one-sided contact taps. The observed
-passivity controller keeps E_channel below 0.0014 J everywhere (the joint ports'
-passivity) and the stiff wall nearly transparent (F_H/F_E 1.30-1.44 up to 200 ms, 0.92 at
-200 ms on the jittered channel; ``passivity=True``: 0.26-1.95), but in free motion it
-still damps the law's own work (late ||e2|| 13.7 / 15.4 mm at 100 / 200 ms). The study also measured candidates it
-does not ship (defined there): energy-bounded reflection (stable, but the master that
-overshot into a wall before the force arrived is never pushed back out, F_H/F_E 0.1-0.35
-against 1.32 and 2.5 at 0 ms) and a wave-variable (matched-impedance) reflection (a sustained oscillation
-in free motion from 10 ms).
+What the study found (``benchmarks/delay_study.py``; its figures, per delay and channel, in
+``benchmarks/results/delay_study.json`` and ``benchmarks/results/measurements.md``): the
+predictor (the default, :data:`DEFAULT`) is stable at every delay studied and keeps the
+stiff wall's force ratio near its undelayed value up to 200 ms, free motion being the
+paper's law; it does not settle a rigid MuJoCo box from 100 ms, whose equilibrium contact
+force is the size of the estimate's chatter. The observed passivity controller bounds the
+channel's energy everywhere and keeps the stiff wall nearly transparent, but in free
+motion it damps the law's own work. The candidates the study measured and does not ship
+(energy-bounded and wave-variable reflection) are defined there, with why not.
 """
 
 from __future__ import annotations

@@ -67,9 +67,9 @@ STALL = 0.5
 #: The interpreter's switch interval during a run (s; CPython's default is 0.005).
 SWITCH_INTERVAL = 1e-4
 #: The loop sleeps until this long (s) before a deadline, then spins: a sleep can end late
-#: by more than the timer's slack (on this VM, an idle virtual CPU wakes up late by up to
-#: a millisecond), and the spin absorbs that. Measured on 10 s at SCHED_FIFO, the machine
-#: idle: lateness p99 1358, 175, 102 us with 50, 200, 500 us of spin (README).
+#: by more than the timer's slack (a virtual CPU that idles wakes up late), and the spin
+#: absorbs that at the cost of CPU; the lateness per spin is measured by
+#: ``benchmarks/realtime.py`` (``benchmarks/results/measurements.md``).
 SPIN = 200e-6
 #: The longest session a runner preallocates without being told (s).
 DEFAULT_DURATION = 600.0
@@ -113,9 +113,8 @@ PREFAULT_AHEAD = 2.0
 class _Prefault:
     """Keeps the session's arrays committed ahead of the loop: a thread writes zeros into
     the rows of the next :data:`PREFAULT_AHEAD` s (``ctypes.memset``, which runs without
-    the GIL), so the loop never takes the page fault of a first write. Measured: a first
-    write's fault took up to 7 ms on this machine (``benchmarks/realtime.py``), with the
-    rows written ahead none did."""
+    the GIL), so the loop never takes the page fault of a first write, which can cost
+    milliseconds (``benchmarks/realtime.py``; ``benchmarks/results/measurements.md``)."""
 
     def __init__(self, arrays, ahead_rows: int):
         import ctypes

@@ -71,7 +71,7 @@ def apply_S_rows_into(out, y, kp, kappa):
         apply_S_into(out[k], y[k], kpk)
 
 
-# the pose task's is a compile of the law's coordinates (66 s measured on busy cores): said
+# the pose task's compiles the law's coordinates: a wait worth a line, said
 _task_jacobians_into = compile_law(task_jacobians_into, ("law", "sim"), what="the log's pose-task Jacobians",
                                    expected="up to about 70 s on busy cores")
 _apply_S_rows_into = compile_law(apply_S_rows_into, ("law", "sim"))
