@@ -221,7 +221,9 @@ def watchdog(folder: Path, key: Path, loop: tuple[str, ...], figure: Path) -> di
             if not text or word in text:
                 return text
 
-    slave = start("slave", "slave.npz", "--listen", "127.0.0.1:0")
+    # the slave waits out the restart (a new process builds and handshakes: seconds) rather
+    # than stopping as if the master were gone for good
+    slave = start("slave", "slave.npz", "--listen", "127.0.0.1:0", "--peer-timeout", "60")
     port = int(re.search(r":(\d+);?$", line(slave, "listening").strip().split()[-1]).group(1))
     first = start("master", "m1.npz", "--connect", f"127.0.0.1:{port}")
     line(first, "running")

@@ -134,6 +134,10 @@ class HandshakeError(RedteleopError):
     layout or parameter that differs (the message names it)."""
 
 
+class HandshakeTimeout(HandshakeError):
+    """No answer from the other site within the handshake's wait."""
+
+
 class FastPathWarning(UserWarning):
     """The compiled controller falls back to Python for part of its step (a sub-task or
     velocity field without a kernel function of its own): ``ctrl.fast_path`` is False."""

@@ -26,7 +26,7 @@ from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
-from ..errors import HandshakeError
+from ..errors import HandshakeError, HandshakeTimeout
 from . import layouts
 from . import packets as pk
 from .clock import ClockFilter
@@ -199,7 +199,7 @@ def listen(transport: Transport, key: bytes, info: dict, wait: float | None,
     while True:
         left = 0.5 if deadline is None else deadline - monotonic()
         if left <= 0:
-            raise HandshakeError(f"no master within {wait:g} s")
+            raise HandshakeTimeout(f"no master within {wait:g} s")
         if not transport.wait(min(left, 0.5)):
             continue
         got = transport.receive_into(buf)
@@ -243,7 +243,7 @@ def connect(transport: Transport, key: bytes, info: dict, peer: Address, wait: f
         while True:
             now_s = monotonic()
             if now_s > deadline:
-                raise HandshakeError(f"no answer from the slave at {peer[0]}:{peer[1]} within {wait:g} s")
+                raise HandshakeTimeout(f"no answer from the slave at {peer[0]}:{peer[1]} within {wait:g} s")
             if now_s - sent >= RESEND:
                 transport.send(make(), peer)
                 sent = now_s

@@ -33,6 +33,13 @@ re-anchors on the master as it now stands (no jump of e_2), the master's k_f ram
 A restarted master (a new handshake, a new session) is taken on at its first valid
 packet. Every hold and resume is an event of the log.
 
+A peer gone (killed, interrupted, its machine or the network down): when no valid packet
+has arrived for ``peer_timeout`` s (:data:`PEER_TIMEOUT`; at least :data:`STARTUP` before
+the first), the site asks its loop for a safe stop (``on_gone("peer", message)``: the
+runner's ``request_stop``) instead of running on alone; the slave holds until then, as it
+does for any silence. Once its loop stops safely (:meth:`SiteLink.stopping`, whatever the
+cause) the site holds for good: packets that return re-engage nothing.
+
 After the step (:meth:`SiteLink.after_step`) the site sends its packet; its energy
 observer (E_in, E_out of its own port, ``JointPorts``) runs as in ``TwoSites``.
 """
@@ -59,6 +66,10 @@ from .transport import Transport
 
 #: The watchdog's default timeout (s).
 TIMEOUT = 0.05
+#: A peer silent this long (s) is gone: the site stops safely (``redteleop site --peer-timeout``).
+#: Long against the watchdog's hold, which rides out a stall or a burst of losses; short
+#: enough that a site does not run on alone.
+PEER_TIMEOUT = 3.0
 #: The most datagrams a site reads per step: a flood cannot hold the loop longer.
 MAX_READS = 256
 #: Before the other site's first packet the watchdog waits at least this long (s): the two
@@ -81,16 +92,22 @@ class SiteLink:
     the watchdog (s); ``compensation``: the master's delay compensation of the reflected
     force ("auto", or a name of ``redteleop.network.compensation.NAMES`` without a
     passivity controller); ``now_ns``: the site's clock (default ``time.perf_counter_ns``).
+    ``peer_timeout``: the silence (s) after which the peer is gone (module docstring) and
+    ``on_gone(kind, message)`` is called once (None: the site only holds).
     """
 
     def __init__(self, role: str, controller: Any, key: bytes, transport: Transport,
                  handshake: Handshake | None = None, *, responder: Responder | None = None,
                  channel: Channel | None = None, timeout: float = TIMEOUT, compensation: str = "auto",
-                 now_ns: Callable[[], int] | None = None) -> None:
+                 now_ns: Callable[[], int] | None = None, peer_timeout: float = PEER_TIMEOUT,
+                 on_gone: Callable[[str, str], None] | None = None) -> None:
         if role not in ROLES:
             raise RedteleopError(f"SiteLink: role must be 'master' or 'slave', got {role!r}")
         if not (isinstance(timeout, (int, float)) and math.isfinite(timeout) and timeout > 0):
             raise RedteleopError(f"SiteLink: timeout must be a number of seconds > 0, got {timeout!r}")
+        if not (isinstance(peer_timeout, (int, float)) and not math.isnan(peer_timeout) and peer_timeout >= timeout):
+            raise RedteleopError(f"SiteLink: peer_timeout must be a number of seconds >= the watchdog's timeout "
+                                 f"{timeout:g} s (the slave holds first), got {peer_timeout!r}")
         self.role, self.i = role, ROLES.index(role)
         self.now_ns = time.perf_counter_ns if now_ns is None else now_ns
         self.ctrl, self.key, self.transport = controller, key, transport
@@ -106,6 +123,10 @@ class SiteLink:
         self.channel = channel
         self.timeout_ns = int(timeout * 1e9)
         self.timeout = float(timeout)
+        self.peer_timeout = float(peer_timeout)
+        # inf (never gone) as a limit no silence reaches
+        self.peer_timeout_ns = int(peer_timeout * 1e9) if math.isfinite(peer_timeout) else 2 ** 62
+        self.on_gone = on_gone
         n1, n2 = tele.n
         m = tele.m
         self.m = m
@@ -170,6 +191,10 @@ class SiteLink:
         self.holding = False
         self.started = False
         self.last_valid_ns = 0
+        self.last_valid_t = float(t0)   # the step time of the newest valid packet
+        #: Why the peer is gone (the message given to on_gone), or "".
+        self.gone = ""
+        self.stopped = False   # the loop stops safely: hold for good
         self.resume_pending = False
         self.k_f_hold = float(self.ctrl.reflection)
         self.reference_stamp = float(t0)
@@ -286,10 +311,16 @@ class SiteLink:
         fresh = self._poll(t)
         if fresh:
             self.last_valid_ns = now
+            self.last_valid_t = t
             self.started = True
         values = self.values
-        limit = self.timeout_ns if self.started else max(self.timeout_ns, int(STARTUP * 1e9))
-        if not self.holding and now - self.last_valid_ns > limit:
+        startup = 0 if self.started else int(STARTUP * 1e9)
+        silent = now - self.last_valid_ns
+        if not self.gone and silent > max(self.peer_timeout_ns, startup):
+            self._gone(t, silent)
+        if self.stopped:
+            fresh = False
+        if not self.holding and (silent > max(self.timeout_ns, startup) or self.stopped):
             self.holding = True
             self.events.append({"kind": "hold", "step": k, "time": t, "time_ns": now,
                                 "silent_s": (now - self.last_valid_ns) * 1e-9})
@@ -298,7 +329,7 @@ class SiteLink:
             elif self.reflects:
                 self.k_f_hold = float(self.ctrl.reflection)
                 self.ctrl.set_reflection(0.0)
-        elif self.holding and fresh:
+        elif self.holding and fresh:   # (never after a safe stop: fresh is False there)
             self.holding = False
             self.events.append({"kind": "resume", "step": k, "time": t, "time_ns": now})
             if self.i == 0 and self.reflects:
@@ -326,6 +357,22 @@ class SiteLink:
         values["link_lost"] = np.float64(self.lost + (self.channel.counts(self.direction).lost
                                                       if self.channel is not None else 0))
         values["link_rejected"] = np.float64(sum(self.rejected.values()))
+
+    def _gone(self, t: float, silent_ns: int) -> None:
+        peer = ROLES[1 - self.i]
+        where = (f"the {peer} stopped sending at t = {self.last_valid_t:.3f} s" if self.started
+                 else f"no packet from the {peer} since the start")
+        self.gone = (f"{where} (silent for {silent_ns * 1e-9:.2f} s, the limit --peer-timeout "
+                     f"{self.peer_timeout:g} s)")
+        self.events.append({"kind": "gone", "time": t, "time_ns": self.now_ns(), "silent_s": silent_ns * 1e-9})
+        if self.on_gone is not None:
+            self.on_gone("peer", self.gone)
+
+    def stopping(self, stop: Any = None) -> None:
+        """The loop stops safely (its ``on_stop``; ``stop`` the runner's Stop): the site
+        holds from this step on (the slave's clutch stays released, the master reflects
+        nothing), whatever arrives."""
+        self.stopped = True
 
     def after_step(self, k: int, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> None:
         """Send this step's packet; integrate this site's port energies."""
@@ -367,7 +414,7 @@ class SiteLink:
                 "received": int(self.received), "lost": int(self.lost), "sent": int(self.seq),
                 "rejected": {k: int(v) for k, v in self.rejected.items() if v},
                 "rejected_total": int(sum(self.rejected.values())), "events": list(self.events),
-                "timeout": self.timeout, "delay_us": pct,
+                "timeout": self.timeout, "peer_timeout": self.peer_timeout, "gone": self.gone, "delay_us": pct,
                 "clock": {"offset_s": self.clock.best_offset * 1e-9, "rtt_s": self.clock.best_rtt * 1e-9,
                           "samples": int(self.clock.samples)},
                 "channel": self.channel.to_dict() if self.channel is not None else None,

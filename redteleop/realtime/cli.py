@@ -48,6 +48,13 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--angular-speed", type=float, default=0.5, help="hand rotation speed, rad/s (pose task)")
     p.add_argument("--no-view", dest="view", action="store_false", help="no live view")
     p.add_argument("--open", action="store_true", help="open the live view in a browser tab")
+    add_realtime_arguments(p, "session")
+    return p
+
+
+def add_realtime_arguments(p: argparse.ArgumentParser, what: str) -> None:
+    """The real-time loop's flags, the same for ``teleop`` and ``site`` (``what`` the loop
+    runs: "session", "site"): --priority, --spin, --max-overruns (:func:`realtime_options`)."""
     p.add_argument("--priority", type=int, metavar="N", default=50,
                    help="run the loop under SCHED_FIFO priority N (1-99; default 50, as ros2_control does; 0: "
                         "the normal scheduler); needs root or CAP_SYS_NICE on Linux, else the loop runs as usual")
@@ -55,8 +62,32 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                    help="busy-wait this long before each deadline, s (default 2e-4): longer absorbs late wake-ups, "
                         "at the cost of CPU")
     p.add_argument("--max-overruns", type=int, default=None,
-                   help="consecutive overruns that stop the session safely (default 200)")
-    return p
+                   help=f"consecutive overruns that stop the {what} safely (default 200)")
+
+
+def realtime_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``RealtimeRunner`` keywords of :func:`add_realtime_arguments`'s flags."""
+    from .runner import MAX_OVERRUNS, SPIN
+
+    return {"max_overruns": args.max_overruns or MAX_OVERRUNS, "priority": args.priority or None,
+            "spin": SPIN if args.spin is None else args.spin}
+
+
+#: The exit status of a safe stop (an input that fails or stalls, too many overruns, a
+#: site's peer gone): the run ended, saved, but not as asked.
+SAFE_STOP = 1
+
+
+def stop_status(log: Any, who: str, after: str) -> int:
+    """The exit status of a real-time run's ``log``: 0 when it ended as asked (duration,
+    quit); a safe stop prints one stderr line naming its cause (``who`` stopped, ``after``:
+    what held and where the log is) and returns :data:`SAFE_STOP`."""
+    stop = log.meta["stop"]
+    if not stop["safe"]:
+        return 0
+    print(f"redteleop: {who} stopped safely at t = {stop['time']:.3f} s (step {stop['step']}): {stop['message']}; "
+          f"{after}", file=sys.stderr)
+    return SAFE_STOP
 
 
 def _check_input(name: str) -> None:
@@ -95,7 +126,7 @@ def teleop(args: argparse.Namespace) -> int:
     # imported here, as the other commands do theirs: the parser is built on every command
     from ..sim import scenario as scn
     from ..sim.session import recorded_scenario
-    from .runner import MAX_OVERRUNS, SPIN, RealtimeRunner, run_keeping_partial
+    from .runner import RealtimeRunner, run_keeping_partial
     from .session import live_setup
     from .status import StatusLine
 
@@ -121,9 +152,7 @@ def teleop(args: argparse.Namespace) -> int:
     xi0 = setup.scenario.get("initial", {}).get("xi_d0")
     runner = RealtimeRunner(setup.tele, setup.controller, plant, setup.q0, setup.dt, input=device, coupling=coupling,
                             duration=args.duration, view=view, status=StatusLine(), xi_d0=xi0,
-                            max_overruns=args.max_overruns or MAX_OVERRUNS, priority=args.priority or None,
-                            spin=SPIN if args.spin is None else args.spin,
-                            velocity_factor=setup.velocity_factor, torque_factor=setup.torque_factor)
+                            **realtime_options(args), velocity_factor=setup.velocity_factor, torque_factor=setup.torque_factor)
     name = setup.scenario.get("name", args.scenario)
     print(f"teleop {name}: {setup.tele.master.name}/{setup.tele.slave.name}, {setup.tele.task} task, "
           f"dt = {setup.dt:g} s, input {args.input}; {_bindings(setup.tele.task) if args.input == 'keyboard' else ''}",
@@ -146,8 +175,4 @@ def teleop(args: argparse.Namespace) -> int:
     print(f"session saved to {record}: {log.steps * setup.dt:.2f} s, {stop['message']}; late p50 {late['p50']:.0f} us "
           f"p99 {late['p99']:.0f} us max {late['max']:.0f} us, {timing['overruns']} overruns; "
           f"replay: redteleop run --from {record}")
-    if stop["safe"]:
-        print(f"redteleop: teleop stopped safely at t = {stop['time']:.3f} s (step {stop['step']}): {stop['message']}; "
-              f"the clutch released, the slave held; session saved to {record}", file=sys.stderr)
-        return 1
-    return 0
+    return stop_status(log, "teleop", f"the clutch released, the slave held; session saved to {record}")

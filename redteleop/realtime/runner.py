@@ -15,7 +15,9 @@ next deadline is an *overrun*; :data:`MAX_OVERRUNS` consecutive overruns (a stal
 is released (``controller.clutch(False)``: the slave comes to rest within a fifth of the
 clutch ramp and holds), the loop runs :data:`HOLD` more seconds with the hand target held,
 and the log is saved. An input device that reports an error, or whose heartbeat stops for
-:data:`STALL` s, stops the run the same way. Quit (Esc) and Ctrl-C stop at once.
+:data:`STALL` s, stops the run the same way, and so does :meth:`RealtimeRunner.request_stop`
+(a hook's or another thread's cause: a site whose peer fell silent). Quit (Esc) and
+Ctrl-C stop at once.
 
 Nothing slow runs inside the period: the input device polls in its own thread, the status
 line prints from its own thread, the live view draws in its own process; they exchange the
@@ -176,7 +178,8 @@ def percentiles(x_ns: np.ndarray) -> dict[str, float]:
 
 class Stop(NamedTuple):
     """Why and where a run stopped: ``kind`` one of "duration", "quit", "interrupt",
-    "input", "overrun", "error"; ``step``, ``time``: where the cause was seen; ``safe``:
+    "input", "overrun", "error", or the kind given to :meth:`RealtimeRunner.request_stop`
+    ("peer": a site's peer fell silent); ``step``, ``time``: where the cause was seen; ``safe``:
     the clutch was released there and the slave held for the hold period; ``rows``: the
     steps the log holds."""
 
@@ -212,9 +215,11 @@ class RealtimeRunner:
     the privilege the run goes on as before and ``meta["timing"]["settings"]`` says so):
     on a loaded machine the scheduler's wake-up latency, not the loop, sets the tail.
     ``before_step``, ``after_step``: hooks around the controller step (module docstring).
-    ``meta``: added to the log's metadata. ``start_ns``: the ``time.perf_counter_ns`` of
-    step 0's deadline (two sites of a split teleoperator start together; an instant already
-    past starts as soon as the loop is ready, as None does). ``clock``, ``sleep``: the loop's
+    ``on_stop``: called with the :class:`Stop` at the step where a safe stop begins (a
+    site's link holds from there, whatever arrives). ``meta``: added to the log's metadata.
+    ``start_ns``: the ``time.perf_counter_ns`` of step 0's deadline (two sites of a split
+    teleoperator start together; an instant already past starts as soon as the loop is
+    ready, as None does). ``clock``, ``sleep``: the loop's
     clock (ns, default ``time.perf_counter_ns``) and sleep (s, default ``time.sleep``), for a
     test that runs the schedule on a fake clock.
 
@@ -231,6 +236,7 @@ class RealtimeRunner:
                  timer_slack: bool = True, priority: int | None = None,
                  before_step: Callable[[int, float, np.ndarray, np.ndarray], None] | None = None,
                  after_step: Callable[[int, float, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
+                 on_stop: Callable[[Stop], None] | None = None,
                  velocity_factor: float = 3.0, torque_factor: float = 5.0, meta: dict | None = None,
                  start_ns: int | None = None, clock: Callable[[], int] | None = None,
                  sleep: Callable[[float], None] | None = None) -> None:
@@ -265,7 +271,9 @@ class RealtimeRunner:
         self.gc_off, self.switch_interval, self.spin, self.timer_slack = gc_off, switch_interval, spin, timer_slack
         self.priority = priority
         self._priority_note = "not asked"
-        self.before_step, self.after_step = before_step, after_step
+        self.before_step, self.after_step, self.on_stop = before_step, after_step, on_stop
+        # a safe stop asked from outside the loop: (kind, message), read once per step
+        self._requested: tuple[str, str] | None = None
         self.velocity_factor, self.torque_factor = velocity_factor, torque_factor
         self.extra_meta = dict(meta or {})
         self.start_at_ns = None if start_ns is None else int(start_ns)
@@ -339,6 +347,16 @@ class RealtimeRunner:
     def stop(self) -> None:
         """Ask the loop to quit at its next step (from any thread)."""
         self._quit.set()
+
+    def request_stop(self, kind: str, message: str) -> None:
+        """Ask for a safe stop at the loop's next step (from a hook or any thread), as an
+        overrun or a failed input stops it: the clutch released, the hand held for the hold
+        period; the log's stop says ``kind`` and ``message``. The first request counts."""
+        if not (isinstance(kind, str) and kind and isinstance(message, str)):
+            raise RedteleopError(f"RealtimeRunner.request_stop: kind and message are strings, got {kind!r}, "
+                                 f"{message!r}")
+        if self._requested is None:
+            self._requested = (kind, message)
 
     def join(self, timeout: float | None = None) -> Log | None:
         """Wait for a :meth:`start`-ed run; its log (None if still running after ``timeout``)."""
@@ -543,6 +561,8 @@ class RealtimeRunner:
                                         f"{(begin - int(cmd.stamp * 1e9)) * 1e-9:.2f} s", k, t, True)
                 if quit_flag.is_set() and stopping is None:
                     return Stop("quit", "stopped", k, t, rows=k)
+                if self._requested is not None and stopping is None:
+                    stopping = Stop(*self._requested, k, t, True)
                 if stopping is not None and stop_at == max_steps:
                     # the safe stop: release the clutch, hold the hand, run hold_steps more
                     # (a controller without a clutch keeps its coupling: only the hand holds)
@@ -553,6 +573,8 @@ class RealtimeRunner:
                         hand.motion[i] = 0.0
                     velocity = True
                     stop_at = min(k + hold_steps, max_steps)
+                    if self.on_stop is not None:
+                        self.on_stop(stopping)
                 target[:] = hand.step(velocity, dt)[:size]
                 HAND[k] = target
                 COMMAND[k, 0] = 1.0 if engaged else 0.0

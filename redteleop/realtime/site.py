@@ -11,6 +11,14 @@ person (as ``redteleop teleop``). The log of each site is saved atomically to ``
 (default ``master.npz`` / ``slave.npz``) when the run ends, is interrupted (Ctrl-C: exit
 130, SIGTERM: 143) or fails; ``redteleop merge`` joins the two.
 
+A site's loop runs as ``redteleop teleop``'s (the same flags and defaults: SCHED_FIFO 50
+where permitted, the spin, the overrun limit; warmed up before the start is agreed, its
+arrays committed ahead). A safe stop (too many consecutive overruns, a failed input, the
+other site silent for ``--peer-timeout`` s: killed, interrupted, or its network gone) is
+one line on stderr naming the cause and exit 1, at either site; the duration's end, exit
+0. Before the start, a site that hears nothing from the other within ``--wait`` s says so
+in one line, exit 2.
+
 Per step a site's log holds, besides the usual keys of its copy of the law (both arms'
 rows: its own arm's as it moved, the other's as received): ``link_delay`` the one-way
 delay of the newest packet received in that step (s, measured on the handshake's clock:
@@ -31,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import RedteleopError, ScenarioError
+from ..errors import HandshakeTimeout, RedteleopError, ScenarioError
 from ..network import handshake as hs
 from ..network.channel import Channel
 from ..network.keys import load_key
@@ -39,8 +47,8 @@ from ..network.link import SitePlant, SiteLink
 from ..network.transport import UdpTransport, parse_address
 from ..plants import Plant
 from ..sim import scenario as scn
-from .cli import _device
-from .runner import MAX_OVERRUNS, RealtimeRunner, run_keeping_partial
+from .cli import _device, realtime_options, stop_status
+from .runner import RealtimeRunner, run_keeping_partial
 from .session import live_setup
 from .status import StatusLine
 
@@ -113,6 +121,11 @@ def run_site(role: str, args: Any) -> int:
         raise RedteleopError(f"--duration must be > 0, got {args.duration}")
     if not args.timeout > 0:
         raise RedteleopError(f"--timeout must be > 0 s, got {args.timeout}")
+    if not args.peer_timeout >= args.timeout:
+        raise RedteleopError(f"--peer-timeout must be at least --timeout ({args.timeout:g} s: the slave holds "
+                             f"first), got {args.peer_timeout}")
+    if not args.wait > 0:
+        raise RedteleopError(f"--wait must be > 0 s (inf: forever), got {args.wait}")
     out = args.out or Path(f"{role}.npz")
     if out.is_dir():
         raise RedteleopError(f"--out {out}: a folder; give a file, e.g. {out / (role + '.npz')}")
@@ -136,7 +149,9 @@ def run_site(role: str, args: Any) -> int:
         host, port = parse_address(args.connect, "--connect")
         transport = UdpTransport((_bind_for(host), 0))
     try:
-        link = SiteLink(role, ctrl, key, transport, channel=channel, timeout=args.timeout, compensation=compensation)
+        # the runner is built below: the link asks it for a safe stop when the peer is gone
+        link = SiteLink(role, ctrl, key, transport, channel=channel, timeout=args.timeout, compensation=compensation,
+                        peer_timeout=args.peer_timeout, on_gone=lambda kind, message: runner.request_stop(kind, message))
         link.prepare(setup.q0, np.zeros(tele.nv), 0.0)
         duration = args.duration if args.duration is not None else setup.duration
         xi0 = setup.scenario.get("initial", {}).get("xi_d0")
@@ -145,9 +160,9 @@ def run_site(role: str, args: Any) -> int:
             status = StatusLine()
         runner = RealtimeRunner(tele, ctrl, SitePlant(parts["plant"], link), setup.q0, setup.dt, input=device,
                                 coupling=parts["coupling"], duration=duration, status=status, xi_d0=xi0,
-                                priority=args.priority or None, before_step=link.before_step,
-                                after_step=link.after_step, max_overruns=args.max_overruns or MAX_OVERRUNS,
-                                velocity_factor=setup.velocity_factor, torque_factor=setup.torque_factor)
+                                before_step=link.before_step, after_step=link.after_step, on_stop=link.stopping,
+                                **realtime_options(args), velocity_factor=setup.velocity_factor,
+                                torque_factor=setup.torque_factor)
         # everything the loop calls is compiled or loaded before the start is agreed: on a
         # loaded machine that takes longer than the handshake's lead
         runner.warm_up()
@@ -155,11 +170,15 @@ def run_site(role: str, args: Any) -> int:
         if role == "slave":
             print(f"slave {setup.scenario.get('name', args.scenario)}: {tele.master.name}/{tele.slave.name}, "
                   f"{tele.task} task, dt = {setup.dt:g} s; listening on {host}:{transport.address[1]}", flush=True)
-            handshake, responder = hs.listen(transport, key, info, args.wait, rejected)
-            link.attach(handshake, responder)
-        else:
-            handshake = hs.connect(transport, key, info, transport.resolve(host, port), args.wait)
-            link.attach(handshake)
+        try:
+            if role == "slave":
+                handshake, responder = hs.listen(transport, key, info, args.wait, rejected)
+                link.attach(handshake, responder)
+            else:
+                handshake = hs.connect(transport, key, info, transport.resolve(host, port), args.wait)
+                link.attach(handshake)
+        except HandshakeTimeout as err:
+            raise HandshakeTimeout(f"{err} (--wait S waits longer)") from None
         for cause, count in rejected.items():
             link.rejected[cause] += count
         runner.start_at_ns = handshake.start_ns
@@ -189,4 +208,5 @@ def run_site(role: str, args: Any) -> int:
           f"{site['rejected_total']} refused {site['rejected'] or ''}; one-way delay p50 {delay.get('p50', float('nan')):.0f} "
           f"us p99 {delay.get('p99', float('nan')):.0f} us; late p99 {late['p99']:.0f} us; {holds} holds; "
           f"log saved to {out}", flush=True)
-    return 0
+    held = "the clutch released" if role == "master" else "the slave held"
+    return stop_status(log, role, f"{held}; log saved to {out}")

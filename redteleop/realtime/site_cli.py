@@ -17,7 +17,12 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..errors import RedteleopError
-from .cli import INPUTS
+from ..network.link import PEER_TIMEOUT, TIMEOUT
+from .cli import INPUTS, add_realtime_arguments
+
+#: The longest wait (s) for the other site at the start, by role: the slave is started
+#: first and waits for a person to start the master; the master finds a waiting slave.
+WAIT = {"slave": 300.0, "master": 10.0}
 
 
 def add_parsers(sub: Any) -> None:
@@ -51,15 +56,16 @@ def add_parsers(sub: Any) -> None:
                        help="emulated one-way delay added to the received stream, s (the existing Channel)")
         p.add_argument("--jitter", type=float, metavar="S", help="emulated jitter of the received stream, s")
         p.add_argument("--loss", type=float, metavar="P", help="emulated loss probability of the received stream")
-        p.add_argument("--timeout", type=float, default=0.05,
-                       help="watchdog: hold after this long without a valid packet, s (default 0.05)")
-        p.add_argument("--wait", type=float, default=None if role == "slave" else 10.0,
-                       help="the longest wait for the other site at the start, s (slave default: forever; "
-                            "master: 10)")
-        p.add_argument("--max-overruns", type=int, default=None,
-                       help="consecutive overruns that stop the site safely (default 200)")
-        p.add_argument("--priority", type=int, metavar="N", default=0,
-                       help="run the loop under SCHED_FIFO priority N (1-99; needs root or CAP_SYS_NICE)")
+        p.add_argument("--timeout", type=float, default=TIMEOUT, metavar="S",
+                       help=f"watchdog: hold after this long without a valid packet, s (default {TIMEOUT:g})")
+        p.add_argument("--peer-timeout", type=float, default=PEER_TIMEOUT, metavar="S",
+                       help=f"the other site is gone after this long without a valid packet, s (default "
+                            f"{PEER_TIMEOUT:g}; at least --timeout): this site stops safely, exit 1")
+        wait = WAIT[role]
+        p.add_argument("--wait", type=float, default=wait, metavar="S",
+                       help=f"the longest wait for the other site at the start, s (default {wait:g}; inf: forever); "
+                            "then one line, exit 2")
+        add_realtime_arguments(p, "site")
     k = sub.add_parser("keygen", help="write a new shared key for two sites (mode 0600)")
     k.add_argument("file", type=Path, help="the key file to write")
     k.add_argument("--force", action="store_true", help="replace an existing file")

@@ -35,8 +35,11 @@ from tests.paths import ROOT
 SCENARIO = "free-motion"
 ENV = {**os.environ, "PYTHONUNBUFFERED": "1"}
 #: The logic is checked here, not the timing: a loaded machine may stall a loop for tens of
-#: ms, which neither stops a site (overruns) nor, outside the watchdog's test, holds it.
-RELAXED = ("--max-overruns", "1000000", "--timeout", "1.0")
+#: ms, which neither stops a site (overruns) nor, outside the watchdog's test, holds it; a
+#: site that lags the other by seconds is not stopped as if its peer were gone (the tests
+#: where it is gone give --peer-timeout after these); and the loops keep the normal
+#: scheduler (a loop behind its period at SCHED_FIFO never sleeps: it would take a core).
+RELAXED = ("--max-overruns", "1000000", "--timeout", "1.0", "--peer-timeout", "600", "--priority", "0")
 #: Both arms start at home.
 HOME = {"initial.master_offset": 0.0, "initial.slave_offset": 0.0}
 AT_HOME = tuple(a for key, value in HOME.items() for a in ("--set", f"{key}={value}"))

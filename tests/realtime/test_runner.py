@@ -1,8 +1,8 @@
 """The real-time runner's logic on a fake clock (redteleop.realtime.runner): the absolute
 schedule, the lateness and compute statistics, what counts as an overrun, the stop after
 exactly ``max_overruns`` consecutive overruns and the safe stop it takes (the clutch
-released, the hand held, the log kept), the input's stops (error, stalled heartbeat, quit)
-and presses, the prefault helper. The clock moves only when the loop sleeps or a step
+released, the hand held, the log kept), the input's stops (error, stalled heartbeat, quit),
+a stop a hook requests, and presses, the prefault helper. The clock moves only when the loop sleeps or a step
 spends time the test gives it, so every count and every time here is exact; nothing
 depends on the machine's speed. The real-time runs on the wall clock are in
 tests/realtime/test_realtime.py."""
@@ -354,6 +354,29 @@ def test_a_stalled_heartbeat_stops_safely_at_the_first_step_past_the_stall_limit
     assert stop["kind"] == "input" and stop["safe"] and "stalled" in stop["message"]
     assert stop["step"] == 100 + 251 and "0.25 s" in stop["message"]
     assert log.steps == 351 + 10 and ctrl.calls == [(351, "clutch", False)]
+
+
+def test_a_requested_stop_is_safe_from_the_next_step_and_tells_on_stop_once(tele):
+    """A hook asks for a safe stop at step 150 (a site whose peer fell silent): it begins
+    at step 151 as an overrun's does (the clutch released once, the hold), the log's stop
+    has the asked kind and message, ``on_stop`` hears of it once with that Stop; a second
+    request changes nothing."""
+    clock = FakeClock()
+    seen: list[rn.Stop] = []
+
+    def before(k, t, q, v):
+        if k >= 150:
+            runner.request_stop("peer", f"the slave stopped sending (asked at step {k})")
+
+    runner, ctrl = _runner(tele, clock, hold=0.02, duration=1.0, before_step=before, on_stop=seen.append)
+    log = runner.run()
+    stop = log.meta["stop"]
+    assert (stop["kind"], stop["message"], stop["step"], stop["safe"]) == \
+        ("peer", "the slave stopped sending (asked at step 150)", 151, True)
+    assert log.steps == 151 + 20 and ctrl.calls == [(151, "clutch", False)]
+    assert [(s.kind, s.step, s.safe) for s in seen] == [("peer", 151, True)]
+    with pytest.raises(RedteleopError, match="request_stop: kind and message are strings"):
+        runner.request_stop("", "why")
 
 
 def test_quit_stops_before_the_step_it_is_seen_at_without_a_hold(tele):
