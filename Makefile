@@ -10,7 +10,6 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	@echo "make: installing redteleop and its dependencies into $(VENV), once (about 1 min)..."
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
@@ -20,10 +19,12 @@ demo: $(STAMP)
 	$(BIN)/redteleop run free-motion
 
 # two pytest workers (pytest-xdist); the tests of the compiled step are one group
-# (tests/conftest.py), so one worker compiles the kernels while the other runs the rest
+# (tests/conftest.py), so one worker compiles the kernels while the other runs the rest;
+# mypy checks the package meanwhile (either failing fails the target)
 test: $(STAMP)
-	$(BIN)/python -m mypy
-	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
+	@$(BIN)/python -m mypy & mypy=$$!; \
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup; status=$$?; \
+	wait $$mypy || exit 1; exit $$status
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/control_rate.py
