@@ -12,8 +12,10 @@ is an input of the law. It is slow on purpose: every line is one equation.
 Beyond the paper (README "Contact: force feedback, limits, scaling, clutch"), written from
 that text: force reflection k_f, motion scaling K_p, the live changes of both along a C3
 ramp, the clutch (the slave's reference r = hold + kappa K_p (x_m - anchor), re-anchored
-where it stands at each release, engagement or k_p change, kappa ramping over ``ramp`` to
-engage and a fifth of it to release), the torque and task-force limits with anti-windup, a
+where it is at each engagement or k_p change and moved to the slave at each release, the
+jump of s_T taken by the observer's offset s_T0, kappa ramping over ``ramp`` to engage and a fifth of it to release,
+the coordination rows' force estimate moving with kappa K_p, the reflection weighted by
+1 - (1 - kappa)^31), the torque and task-force limits with anti-windup, a
 known added torque and a given environment force to reflect.
 
 ``benchmarks/control_rate.py`` times it as (c); ``tests/backends/test_fast_path.py`` checks the
@@ -93,6 +95,9 @@ def _septic(t, t0, T):
 #: A release ramps the coupling down in this fraction of the engaging ramp (README: "a
 #: fifth of it to release").
 RELEASE_FRACTION = 1.0 / 5.0
+#: The reflected force is weighted by 1 - (1 - kappa)^31 (README: the master feels the
+#: contact until the slave has let go).
+REFLECTION_ORDER = 31
 
 
 def _jlog3_rate(w, w_dot):
@@ -308,7 +313,8 @@ class ReferenceController:
 
     def clutch(self, engaged: bool) -> None:
         """Release (False) or engage (True) the clutch from the next step on: the slave's
-        reference is re-anchored where it stands and the coupling kappa moves from its
+        reference is re-anchored where it is (engage) or moved to the slave, s_T's jump into
+        s_T0 (release), and the coupling kappa moves from its
         present value along the C3 ramp (``ramp`` to engage, a fifth of it to release)."""
         self.clutch_target = 1.0 if engaged else 0.0
 
@@ -347,16 +353,30 @@ class ReferenceController:
         M, C, nle, x, J, J_dot = self._model(q, v)
 
         # Motion scaling K_p(t), the clutch's coupling kappa(t) and reflection k_f(t): a new
-        # k_p or a release / engagement of the clutch re-anchors the slave's reference
-        # r = hold + kappa K_p (x_m - anchor) where it is now (r does not jump), then K_p and
-        # kappa move along their ramps from their present values.
+        # k_p or an engagement re-anchors the slave's reference r = hold + kappa K_p (x_m - anchor)
+        # where it is now (r does not jump); a release moves it to the slave (hold = x_s,
+        # anchor = x_m), the jump of s_T = e_2_dot + e_2 going into the observer's offset s_T0
+        # so that F_T_hat does not jump. Then K_p and kappa move along their ramps from their
+        # present values.
         x_m = x[:m]
         kp_changed = not np.array_equal(self.k_p, self.kp_to)
         clutch_changed = self.clutch_target != self.kappa_to
         if kp_changed or clutch_changed:
-            kp_now = self.kp_from + (self.kp_to - self.kp_from) * _septic(t, self.kp_switch, self.ramp)[0]
-            kappa_now = self._coupling(t)[0]
-            self.hold = self.hold + kappa_now * kp_now * (x_m - self.anchor)
+            s_kp_now, s_kp_dot_now, _ = _septic(t, self.kp_switch, self.ramp)
+            kp_now = self.kp_from + (self.kp_to - self.kp_from) * s_kp_now
+            kappa_now, kappa_dot_now, _ = self._coupling(t)
+            d = x_m - self.anchor
+            r_before = self.hold + kappa_now * kp_now * d
+            if clutch_changed and self.clutch_target == 0.0:
+                C_dot_now = kappa_dot_now * kp_now + kappa_now * (self.kp_to - self.kp_from) * s_kp_dot_now
+                # r: r_before -> x_s, r_dot: C_dot d + C x_m_dot -> C x_m_dot
+                jump = np.concatenate([np.zeros(m), C_dot_now * d - (x[m:] - r_before)])
+                self.s_T0 = self.s_T0 + jump
+                if g.observer == "implicit":
+                    self.s_T_prev = self.s_T_prev + jump
+                self.hold = x[m:].copy()
+            else:
+                self.hold = r_before
             self.anchor = x_m.copy()
             if kp_changed:
                 self.kp_from, self.kp_to, self.kp_switch = kp_now, self.k_p.copy(), float(t)
@@ -439,7 +459,8 @@ class ReferenceController:
         A = J @ M_inv @ J.T
         f_hat = np.linalg.inv(A) @ J @ M_inv @ F_hat
         f_e = f_hat[m:] if self.f_e_in is None else self.f_e_in
-        reflected = np.concatenate([k_f * kappa * A[:m, :m] @ f_e, np.zeros(m)])  # k_f kappa A_1 f_e
+        w = 1.0 - (1.0 - kappa) ** REFLECTION_ORDER                              # the reflection's weight
+        reflected = np.concatenate([k_f * w * A[:m, :m] @ f_e, np.zeros(m)])      # k_f w A_1 f_e
         eta_d_dot = F_T_hat + reflected - B_T @ self.eta_d - C_T @ lam            # (52')
         phi_dot = dphi @ xi_d_dot[:m]
         xi2_ddot = eta_d_dot[m:]
@@ -497,6 +518,13 @@ class ReferenceController:
         self.int_sgn_sT = self.int_sgn_sT + dt * advance * (sigma_T if implicit else _sgn(s_T, eps))
         if implicit:
             self.s_T_prev, self.F_T_hat_prev = s_T, F_T_hat
+        # the coordination rows' force of (64) moves with the coupling C = kappa K_p:
+        # F_T_hat_2 by F_T_hat_1 dC (explicit Euler), through int s_T (and the last step's
+        # estimate, which the implicit multiplier's prediction reads)
+        shift = dt * np.diag(C_p_dot) * F_T_hat[:m]
+        self.int_sT = self.int_sT - on * np.concatenate([np.zeros(m), shift]) / (g.K_T + 1)
+        if implicit:
+            self.F_T_hat_prev = self.F_T_hat_prev + on * np.concatenate([np.zeros(m), shift])
         return tau
 
     def add_torque(self, tau=None) -> None:

@@ -135,11 +135,13 @@ class RedundantTeleopController:
         return self.data.step_into(t, q, v, out)
 
     def clutch(self, engaged: bool) -> None:
-        """Engage or release the clutch from the next step on. Released, the slave holds its
-        pose while the master follows the operator alone; engaged again, the coupling
-        resumes from the current offset (no torque step): the slave follows the master's
-        displacement since re-engagement times k_p. The coupling moves along a C3 ramp of
-        ``clutch_ramp`` s when engaging, a fifth of it when releasing."""
+        """Engage or release the clutch from the next step on. Released, the slave holds where
+        it stood at the release (its reference ends at its position there, and in contact it
+        keeps the force it had) while the master follows the operator alone; engaged again,
+        the coupling resumes from the current offset (no torque step): the slave follows the
+        master's displacement since re-engagement times k_p. The coupling moves along a C3
+        ramp of ``clutch_ramp`` s when engaging, a fifth of it when releasing
+        (``redteleop.law.feedback``, "The clutch's release")."""
         if not isinstance(engaged, (bool, np.bool_)):
             raise RedteleopError(f"clutch(engaged): expected True or False, got {engaged!r}")
         self.data.commands[self._clutch_at] = 1.0 if engaged else 0.0

@@ -29,13 +29,60 @@ the stiffness A_1^-1 C_T, in N/m); with a small C_T the ratio |f_e| / |f_h| tend
 K_p = diag(k_p on the position rows, 1 on orientation rows); it is still its own inverse,
 so (58) keeps its form. e_2 = x_s - r with the slave's reference
 r = hold + kappa K_p (x_m - anchor) (:func:`slave_reference_into`): a change of the
-clutch re-anchors it where the slave stands (hold, anchor in the state) so that e_2 does
-not jump, and the coupling kappa ramps between 1 (engaged) and 0 (released: the slave
-holds its pose while the master follows the operator alone). A live change of k_p
+clutch re-anchors it (hold, anchor in the state) without a torque step, and the
+coupling kappa ramps between 1 (engaged) and 0 (released: the slave holds where it stood
+while the master follows the operator alone). A live change of k_p
 (``RedundantTeleopController.set_motion_scale``) re-anchors the reference the same way
 and moves K_p to its new value along the clutch's C3 ramp, so that r, r_dot and the
 feedforward stay continuous; a live change of k_f (``set_reflection``) moves k_f along
 the same ramp.
+
+**The clutch's release.** A release at t_r moves the slave's reference to the slave:
+hold = x_s(t_r), anchor = x_m(t_r), so that on the ramp
+
+    r(t) = x_s(t_r) + kappa(t) K_p (x_m(t) - x_m(t_r)),
+
+the master's motion since the switch fading out with kappa and r = x_s(t_r) exactly once
+kappa = 0: the slave holds where it stood, not where its reference was (the reference
+r(t_r) = x_s(t_r) - e_2(t_r) would leave it to travel its e_2, 8 mm and 2.5 s after a
+watchdog's hold). The reference jumps by e_2(t_r), and s_T = e_2_dot + e_2 with it
+(:func:`release_jump`; also by the old ramp's rate term if the release comes mid-ramp),
+but e_2 reaches the torque only through s_T - s_T0 and the integrals of (64) and through
+e_2_dot in (61); the jump goes into the observer's offset s_T0 (and the implicit
+observer's last s_T), so F_T_hat and the torque do not jump, and from there on s_T is the
+slave's own motion about where it stood: at rest in contact s_T = 0 and the integrals stop
+growing, so the slave keeps the force it had instead of winding it up toward a reference
+inside the contact. Keeping r continuous instead (hold = x_s, anchor = x_m - (r - x_s) /
+(kappa K_p): r moves from r(t_r) to x_s over the release ramp) moves the reference at up
+to 11 e_2 per second over the 0.2 s ramp, and the law follows it: (K_T + 1) times the
+swing of s_T pushes the slave off where it stood (on a 2e4 N/m floor with a 14 mm offset
+it lifted 3 mm and slid 4 mm). Engaging (and a change of k_p) keeps hold = r, anchor = x_m:
+r does not jump and the slave follows the master's displacement since the switch.
+
+The coupling also moves the force the coordination rows of (64) estimate: in
+x_bar_2 = C x_m - x_s it is C F_T_1 - F_T_s (the master's task force times C, less the
+slave's own), and the slave's command (58) carries F_T_hat_2 - C F_T_hat_1. Engaged in
+contact, the slave's compensation of the contact is split between the two; as C falls to
+0 over a release, F_T_hat_2 would keep the C F_T_1 it had (the operator's push that held
+the slave in contact through the master) until the integrals of (64) unlearn it, and the
+slave would press harder by that much. So wherever C moves, F_T_hat_2 moves with it by
+F_T_hat_1 dC (:func:`coupling_transfer_into`; explicit Euler with C's rate, through the
+s_T integral): the known part of the change, which leaves the estimation error changed by
+(F_T_hat_1 - F_T_1) dC only and the slave's compensation F_T_hat_2 - C F_T_hat_1 where it
+was. A constant C (the paper's law) moves nothing.
+
+And the reflection (52') fades with the clutch, and the master it no longer holds
+accelerates under the operator's push; the slave, coupled by kappa K_p, takes that
+acceleration into the contact. With the reflected force weighted by kappa itself the
+push that reaches the slave is kappa (1 - kappa) of the reflected force, a quarter of it
+mid-ramp (in rigid-contact-feedback the table's force still rose by a third with the two
+measures above). Weighted by w = 1 - (1 - kappa)^n (:func:`reflection_weight`) it is
+kappa (1 - kappa)^n, at most (n / (n + 1))^n / (n + 1) (at kappa = 1 / (n + 1)): 1.2 % for
+n = 31 (4.9 % at n = 7 let the table's force rise by 12 %). The master keeps feeling the
+contact until the slave has let go (on a full release w = 1 - s^31 of the release ramp s:
+the reflection leaves in the ramp's last third), and on engaging it feels the held contact
+early in the ramp (w > 0.95 from kappa = 0.1 on); w is a polynomial in kappa, so it is as
+smooth as kappa through every switch, and w = 1 engaged exactly.
 
 **Saturation and anti-windup.** tau is clipped to +-tau_max (the effort limits by
 default). The observer (32) must integrate the input the arm actually received, so
@@ -86,7 +133,7 @@ def septic(t, t_start, duration):
 
 
 #: A release ramps the coupling down in this fraction of the engaging ramp: released, the
-#: slave should come to rest soon (it holds where it stops), engaged, it should blend in.
+#: slave should come to rest soon (it holds where it stood), engaged, it should blend in.
 RELEASE_FRACTION = 0.2
 
 
@@ -104,6 +151,51 @@ def clutch_coupling(t, kappa0, kappa1, t_switch, ramp):
     r, rd, rdd = septic(t, t_switch, ramp)
     span = kappa1 - kappa0
     return kappa0 + span * r, span * rd, span * rdd
+
+
+#: The order n of the reflection's weight 1 - (1 - kappa)^n (:func:`reflection_weight`).
+REFLECTION_ORDER = 31
+
+
+@jitable
+def reflection_weight(kappa):
+    """The weight w = 1 - (1 - kappa)^n of the reflected force k_f w A_1 f_e at the coupling
+    kappa (module docstring, "The clutch's release"): 0 released, 1 engaged, smooth in
+    kappa, and near 1 wherever the coupling is not near 0."""
+    return 1.0 - (1.0 - kappa) ** REFLECTION_ORDER
+
+
+@jitable
+def release_jump(hold, anchor, x_m, x_s, c, c_dot):
+    """One row of a release that moves the slave's reference from r = hold + c (x_m - anchor)
+    (rate c_dot (x_m - anchor) + c x_m_dot; c = kappa K_p and its rate at the switch) to the
+    slave, hold = x_s, anchor = x_m (rate c x_m_dot, the new ramp starting at rest): returns
+    the jump of s_T = e_2_dot + e_2 there, which the observer's offset s_T0 takes (module
+    docstring, "The clutch's release")."""
+    d = x_m - anchor
+    return c_dot * d - (x_s - (hold + c * d))
+
+
+@jitable
+def coupling_transfer_into(int_s, F_prev, F_T_hat, kp_from, kp_to, s, s_dot, kappa, kappa_dot, K_T, on, dt,
+                           implicit):
+    """The coordination rows' estimate (64) moved by F_T_hat_1 d(kappa K_p) over the step
+    (module docstring, "The clutch's release"): through their s_T integral ``int_s`` (the
+    estimate is -(K_T + 1) on times it) and, for the implicit observer, through the last
+    step's estimate ``F_prev`` too, so that the multiplier's prediction sees the same force.
+    K_p's ramp s, s_dot and kappa, kappa_dot as for :func:`slave_reference_into`."""
+    m = kp_from.shape[0]
+    k1 = (K_T + 1.0) * on
+    if k1 == 0.0:
+        return
+    for i in range(m):
+        span = kp_to[i] - kp_from[i]
+        c_dot = kappa_dot * (kp_from[i] + span * s) + kappa * (span * s_dot)
+        if c_dot != 0.0:
+            d = dt * c_dot * F_T_hat[i]
+            int_s[m + i] -= d / k1
+            if implicit:
+                F_prev[m + i] += d
 
 
 @jitable

@@ -41,8 +41,8 @@ from ._layouts import (inputs_at, refs_output, unpack_arm, unpack_arm_work, unpa
 from .algebra import all_finite, bmv_into, dot, matvec_into
 from .coordinates import frame_jacobians_into, task_coordinates_into
 from .dynamics import joint_space_into
-from .feedback import (clutch_coupling, clutch_ramp, reflect_into, saturate_into, septic, slave_reference_into,
-                       tool_force_into)
+from .feedback import (clutch_coupling, clutch_ramp, coupling_transfer_into, reflect_into, reflection_weight,
+                       release_jump, saturate_into, septic, slave_reference_into, tool_force_into)
 from .jit import HAVE_NUMBA, jitable
 from .nullspace import null_control_into
 from .observers import (IMPLICIT, PAPER, rise_estimate_into, rise_estimate_rows_into, rise_implicit_into,
@@ -155,8 +155,10 @@ def control_step(t, pose, c, commands, state, out, w, v, g_grav1, g_grav2, arm1,
     x_dot = w.x_dot
     bmv_into(x_dot, J1, J2, v)
     # The clutch and the motion scale (redteleop.law.feedback): a change of the clutch's
-    # target or of k_p re-anchors the slave's reference where it stands (no jump of e_2)
-    # and ramps the coupling kappa, or K_p, from its present value.
+    # target or of k_p re-anchors the slave's reference and ramps the coupling kappa, or
+    # K_p, from its present value. A release moves the reference to the slave, its jump of
+    # s_T taken into the observer's offset (release_jump): the slave holds where it stands
+    # and the torque does not jump; otherwise r does not jump.
     kp_from = st.kp_from
     kp_to = st.kp_to
     kp_moved = False
@@ -164,11 +166,20 @@ def control_step(t, pose, c, commands, state, out, w, v, g_grav1, g_grav2, arm1,
         if kp[i] != kp_to[i]:
             kp_moved = True
     if cm.clutch_target != clutch[1] or kp_moved:
-        kap, _, _ = clutch_coupling(t, clutch[0], clutch[1], clutch[2], clutch_ramp(c.clutch_ramp, clutch[1]))
-        rk, _, _ = septic(t, st.kp_switch[0], c.clutch_ramp)
+        kap, kap_dot, _ = clutch_coupling(t, clutch[0], clutch[1], clutch[2], clutch_ramp(c.clutch_ramp, clutch[1]))
+        rk, rk_dot, _ = septic(t, st.kp_switch[0], c.clutch_ramp)
+        releasing = cm.clutch_target != clutch[1] and cm.clutch_target < 0.5
         for i in range(m):
-            kp_now = kp_from[i] + (kp_to[i] - kp_from[i]) * rk
-            hold[i] += kap * kp_now * (x[i] - anchor[i])
+            span = kp_to[i] - kp_from[i]
+            kp_now = kp_from[i] + span * rk
+            if releasing:
+                jump = release_jump(hold[i], anchor[i], x[i], x[m + i], kap * kp_now, kap_dot * kp_now + kap * (span * rk_dot))
+                st.s_T0[m + i] += jump
+                if implicit:
+                    st.s_T_prev[m + i] += jump
+                hold[i] = x[m + i]
+            else:
+                hold[i] += kap * kp_now * (x[i] - anchor[i])
             anchor[i] = x[i]
             if kp_moved:
                 kp_from[i] = kp_now
@@ -201,13 +212,14 @@ def control_step(t, pose, c, commands, state, out, w, v, g_grav1, g_grav2, arm1,
     rise_estimate_rows_into(F_T_hat, s_T, st.s_T0, st.int_s_T, st.int_sgn_s_T, G.K_T, G.beta3, G.beta4, on)
     if implicit:  # the multiplier solved against s_T one step on; into sgn_K for the integral
         rise_implicit_rows_into(F_T_hat, w.sgn_K, s_T, st.s_T_prev, st.F_T_hat_prev, G.beta3, G.beta4, on, dt)
-    # The tool-point forces the joint-space estimate implies, and the reflection (52').
+    # The tool-point forces the joint-space estimate implies, and the reflection (52'),
+    # weighted by the clutch's coupling.
     f_h = o.f_hat[:m]
     f_e = o.f_hat[m:]
     tool_force_into(a1.A, a1.Ainv, f_h, a1.f_tmp, d1.Jf, J1, F_hat[:n1])
     tool_force_into(a2.A, a2.Ainv, f_e, a2.f_tmp, d2.Jf, J2, F_hat[n1:])
     f_ref = cm.f_e_in if cm.f_e_given != 0.0 else f_e
-    reflect_into(w.F_T_in, a1.f_tmp, F_T_hat, a1.A, f_ref, k_f * kappa)
+    reflect_into(w.F_T_in, a1.f_tmp, F_T_hat, a1.A, f_ref, k_f * reflection_weight(kappa))
     eta_dot = w.eta_dot
     target_acceleration_into(eta_dot, w.lam, st.xi_d, st.eta_d, st.Phi, w.F_T_in, G.B_T, G.C_T, gamma)
     matvec_into(w.phi_dot, dphi, xi_dot[:m])
@@ -302,6 +314,9 @@ def control_step(t, pose, c, commands, state, out, w, v, g_grav1, g_grav2, arm1,
         for i in range(K):
             st.s_T_prev[i] = s_T[i]
             st.F_T_hat_prev[i] = F_T_hat[i]
+    # a moving coupling kappa K_p moves the coordination rows' force by F_T_1 d(kappa K_p)
+    coupling_transfer_into(st.int_s_T, st.F_T_hat_prev, F_T_hat, kp_from, kp_to, rk, rk_dot, kappa, kappa_dot,
+                           G.K_T, on, dt, implicit)
     return sigma, angle
 
 

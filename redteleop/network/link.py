@@ -25,8 +25,8 @@ the step's input. With an emulated channel (``channel``: a
 the site's step time, so ``--delay 0.1`` on localhost is a 100 ms link.
 
 The watchdog: when no valid packet has arrived for ``timeout`` s, the slave holds (the
-clutch's release path: the reference re-anchors where the slave stands and the slave
-comes to rest within a fifth of the clutch ramp) and the master stops reflecting (k_f
+clutch's release path: the reference ends where the slave stands and the slave
+comes to rest there within a fifth of the clutch ramp) and the master stops reflecting (k_f
 ramps to 0). When packets return the site re-synchronises (the other arm's state is the
 new one before anything uses it) and re-engages along the clutch ramp: the slave's clutch
 re-anchors on the master as it now stands (no jump of e_2), the master's k_f ramps back.

@@ -17,6 +17,8 @@ from typing import Any, Callable
 import numpy as np
 import pinocchio as pin
 
+from ..law.feedback import reflection_weight
+
 #: The lines a second.
 RATE = 5.0
 #: The window of the live lateness statistics, s.
@@ -26,7 +28,8 @@ WINDOW = 1.0
 def forces(runner: Any, k: int) -> tuple[float, float, float]:
     """(|hand force|, |contact force|, |reflected force|) at step k, N: the coupling's force
     on the master, the environment's on the slave (the plant's truth, for the person's
-    eyes only), and k_f kappa |f_e_hat|, the part of the master's push-back that
+    eyes only), and k_f w(kappa) |f_e_hat| (the weight of
+    ``redteleop.law.feedback.reflection_weight``), the part of the master's push-back that
     reflection adds (the controller's estimate)."""
     coupling = runner.coupling
     hand = float(np.linalg.norm(coupling.wrench[:3])) if coupling is not None else 0.0
@@ -35,7 +38,7 @@ def forces(runner: Any, k: int) -> tuple[float, float, float]:
     row = runner.OUT[k]
     m = runner.tele.m
     f_e = row[out["f_hat"]][m:m + 3]
-    reflected = float(row[out["k_f"]] * row[out["kappa"]] * np.linalg.norm(f_e))
+    reflected = float(row[out["k_f"]] * reflection_weight(float(row[out["kappa"]])) * np.linalg.norm(f_e))
     return hand, contact, reflected
 
 

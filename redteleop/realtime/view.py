@@ -11,7 +11,7 @@ a copy that changed under it), and the viewer process reads the latest complete 
 The frame: both arms, the target xi_1 (red sphere), the hand target (green sphere) and
 three arrows: the hand's force on the master (green, at the master's tool), the contact
 force on the slave (red, at the slave's tool: the plant's truth, for the eyes only) and
-the reflected force, k_f kappa f_e_hat (purple, at the master's tool: the controller's
+the reflected force, k_f w(kappa) f_e_hat (purple, at the master's tool: the controller's
 estimate it feeds back); the last two start a few cm in front of their tool
 (:data:`ARROW_OFFSET`) so that the arm does not hide them. The meshcat server lives in the parent (``url()``,
 ``jupyter_cell()``, ``static_html()`` work during and after the run).
@@ -30,6 +30,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import RedteleopError
+from ..law.feedback import reflection_weight
 from ..model import Teleoperator
 from ..viz import Viewer, import_meshcat, normalize_scene, stop_server
 
@@ -156,7 +157,7 @@ class LiveProcess:
             b[w["contact"]] = self._contact[k]
         b[w["F"]] = runner.FF[k]
         b[w["f_e"]] = row[fe:fe + 3]
-        b[w["k_f"]] = row[i_kf] * row[i_kappa]
+        b[w["k_f"]] = row[i_kf] * reflection_weight(row[i_kappa])
         b[w["engaged"]] = runner.COMMAND[k, 0]
         b[0] += 1.0          # even: complete
 

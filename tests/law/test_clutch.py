@@ -3,9 +3,10 @@ checked against what the README documents and against the literal reference exte
 it (``benchmarks/reference.py``): the coupling kappa follows the C3 ramp
 35 s^4 - 84 s^5 + 70 s^6 - 20 s^7 from its present value, over ``clutch_ramp`` to engage and
 a fifth of it to release; the slave's reference is r = hold + kappa K_p (x_m - anchor),
-re-anchored where it stands at each release or engagement (and held where the slave is
-when the controller is reset released), with its rate carrying the ramp's; and the whole
-law through releases and engagements, also mid-ramp, is the reference's.
+re-anchored where it is at each engagement (r does not jump) and moved to the slave at each
+release (and held where the slave is when the controller is reset released), with its rate
+carrying the ramp's; and the whole law through releases and engagements, also mid-ramp, is
+the reference's.
 
 The slave's reference is read off the logged signals, not the controller's state:
 e_T's lower half is x_s - r and its rate (s_T - e_T)'s lower half is x_s_dot - r_dot
@@ -136,40 +137,55 @@ def _kp(tele):
     return K
 
 
-def test_slave_reference_is_reanchored_where_it_stands(run):
+def _documented_anchors(x, kappa, K, events, started_released):
+    """hold and anchor at each step from the README alone: at reset hold = 0, anchor = 0
+    (engaged) or hold = x_s(t0), anchor = x_m(t0) (released: the slave holds where it
+    starts); at an engagement hold = r there by the formula in force before it (r does not
+    jump); at a release hold = x_s there (r moves to the slave); anchor = x_m at both."""
+    m = K.shape[0]
+    hold, anchor = (x[0, m:].copy(), x[0, :m].copy()) if started_released else (np.zeros(m), np.zeros(m))
+    out = []
+    for k in range(STEPS):
+        if k in events:
+            hold = hold + kappa[k] * K * (x[k, :m] - anchor) if events[k] else x[k, m:].copy()
+            anchor = x[k, :m].copy()
+        out.append((hold, anchor))
+    return out
+
+
+def test_slave_reference_is_reanchored_at_each_change(run):
     """r read off the log (x_s - e_T's lower half) is at every step hold + kappa K_p
-    (x_m - anchor), with hold and anchor those the README says each change sets: at reset
-    hold = 0, anchor = 0 (engaged) or hold = x_s(t0), anchor = x_m(t0) (released: the slave
-    holds where it starts); at each release or engagement anchor = x_m there and hold = r
-    there by the formula in force before it (r does not jump, also when the change comes
-    mid-ramp). 1e-12 m: the same additions in another order. While released and settled, r
-    is constant although the master moves."""
+    (x_m - anchor), with hold and anchor those the README says each change sets
+    (:func:`_documented_anchors`): an engagement does not move r, also when it comes
+    mid-ramp; a release moves it to the slave. 1e-12 m: the same additions in another
+    order. While released and settled, r is constant although the master moves, and it is
+    the slave's position at the release (or at a reset released)."""
     task, started_released, tele, events, rows = run
     m = tele.m
     K = _kp(tele)
     kappa = _documented_coupling(events, started_released, STEPS)[:, 0]
     x = np.array([r["sig"]["x"] for r in rows])
     r_log = x[:, m:] - np.array([r["sig"]["e_T"][m:] for r in rows])
-    hold, anchor = (x[0, m:].copy(), x[0, :m].copy()) if started_released else (np.zeros(m), np.zeros(m))
+    anchors = _documented_anchors(x, kappa, K, events, started_released)
     worst = 0.0
-    for k in range(STEPS):
-        if k in events:   # re-anchored where it stands: r continuous across the change
-            hold = hold + kappa[k] * K * (x[k, :m] - anchor)
-            anchor = x[k, :m].copy()
+    for k, (hold, anchor) in enumerate(anchors):
         worst = max(worst, float(np.max(np.abs(r_log[k] - (hold + kappa[k] * K * (x[k, :m] - anchor))))))
     assert worst < 1e-12, worst
     released = np.flatnonzero(kappa == 0.0)
     assert released.size > 50
     for stretch in np.split(released, np.flatnonzero(np.diff(released) > 1) + 1):   # each released stretch
         assert np.max(np.abs(r_log[stretch] - r_log[stretch[0]])) < 1e-12
+        start = max([k for k, engaged in events.items() if not engaged and k <= stretch[0]], default=0)
+        assert np.max(np.abs(r_log[stretch[0]] - x[start, m:])) < 1e-12   # where the slave stood
     assert np.max(np.abs(x[stretch, :3] - x[stretch[0], :3])) > 5e-3   # the master moved meanwhile
 
 
 def test_slave_reference_rate_carries_the_ramp(run):
     """r_dot read off the log (x_s_dot - (s_T - e_T)'s lower half, x_dot = J v from
     Pinocchio's frame Jacobians) is d/dt [kappa K_p] (x_m - anchor) + kappa K_p x_m_dot at
-    every step, on the position rows (in the pose task too; the rotation rows' x_dot would
-    need Jlog3) to 1e-9 m/s (the Jacobians computed twice); the ramp's own
+    every step (the anchors of :func:`_documented_anchors`), on the position rows (in the
+    pose task too; the rotation rows' x_dot would need Jlog3) to 1e-9 m/s (the Jacobians
+    computed twice); the ramp's own
     term kappa_dot K_p (x_m - anchor) is more than 1e-3 m/s at some step (an engagement
     while the master is away from where it was at the switch), so leaving it out shows."""
     task, started_released, tele, events, rows = run
@@ -184,11 +200,10 @@ def test_slave_reference_rate_carries_the_ramp(run):
         return J[:3] @ v[s]
 
     x = np.array([r["sig"]["x"] for r in rows])
-    anchor = x[0, :3].copy() if started_released else np.zeros(3)
+    anchors = _documented_anchors(x, coupling[:, 0], _kp(tele), events, started_released)
     worst, ramp_term = 0.0, 0.0
     for k, r in enumerate(rows):
-        if k in events:
-            anchor = x[k, :3].copy()
+        anchor = anchors[k][1][:3]
         kappa, kappa_dot = coupling[k]
         xm_dot, xs_dot = x_dot(0, r["q"], r["v"]), x_dot(1, r["q"], r["v"])
         r_dot_log = xs_dot - (r["sig"]["s_T"][m:m + 3] - r["sig"]["e_T"][m:m + 3])
