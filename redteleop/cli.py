@@ -449,12 +449,12 @@ def _sweep_table(df, params: list[str]) -> str:
 
 
 def _sweep(args) -> int:
-    from .sim.sweep import Store, _workers, load_spec, sweep
+    from .sim.sweep import Store, load_spec, sweep, worker_count
 
     if args.workers is not None and args.scheduler is not None:
         raise RedteleopError("give --workers (a local cluster) or --scheduler (an existing one), not both")
     if args.scheduler is None:
-        _workers(args.workers)  # a bad count is refused before the sweep's first line
+        worker_count(args.workers)  # a bad count is refused before the sweep's first line
     spec = load_spec(args.spec)
     total = len(spec)
     already = len(Store(args.out).done() & {r.index for r in spec.runs()}) if args.out.is_dir() else 0

@@ -300,7 +300,7 @@ def condition_report(log: Any, tele: Any = None, gains: Gains | None = None, smo
         delta = log.meta.get("scenario", {}).get("limits", {}).get(
             "delta", DEFAULT_DELTA if tele is None else tele.delta)
     if tele is None:
-        tele = log._teleoperator()
+        tele = log.teleoperator()
     bounds = measure_bounds(log, smoothing, tail)
     report = conditions(gains, bounds, tuple(tele.n), tele.m, control_dt(log), float(delta))
     return explain(report, log, tail)

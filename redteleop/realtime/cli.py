@@ -100,7 +100,9 @@ def _check_input(name: str) -> None:
                              "redteleop.realtime.inputs.WidgetsInput); in a terminal use --input keyboard")
 
 
-def _device(args: argparse.Namespace) -> Any:
+def open_device(args: argparse.Namespace) -> Any:
+    """The input device ``--input`` names, with ``--speed`` and ``--angular-speed`` (a site's
+    person opens it the same way)."""
     from .devices import make_input
 
     _check_input(args.input)
@@ -141,7 +143,7 @@ def teleop(args: argparse.Namespace) -> int:
     scenario = scn.apply_settings(scn.load_scenario(args.scenario), settings)
     if scenario.get("operator", {}).get("type") == "recorded":
         raise RedteleopError("teleop: the scenario's operator is a recorded session; replay it with redteleop run")
-    device = _device(args)
+    device = open_device(args)
     setup, coupling, plant = live_setup(scenario, backend=args.backend)
     view = None
     if args.view:

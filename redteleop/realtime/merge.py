@@ -24,7 +24,8 @@ import numpy as np
 from ..errors import LogError
 from ..law.layouts import OUTPUT
 from ..network.link import LINK_KEYS
-from ..sim.simulation import _DERIVED, Log
+from ..sim.recording import DERIVED_KEYS
+from ..sim.simulation import Log
 
 _KINDS = {f.name: f.shape[0] if len(f.shape) == 1 and f.shape[0] in ("N", "K") else "" for f in OUTPUT.fields}
 _PER_SITE = ("late", "compute", "control") + tuple(k for k in LINK_KEYS if k != "E_site")
@@ -80,7 +81,7 @@ def merge(master: Log, slave: Log, names: tuple[str, str] = ("master log", "slav
     s1, s2 = tele.slices
     m = tele.m
     rows: dict[str, np.ndarray] = {"t": np.asarray(master["t"])[rm]}
-    skip = set(_DERIVED) | set(_PER_SITE) | set(_MASTER_ONLY) | {"t", "E_site"}
+    skip = set(DERIVED_KEYS) | set(_PER_SITE) | set(_MASTER_ONLY) | {"t", "E_site"}
     for key in master.arrays:
         if key in skip or key not in slave.arrays:
             continue

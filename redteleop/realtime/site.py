@@ -47,7 +47,7 @@ from ..network.link import SitePlant, SiteLink
 from ..network.transport import UdpTransport, parse_address
 from ..plants import Plant
 from ..sim import scenario as scn
-from .cli import _device, realtime_options, stop_status
+from .cli import open_device, realtime_options, stop_status
 from .runner import RealtimeRunner, run_keeping_partial
 from .session import live_setup
 from .status import StatusLine
@@ -135,7 +135,7 @@ def run_site(role: str, args: Any) -> int:
     if person:
         if args.input == "widgets":
             raise RedteleopError("--input widgets runs in Jupyter; in a terminal use --input keyboard")
-        device = _device(args)
+        device = open_device(args)
     parts = build_site(role, scenario, backend=args.backend, person=person)
     setup = parts["setup"]
     channel, compensation = emulated_channel(table, args.delay, args.jitter, args.loss,

@@ -416,7 +416,7 @@ class _Progress:
             self.bar.close()
 
 
-def _workers(workers: int | None) -> int:
+def worker_count(workers: int | None) -> int:
     """The number of local workers: ``workers``, checked, or one per core."""
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise SweepError(f"workers: expected a positive integer, got {workers!r}")
@@ -432,7 +432,7 @@ def local_cluster(workers: int | None = None):
     import dask
     from dask.distributed import LocalCluster
 
-    n = _workers(workers)
+    n = worker_count(workers)
     with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
         # CRITICAL: a run's failure is its row, a dead worker's task is retried; what dask
         # would log besides is shutdown noise (a worker's heartbeat to a scheduler that an
@@ -456,7 +456,7 @@ def sweep(spec: Any, client: Any = None, out: str | Path | None = None, *, worke
 
     spec = load_spec(spec)
     if client is None:
-        _workers(workers)
+        worker_count(workers)
     store = Store(out) if out is not None else None
     if store is not None:
         store.open(spec)
