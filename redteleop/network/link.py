@@ -62,19 +62,11 @@ from .clock import ClockFilter
 from .handshake import Handshake, Responder
 from .layouts import MASTER_PACKET, SLAVE_PACKET
 from .sites import JointPorts
+from .timeouts import PEER_TIMEOUT, STARTUP, TIMEOUT
 from .transport import Transport
 
-#: The watchdog's default timeout (s).
-TIMEOUT = 0.05
-#: A peer silent this long (s) is gone: the site stops safely (``redteleop site --peer-timeout``).
-#: Long against the watchdog's hold, which rides out a stall or a burst of losses; short
-#: enough that a site does not run on alone.
-PEER_TIMEOUT = 3.0
 #: The most datagrams a site reads per step: a flood cannot hold the loop longer.
 MAX_READS = 256
-#: Before the other site's first packet the watchdog waits at least this long (s): the two
-#: loops start at an agreed instant, but a loaded machine may start one of them late.
-STARTUP = 1.0
 ROLES = ("master", "slave")
 
 #: What a site logs per step (the plant's log keys; module docstring of the realtime site).

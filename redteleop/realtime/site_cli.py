@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..errors import RedteleopError
-from ..network.link import PEER_TIMEOUT, TIMEOUT
+from ..network.timeouts import PEER_TIMEOUT, TIMEOUT
 from .cli import INPUTS, add_realtime_arguments
 
 #: The longest wait (s) for the other site at the start, by role: the slave is started
