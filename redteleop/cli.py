@@ -23,7 +23,7 @@ from .realtime import site_cli
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="redteleop", description=__doc__.splitlines()[0].replace("``", ""))
+    p = argparse.ArgumentParser(prog="redteleop")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run a scenario and print its summary table")
     r.add_argument("scenario", nargs="?", help="scenario name or FILE.toml (default free-motion)")
@@ -106,6 +106,8 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask cluster, e.g. tcp://host:8786")
     teleop_cli.add_parser(sub)   # its arguments and body: redteleop/realtime/cli.py
     site_cli.add_parsers(sub)    # site, keygen, merge: redteleop/realtime/site_cli.py
+    # Read from what is registered, so a new verb cannot be left out of the first text a person reads.
+    p.description = f"Command line: {', '.join(sub.choices)}. One command's options: redteleop COMMAND --help."
     return p
 
 

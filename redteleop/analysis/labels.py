@@ -9,6 +9,23 @@ from ..law.params import Gains, SafetyLimits, Teleop
 #: Error metrics are in m on the position task, in m and rad on the pose task.
 _ERR = "m; m, rad for the pose task"
 
+#: The signals both the summary table and a figure's axis show -> (name, unit): read from
+#: here by both, so the two cannot disagree. e_N_dot = P (g - theta_f), (71), with theta_f
+#: = M theta_dot, (16), a joint momentum: N m s (kg m^2/s), not rad/s.
+SIGNALS: dict[str, tuple[str, str]] = {
+    "e_N_dot": ("||e_N_dot||", "N m s"),
+}
+
+
+def signal_label(key: str) -> str:
+    """The label of a signal of :data:`SIGNALS`, its unit in parentheses: a summary row's
+    and the figure axis's."""
+    name, unit = SIGNALS[key]
+    return f"{name} ({unit})"
+
+
+_E_N_DOT = SIGNALS["e_N_dot"][1]
+
 #: summary key -> (what it is, unit; "" for a ratio).
 METRICS: dict[str, tuple[str, str]] = {
     "e1_initial": ("||e1|| tracking, first row", _ERR),
@@ -20,9 +37,9 @@ METRICS: dict[str, tuple[str, str]] = {
     "F_hat_rel_err_late": ("force estimate error ||F_hat - F|| / ||F||, late RMS", ""),
     "F_hat_err_late_rms": ("force estimate error ||F_hat - F||, late RMS", "N m"),
     "F_T_hat_rel_err_late": ("task force estimate error ||F_T_hat - F_T_bar|| / ||F_T_bar||, late", ""),
-    "e_N_dot_final": ("||e_N_dot|| null-space velocity error, last row", "N m s"),
-    "e_N_dot_late_rms": ("||e_N_dot|| null-space velocity error, late RMS", "N m s"),
-    "e_N_dot_max": ("||e_N_dot|| null-space velocity error, max", "N m s"),
+    "e_N_dot_final": ("||e_N_dot|| null-space velocity error, last row", _E_N_DOT),
+    "e_N_dot_late_rms": ("||e_N_dot|| null-space velocity error, late RMS", _E_N_DOT),
+    "e_N_dot_max": ("||e_N_dot|| null-space velocity error, max", _E_N_DOT),
     "y_a_min": ("sub-task y_a, min", ""),
     "y_a_max": ("sub-task y_a, max", ""),
     "y_a_initial": ("sub-task y_a, first row", ""),

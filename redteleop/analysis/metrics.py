@@ -6,6 +6,7 @@ import numpy as np
 
 from ..model import Teleoperator
 from .contact import contact_metrics
+from .labels import signal_label
 from .ripple import ripple_metrics
 
 
@@ -131,7 +132,7 @@ def format_summary(s: dict[str, float], title: str = "") -> str:
     signal(f"||e1|| tracking ({unit})", "e1")
     signal(f"||e2|| coordination ({unit})", "e2")
     if "e_N_dot_final" in s:
-        signal("||e_N_dot|| (rad/s)", "e_N_dot")
+        signal(signal_label("e_N_dot"), "e_N_dot")
     if "y_a_initial" in s:
         signal("y_a = sum exp(-k rho), (77), (78)", "y_a", ".4f", late=False)
     signal("joint-limit margin (fraction of range)", "joint_margin", ".4f", late=False)
@@ -144,7 +145,7 @@ def format_summary(s: dict[str, float], title: str = "") -> str:
 
     figure("||F_hat - F|| / ||F|| (late RMS)", "F_hat_rel_err_late")
     figure("||F_T_hat - F_T_bar|| / ||F_T_bar||", "F_T_hat_rel_err_late")
-    figure("max ||e_N_dot|| (rad/s)", "e_N_dot_max")
+    figure(f"max {signal_label('e_N_dot')}", "e_N_dot_max")
     if "y_a_min" in s:
         span = f"{s['y_a_min']:.4f}..{s['y_a_max']:.4f}"
         lines.append(f"{'y_a range (min..max)':{L}s} {span:>{W}s}")

@@ -7,6 +7,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from ..analysis.labels import signal_label
 from ..analysis.metrics import error_norms, joint_margins
 from ..model import Teleoperator
 from .layout import legend
@@ -57,14 +58,14 @@ def panel_e_N_dot(ax, log: Mapping, tele: Teleoperator) -> None:
     total = total_all[rows]
     dt = float(t_all[1] - t_all[0]) if len(t_all) > 1 else 1.0
     width = max(int(round(0.2 / dt)), 1)   # 200 ms: many periods of the sgn limit cycle
-    ax.semilogy(t, _positive(total), color="0.7", lw=0.5, label="||e_N_dot|| both arms, every step")
+    ax.semilogy(t, _positive(total), color="0.7", lw=0.5, label="||e_N_dot|| = ||P (g - theta_f)||, both arms, every step")
     for role, s in zip(("master", "slave"), tele.slices):
         rms = running_rms(np.linalg.norm(e[:, s], axis=1), width)[rows]
         ax.semilogy(t, _positive(rms), color=ROLE_COLORS[role], lw=1.5, label=f"{role} rows, 200 ms RMS")
     ax.semilogy(t, _positive(running_rms(total_all, width)[rows]), color="k", lw=1.5, label="both arms, 200 ms RMS")
     _log_floor(ax, total, decades=3.0)
     ax.set_xlabel("time t (s)")
-    ax.set_ylabel("||e_N_dot|| = ||P (g - theta_f)|| (N m s)")
+    ax.set_ylabel(signal_label("e_N_dot"))
     legend(ax)
     ax.grid(True, alpha=0.3)
 

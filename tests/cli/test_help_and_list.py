@@ -34,3 +34,13 @@ def test_help_has_no_markup_and_every_option_a_help_text(capsys):
         for action in sub._actions:
             if not isinstance(action, argparse._HelpAction):
                 assert action.help, f"redteleop {name} {action.dest}: no help text"
+
+
+def test_help_description_names_every_registered_command(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["--help"])
+    out = capsys.readouterr().out
+    description = " ".join(out.split("positional arguments:")[0].split("\n\n", 1)[1].split())
+    subs = next(a for a in cli._parser()._actions if isinstance(a, argparse._SubParsersAction))
+    missing = [name for name in subs.choices if f" {name}," not in description and f" {name}." not in description]
+    assert not missing, (missing, description)
