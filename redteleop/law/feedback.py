@@ -177,6 +177,49 @@ def release_jump(hold, anchor, x_m, x_s, c, c_dot):
 
 
 @jitable
+def reanchor_into(hold, anchor, clutch, kp_from, kp_to, kp_switch, s_T0, s_T_prev, t, target, kp, x, ramp, implicit):
+    """A change of the clutch's ``target`` (0 released, 1 engaged) or of the commanded
+    motion scale ``kp`` (m values) at time t: the slave's reference is re-anchored and the
+    coupling kappa, or K_p, ramps from its present value (``clutch`` = kappa0, kappa1,
+    t_switch; ``kp_from``, ``kp_to``, ``kp_switch``: K_p's ramp). A release moves the
+    reference to the slave, x[m:] (hold = x_s, anchor = x_m), its jump of s_T taken into the
+    observer's offset ``s_T0`` (and the implicit observer's ``s_T_prev``: :func:`release_jump`),
+    so the slave holds where it stands and the torque does not jump; otherwise r does not
+    jump (hold absorbs the coupling's present offset). Nothing changes when neither moved."""
+    m = hold.shape[0]
+    kp_moved = False
+    for i in range(m):
+        if kp[i] != kp_to[i]:
+            kp_moved = True
+    if target == clutch[1] and not kp_moved:
+        return
+    kap, kap_dot, _ = clutch_coupling(t, clutch[0], clutch[1], clutch[2], clutch_ramp(ramp, clutch[1]))
+    rk, rk_dot, _ = septic(t, kp_switch[0], ramp)
+    releasing = target != clutch[1] and target < 0.5
+    for i in range(m):
+        span = kp_to[i] - kp_from[i]
+        kp_now = kp_from[i] + span * rk
+        if releasing:
+            jump = release_jump(hold[i], anchor[i], x[i], x[m + i], kap * kp_now, kap_dot * kp_now + kap * (span * rk_dot))
+            s_T0[m + i] += jump
+            if implicit:
+                s_T_prev[m + i] += jump
+            hold[i] = x[m + i]
+        else:
+            hold[i] += kap * kp_now * (x[i] - anchor[i])
+        anchor[i] = x[i]
+        if kp_moved:
+            kp_from[i] = kp_now
+            kp_to[i] = kp[i]
+    if kp_moved:
+        kp_switch[0] = t
+    if target != clutch[1]:
+        clutch[0] = kap
+        clutch[1] = target
+        clutch[2] = t
+
+
+@jitable
 def coupling_transfer_into(int_s, F_prev, F_T_hat, kp_from, kp_to, s, s_dot, kappa, kappa_dot, K_T, on, dt,
                            implicit):
     """The coordination rows' estimate (64) moved by F_T_hat_1 d(kappa K_p) over the step

@@ -41,8 +41,8 @@ from ._layouts import (inputs_at, refs_output, unpack_arm, unpack_arm_work, unpa
 from .algebra import all_finite, bmv_into, dot, matvec_into
 from .coordinates import frame_jacobians_into, task_coordinates_into
 from .dynamics import joint_space_into
-from .feedback import (clutch_coupling, clutch_ramp, coupling_transfer_into, reflect_into, reflection_weight,
-                       release_jump, saturate_into, septic, slave_reference_into, tool_force_into)
+from .feedback import (clutch_coupling, clutch_ramp, coupling_transfer_into, reanchor_into, reflect_into,
+                       reflection_weight, saturate_into, septic, slave_reference_into, tool_force_into)
 from .jit import HAVE_NUMBA, jitable
 from .nullspace import null_control_into
 from .observers import (IMPLICIT, PAPER, rise_estimate_into, rise_estimate_rows_into, rise_implicit_into,
@@ -90,12 +90,12 @@ class ArmInputs(NamedTuple):
 
 
 @jitable
-def control_step(t, pose, c, commands, state, out, w, v, g_grav1, g_grav2, arm1, arm2, phi, dphi, observer):
+def control_step(t, pose, consts, commands, state, out, work, v, g_grav1, g_grav2, arm1, arm2, phi, dphi, observer):
     """Torque (30) at (t, q, v) and the paper's signals, written into ``out`` (layout
-    ``OUTPUT``); the state (``STATE``) advanced by dt in place. ``c`` is the model's
+    ``OUTPUT``); the state (``STATE``) advanced by dt in place. ``consts`` is the model's
     constants (``CONSTANTS``, unpacked: dt, gamma, the gains vector ``GAINS``, the clutch's
     ramp, the limits), ``commands`` the data's ``COMMANDS`` (reflection k_f, K_p, the
-    clutch's target, a received environment force, a known added torque); ``w`` is the step's ``WORK`` data,
+    clutch's target, a received environment force, a known added torque); ``work`` is the step's ``WORK`` data,
     where every intermediate goes (layouts: ``redteleop.law.layouts``). Returns
     (sigma_min, angle).
 
@@ -106,54 +106,54 @@ def control_step(t, pose, c, commands, state, out, w, v, g_grav1, g_grav2, arm1,
     ``redteleop.law.observers``). At k_f = 0, k_p = 1, engaged, no limit reached and the
     PAPER observer the torque is the paper's law bit for bit.
     """
-    M1, C1, ph1, Rh1, rho1, grad1, hv1, c1, d1, a1 = arm1
-    M2, C2, ph2, Rh2, rho2, grad2, hv2, c2, d2, a2 = arm2
+    M1, C1, ph1, Rh1, rho1, grad1, hv1, coords1, proj1, arm_work1 = arm1
+    M2, C2, ph2, Rh2, rho2, grad2, hv2, coords2, proj2, arm_work2 = arm2
     n1 = M1.shape[0]
     n2 = M2.shape[0]
     N = n1 + n2
     m = phi.shape[0]
-    dt = c.dt
-    G = unpack_gains(c.gains, m)
-    cm = unpack_commands(commands, n1, n2, m)
+    dt = consts.dt
+    gains = unpack_gains(consts.gains, m)
+    cmds = unpack_commands(commands, n1, n2, m)
     st = unpack_state(state, n1, n2, m)
-    o = refs_output(out, n1, n2, m)
+    outs = refs_output(out, n1, n2, m)
     hold = st.hold
     anchor = st.anchor
     clutch = st.clutch   # kappa0, kappa1, t_switch
-    kp = cm.motion_scale
-    gamma = c.gamma
-    eps = G.sign_epsilon
-    on = G.observers
+    kp = cmds.motion_scale
+    gamma = consts.gamma
+    eps = gains.sign_epsilon
+    on = gains.observers
     v1 = v[:n1]
     v2 = v[n1:]
 
     # Model: task coordinates (4)-(9) and the J_f structure (17), (20)-(28), per arm.
-    J1, Jd1, ang1 = task_coordinates_into(c1, pose, v1, ph1, Rh1)
-    J2, Jd2, ang2 = task_coordinates_into(c2, pose, v2, ph2, Rh2)
-    s1 = arm_projector_into(d1, M1, C1, J1, Jd1)
-    s2 = arm_projector_into(d2, M2, C2, J2, Jd2)
-    theta_f = w.theta_f
+    J1, Jd1, ang1 = task_coordinates_into(coords1, pose, v1, ph1, Rh1)
+    J2, Jd2, ang2 = task_coordinates_into(coords2, pose, v2, ph2, Rh2)
+    s1 = arm_projector_into(proj1, M1, C1, J1, Jd1)
+    s2 = arm_projector_into(proj2, M2, C2, J2, Jd2)
+    theta_f = work.theta_f
     bmv_into(theta_f, M1, M2, v)                                           # (16)
 
     # Joint-space force observer (33), (37).
-    tf_tilde = w.tf_tilde
+    tf_tilde = work.tf_tilde
     for i in range(N):
         tf_tilde[i] = st.theta_f_hat[i] - theta_f[i]
-    F_hat = o.F_hat
+    F_hat = outs.F_hat
     implicit = observer == IMPLICIT
     if implicit:  # backward Euler: theta_f_tilde at this sample and the integrals advanced
         rise_implicit_into(tf_tilde, st.theta_f_tilde0, st.int_theta_f_tilde, st.int_sgn_theta_f_tilde,
-                           G.Ks, G.beta1 + G.beta2, on, dt)
+                           gains.Ks, gains.beta1 + gains.beta2, on, dt)
     rise_estimate_into(F_hat, tf_tilde, st.theta_f_tilde0, st.int_theta_f_tilde, st.int_sgn_theta_f_tilde,
-                       G.Ks, G.beta1 + G.beta2, on)
+                       gains.Ks, gains.beta1 + gains.beta2, on)
 
     # Task space: target velocity (51), errors (46)-(48), (45), observer (64),
     # target acceleration (52), (53), control (58), (61).
-    x = o.x
+    x = outs.x
     for i in range(m):
-        x[i] = c1.x[i]
-        x[m + i] = c2.x[i]
-    x_dot = w.x_dot
+        x[i] = coords1.x[i]
+        x[m + i] = coords2.x[i]
+    x_dot = work.x_dot
     bmv_into(x_dot, J1, J2, v)
     # The clutch and the motion scale (redteleop.law.feedback): a change of the clutch's
     # target or of k_p re-anchors the slave's reference and ramps the coupling kappa, or
@@ -162,129 +162,104 @@ def control_step(t, pose, c, commands, state, out, w, v, g_grav1, g_grav2, arm1,
     # and the torque does not jump; otherwise r does not jump.
     kp_from = st.kp_from
     kp_to = st.kp_to
-    kp_moved = False
-    for i in range(m):
-        if kp[i] != kp_to[i]:
-            kp_moved = True
-    if cm.clutch_target != clutch[1] or kp_moved:
-        kap, kap_dot, _ = clutch_coupling(t, clutch[0], clutch[1], clutch[2], clutch_ramp(c.clutch_ramp, clutch[1]))
-        rk, rk_dot, _ = septic(t, st.kp_switch[0], c.clutch_ramp)
-        releasing = cm.clutch_target != clutch[1] and cm.clutch_target < 0.5
-        for i in range(m):
-            span = kp_to[i] - kp_from[i]
-            kp_now = kp_from[i] + span * rk
-            if releasing:
-                jump = release_jump(hold[i], anchor[i], x[i], x[m + i], kap * kp_now, kap_dot * kp_now + kap * (span * rk_dot))
-                st.s_T0[m + i] += jump
-                if implicit:
-                    st.s_T_prev[m + i] += jump
-                hold[i] = x[m + i]
-            else:
-                hold[i] += kap * kp_now * (x[i] - anchor[i])
-            anchor[i] = x[i]
-            if kp_moved:
-                kp_from[i] = kp_now
-                kp_to[i] = kp[i]
-        if kp_moved:
-            st.kp_switch[0] = t
-        if cm.clutch_target != clutch[1]:
-            clutch[0] = kap
-            clutch[1] = cm.clutch_target
-            clutch[2] = t
+    reanchor_into(hold, anchor, clutch, kp_from, kp_to, st.kp_switch, st.s_T0, st.s_T_prev, t, cmds.clutch_target, kp,
+                  x, consts.clutch_ramp, implicit)
     kappa, kappa_dot, kappa_ddot = clutch_coupling(t, clutch[0], clutch[1], clutch[2],
-                                                   clutch_ramp(c.clutch_ramp, clutch[1]))
-    rk, rk_dot, rk_ddot = septic(t, st.kp_switch[0], c.clutch_ramp)
-    slave_reference_into(w.r, w.r_dot, w.a_ff, w.kpk, c1.x, x_dot[:m], hold, anchor, kp_from, kp_to,
+                                                   clutch_ramp(consts.clutch_ramp, clutch[1]))
+    rk, rk_dot, rk_ddot = septic(t, st.kp_switch[0], consts.clutch_ramp)
+    slave_reference_into(work.r, work.r_dot, work.a_ff, work.kpk, coords1.x, x_dot[:m], hold, anchor, kp_from, kp_to,
                          rk, rk_dot, rk_ddot, kappa, kappa_dot, kappa_ddot)
     # k_f moves along the same ramp after a live change (the reflected force fades in or out)
     refl = st.reflect
-    if cm.reflection != refl[1]:
-        k_now, _, _ = clutch_coupling(t, refl[0], refl[1], refl[2], c.clutch_ramp)
+    if cmds.reflection != refl[1]:
+        k_now, _, _ = clutch_coupling(t, refl[0], refl[1], refl[2], consts.clutch_ramp)
         refl[0] = k_now
-        refl[1] = cm.reflection
+        refl[1] = cmds.reflection
         refl[2] = t
-    k_f, _, _ = clutch_coupling(t, refl[0], refl[1], refl[2], c.clutch_ramp)
-    xi_dot = w.xi_dot
+    k_f, _, _ = clutch_coupling(t, refl[0], refl[1], refl[2], consts.clutch_ramp)
+    xi_dot = work.xi_dot
     target_velocity_into(xi_dot, st.eta_d, gamma, phi)
-    e_T = o.e_T
-    s_T = o.s_T
-    task_errors_into(e_T, w.e_T_dot, s_T, x, x_dot, st.xi_d, xi_dot, w.r, w.r_dot)
-    F_T_hat = o.F_T_hat
-    rise_estimate_rows_into(F_T_hat, s_T, st.s_T0, st.int_s_T, st.int_sgn_s_T, G.K_T, G.beta3, G.beta4, on)
+    e_T = outs.e_T
+    s_T = outs.s_T
+    task_errors_into(e_T, work.e_T_dot, s_T, x, x_dot, st.xi_d, xi_dot, work.r, work.r_dot)
+    F_T_hat = outs.F_T_hat
+    rise_estimate_rows_into(F_T_hat, s_T, st.s_T0, st.int_s_T, st.int_sgn_s_T, gains.K_T, gains.beta3, gains.beta4, on)
     if implicit:  # the multiplier solved against s_T one step on; into sgn_K for the integral
-        rise_implicit_rows_into(F_T_hat, w.sgn_K, s_T, st.s_T_prev, st.F_T_hat_prev, G.beta3, G.beta4, on, dt)
+        rise_implicit_rows_into(F_T_hat, work.sgn_K, s_T, st.s_T_prev, st.F_T_hat_prev, gains.beta3, gains.beta4, on, dt)
     # The tool-point forces the joint-space estimate implies, and the reflection (52'),
     # weighted by the clutch's coupling.
-    f_h = o.f_hat[:m]
-    f_e = o.f_hat[m:]
-    tool_force_into(a1.A, a1.Ainv, f_h, a1.f_tmp, d1.Jf, J1, F_hat[:n1])
-    tool_force_into(a2.A, a2.Ainv, f_e, a2.f_tmp, d2.Jf, J2, F_hat[n1:])
-    f_ref = cm.f_e_in if cm.f_e_given != 0.0 else f_e
-    reflect_into(w.F_T_in, a1.f_tmp, F_T_hat, a1.A, f_ref, k_f * reflection_weight(kappa))
-    eta_dot = w.eta_dot
-    target_acceleration_into(eta_dot, w.lam, st.xi_d, st.eta_d, st.Phi, w.F_T_in, G.B_T, G.C_T, gamma)
-    matvec_into(w.phi_dot, dphi, xi_dot[:m])
-    bmv_into(w.Jfd_tf, d1.Jf_dot, d2.Jf_dot, theta_f)
-    task_control_into(w.u_T, w.y_T, w.Jfd_tf, eta_dot, F_T_hat, w.phi_dot, gamma, e_T, s_T, w.kpk, w.a_ff)
+    f_h = outs.f_hat[:m]
+    f_e = outs.f_hat[m:]
+    tool_force_into(arm_work1.A, arm_work1.Ainv, f_h, arm_work1.f_tmp, proj1.Jf, J1, F_hat[:n1])
+    tool_force_into(arm_work2.A, arm_work2.Ainv, f_e, arm_work2.f_tmp, proj2.Jf, J2, F_hat[n1:])
+    f_ref = cmds.f_e_in if cmds.f_e_given != 0.0 else f_e
+    reflect_into(work.F_T_in, arm_work1.f_tmp, F_T_hat, arm_work1.A, f_ref, k_f * reflection_weight(kappa))
+    eta_dot = work.eta_dot
+    target_acceleration_into(eta_dot, work.lam, st.xi_d, st.eta_d, st.Phi, work.F_T_in, gains.B_T, gains.C_T, gamma)
+    matvec_into(work.phi_dot, dphi, xi_dot[:m])
+    bmv_into(work.Jfd_tf, proj1.Jf_dot, proj2.Jf_dot, theta_f)
+    task_control_into(work.u_T, work.y_T, work.Jfd_tf, eta_dot, F_T_hat, work.phi_dot, gamma, e_T, s_T, work.kpk, work.a_ff)
 
     # Sub-task (77)-(83), started with a C2 ramp.
-    y1 = activation_into(a1.dy, a1.dy_rate, rho1, grad1, hv1, v1, G.k[0])
-    y2 = activation_into(a2.dy, a2.dy_rate, rho2, grad2, hv2, v2, G.k[1])
+    y1 = activation_into(arm_work1.dy, arm_work1.dy_rate, rho1, grad1, hv1, v1, gains.k[0])
+    y2 = activation_into(arm_work2.dy, arm_work2.dy_rate, rho2, grad2, hv2, v2, gains.k[1])
     y_a = y1 + y2
-    y_a_dot = dot(a1.dy, v1) + dot(a2.dy, v2)
-    rs, rs_dot = smoothstep(t, st.t0, G.subtask_ramp)
-    g = o.g
-    g_dot = w.g_dot
-    subtask_control_into(g[:n1], g_dot[:n1], a1.JsbT, a1.JsbT_dot, a1.tmp_n, y_a, y_a_dot, a1.dy, a1.dy_rate,
-                         d1.Minv, d1.M_dot, G.K_g, rs, rs_dot)
-    subtask_control_into(g[n1:], g_dot[n1:], a2.JsbT, a2.JsbT_dot, a2.tmp_n, y_a, y_a_dot, a2.dy, a2.dy_rate,
-                         d2.Minv, d2.M_dot, G.K_g, rs, rs_dot)
+    y_a_dot = dot(arm_work1.dy, v1) + dot(arm_work2.dy, v2)
+    rs, rs_dot = smoothstep(t, st.t0, gains.subtask_ramp)
+    g_sub = outs.g
+    g_sub_dot = work.g_dot
+    subtask_control_into(g_sub[:n1], g_sub_dot[:n1], arm_work1.JsbT, arm_work1.JsbT_dot, arm_work1.tmp_n,
+                         y_a, y_a_dot, arm_work1.dy, arm_work1.dy_rate,
+                         proj1.Minv, proj1.M_dot, gains.K_g, rs, rs_dot)
+    subtask_control_into(g_sub[n1:], g_sub_dot[n1:], arm_work2.JsbT, arm_work2.JsbT_dot, arm_work2.tmp_n,
+                         y_a, y_a_dot, arm_work2.dy, arm_work2.dy_rate,
+                         proj2.Minv, proj2.M_dot, gains.K_g, rs, rs_dot)
 
     # Null space (71), (75), the auxiliary input (50) and the torque (30):
     # T = u + (N - M_dot) theta_dot = u + g(q) - C^T theta_dot.
-    w_N = w.w_N
+    w_N = work.w_N
     for i in range(N):
-        w_N[i] = g[i] - theta_f[i]
-    e_N_dot = o.e_N_dot
-    bmv_into(e_N_dot, d1.P, d2.P, w_N)                                    # (71)
-    null_control_into(w.u_N, w.tmp_N, d1.J_phi, d2.J_phi, w_N, G.jphi_term, g_dot, e_N_dot, F_hat, G.K_N)
-    u = w.u
-    tmp = w.tmp_N
-    bmv_into(u, d1.Jf_pinv, d2.Jf_pinv, w.u_T)
-    bmv_into(tmp, d1.P, d2.P, w.u_N)
+        w_N[i] = g_sub[i] - theta_f[i]
+    e_N_dot = outs.e_N_dot
+    bmv_into(e_N_dot, proj1.P, proj2.P, w_N)                                    # (71)
+    null_control_into(work.u_N, work.tmp_N, proj1.J_phi, proj2.J_phi, w_N, gains.jphi_term, g_sub_dot, e_N_dot, F_hat, gains.K_N)
+    u = work.u
+    tmp = work.tmp_N
+    bmv_into(u, proj1.Jf_pinv, proj2.Jf_pinv, work.u_T)
+    bmv_into(tmp, proj1.P, proj2.P, work.u_N)
     for i in range(N):
         u[i] = u[i] + tmp[i]
     sigma = min(s1, s2)
     angle = max(ang1, ang2)
-    tau_cmd = w.tau_cmd
+    tau_cmd = work.tau_cmd
     bmv_into(tmp, C1.T, C2.T, v)
     for i in range(n1):
         tau_cmd[i] = u[i] + g_grav1[i] - tmp[i]
     for i in range(n2):
         tau_cmd[n1 + i] = u[n1 + i] + g_grav2[i] - tmp[n1 + i]
-    tau = o.tau
-    clipped = saturate_into(tau, tau_cmd, c.tau_max)
+    tau = outs.tau
+    clipped = saturate_into(tau, tau_cmd, consts.tau_max)
     if clipped:  # the observer (32) integrates the input the arms received
         for i in range(N):
             u[i] = u[i] + (tau[i] - tau_cmd[i])
-    if cm.tau_given != 0.0:  # a known torque on top of the law's: applied, and in (32)
+    if cmds.tau_given != 0.0:  # a known torque on top of the law's: applied, and in (32)
         for i in range(N):
-            tau[i] += cm.tau_in[i]
-            u[i] += cm.tau_in[i]
-    frozen = clipped or dot(f_e, f_e) > c.f_max * c.f_max
+            tau[i] += cmds.tau_in[i]
+            u[i] += cmds.tau_in[i]
+    frozen = clipped or dot(f_e, f_e) > consts.f_max * consts.f_max
 
     # The step's scalar signals and xi_d, then the controller's integrals advanced by dt
     # (explicit Euler, the plant's step).
-    o.y_a[0] = y_a
-    o.sigma_min[0] = sigma
-    o.angle[0] = angle
-    o.kappa[0] = kappa
-    o.k_f[0] = k_f
-    o.k_p[0] = kp_from[0] + (kp_to[0] - kp_from[0]) * rk
-    o.frozen[0] = 1.0 if frozen else 0.0
+    outs.y_a[0] = y_a
+    outs.sigma_min[0] = sigma
+    outs.angle[0] = angle
+    outs.kappa[0] = kappa
+    outs.k_f[0] = k_f
+    outs.k_p[0] = kp_from[0] + (kp_to[0] - kp_from[0]) * rk
+    outs.frozen[0] = 1.0 if frozen else 0.0
     K = 2 * m
     for i in range(K):
-        o.xi_d[i] = st.xi_d[i]
+        outs.xi_d[i] = st.xi_d[i]
 
     if implicit:  # (32) to the next sample but for F_hat, which enters there; integrals advanced
         for i in range(N):
@@ -293,7 +268,7 @@ def control_step(t, pose, c, commands, state, out, w, v, g_grav1, g_grav2, arm1,
         for i in range(N):
             st.theta_f_hat[i] += dt * (u[i] + F_hat[i])                        # (32)
             st.int_theta_f_tilde[i] += dt * tf_tilde[i]
-        sgn = w.sgn_N
+        sgn = work.sgn_N
         signum_into(sgn, tf_tilde, eps)
         for i in range(N):
             st.int_sgn_theta_f_tilde[i] += dt * sgn[i]
@@ -302,7 +277,7 @@ def control_step(t, pose, c, commands, state, out, w, v, g_grav1, g_grav2, arm1,
         st.eta_d[i] += dt * eta_dot[i]
     for i in range(m):
         st.Phi[i] += dt * phi[i]
-    sgn = w.sgn_K
+    sgn = work.sgn_K
     if not implicit:  # (the implicit multipliers are in sgn_K already)
         signum_into(sgn, s_T, eps)
     for i in range(K):
@@ -317,7 +292,7 @@ def control_step(t, pose, c, commands, state, out, w, v, g_grav1, g_grav2, arm1,
             st.F_T_hat_prev[i] = F_T_hat[i]
     # a moving coupling kappa K_p moves the coordination rows' force by F_T_1 d(kappa K_p)
     coupling_transfer_into(st.int_s_T, st.F_T_hat_prev, F_T_hat, kp_from, kp_to, rk, rk_dot, kappa, kappa_dot,
-                           G.K_T, on, dt, implicit)
+                           gains.K_T, on, dt, implicit)
     return sigma, angle
 
 
@@ -380,26 +355,26 @@ def step_kernel(t, q, v, consts, commands, flags, state, out, work,
     b1 = unpack_arm(c.arm1, n1)
     b2 = unpack_arm(c.arm2, n2)
     w = unpack_work(work, n1, n2, m)
-    aw1 = unpack_arm_work(w.arm1, n1, m)
-    aw2 = unpack_arm_work(w.arm2, n2, m)
-    c1 = unpack_coordinates(aw1.coordinates, n1, m)
-    c2 = unpack_coordinates(aw2.coordinates, n2, m)
+    arm_work1 = unpack_arm_work(w.arm1, n1, m)
+    arm_work2 = unpack_arm_work(w.arm2, n2, m)
+    coords1 = unpack_coordinates(arm_work1.coordinates, n1, m)
+    coords2 = unpack_coordinates(arm_work2.coordinates, n2, m)
 
     q1 = q[:n1]
     v1 = v[:n1]
     q2 = q[n1:]
     v2 = v[n1:]
-    frame_jacobians_into(c1, Rj1, pj1, b1.R_frame, b1.p_frame, Jw1, Jwd1, b1.support, v1)
-    frame_jacobians_into(c2, Rj2, pj2, b2.R_frame, b2.p_frame, Jw2, Jwd2, b2.support, v2)
+    frame_jacobians_into(coords1, Rj1, pj1, b1.R_frame, b1.p_frame, Jw1, Jwd1, b1.support, v1)
+    frame_jacobians_into(coords2, Rj2, pj2, b2.R_frame, b2.p_frame, Jw2, Jwd2, b2.support, v2)
     # a sub-task: in the kernel, the caller's [rho, grad, hess_v], or none (rho = 0)
     if f.subtask1 == SUB_KERNEL:
-        rho1, grad1, hv1 = subtask_terms_1(q1, v1, c.subtask1, aw1.grad, aw1.hess_v), aw1.grad, aw1.hess_v
+        rho1, grad1, hv1 = subtask_terms_1(q1, v1, c.subtask1, arm_work1.grad, arm_work1.hess_v), arm_work1.grad, arm_work1.hess_v
     elif f.subtask1 == SUB_NONE:
         rho1, grad1, hv1 = 0.0, w.zeros[:n1], w.zeros[:n1]
     else:
         rho1, grad1, hv1 = sub1[0], sub1[1:n1 + 1], sub1[n1 + 1:2 * n1 + 1]
     if f.subtask2 == SUB_KERNEL:
-        rho2, grad2, hv2 = subtask_terms_2(q2, v2, c.subtask2, aw2.grad, aw2.hess_v), aw2.grad, aw2.hess_v
+        rho2, grad2, hv2 = subtask_terms_2(q2, v2, c.subtask2, arm_work2.grad, arm_work2.hess_v), arm_work2.grad, arm_work2.hess_v
     elif f.subtask2 == SUB_NONE:
         rho2, grad2, hv2 = 0.0, w.zeros[:n2], w.zeros[:n2]
     else:
@@ -412,8 +387,10 @@ def step_kernel(t, q, v, consts, commands, flags, state, out, work,
 
     sigma, angle = control_step(
         t, pose, c, commands, state, out, w, v, g1, g2,
-        ArmInputs(M1, C1, b1.p_home, b1.R_home, rho1, grad1, hv1, c1, unpack_projector(aw1.projector, n1, m), aw1),
-        ArmInputs(M2, C2, b2.p_home, b2.R_home, rho2, grad2, hv2, c2, unpack_projector(aw2.projector, n2, m), aw2),
+        ArmInputs(M1, C1, b1.p_home, b1.R_home, rho1, grad1, hv1, coords1,
+                  unpack_projector(arm_work1.projector, n1, m), arm_work1),
+        ArmInputs(M2, C2, b2.p_home, b2.R_home, rho2, grad2, hv2, coords2,
+                  unpack_projector(arm_work2.projector, n2, m), arm_work2),
         phi, dphi, FIXED_OBSERVER)
     if sigma < c.delta:
         return SINGULAR
