@@ -45,11 +45,11 @@ from .feedback import (clutch_coupling, clutch_ramp, coupling_transfer_into, rea
                        reflection_weight, saturate_into, septic, slave_reference_into, tool_force_into)
 from .jit import HAVE_NUMBA, jitable
 from .nullspace import null_control_into
-from .observers import (IMPLICIT, PAPER, rise_estimate_into, rise_estimate_rows_into, rise_implicit_into,
-                        rise_implicit_rows_into, signum_into)
+from .observers import (IMPLICIT, PAPER, joint_observer_advance_into, rise_estimate_into, rise_estimate_rows_into,
+                        rise_implicit_into, rise_implicit_rows_into, task_observer_advance_into)
 from .projector import arm_projector_into
 from .subtask_control import activation_into, smoothstep, subtask_control_into
-from .target import target_acceleration_into, target_velocity_into
+from .target import target_acceleration_into, target_advance_into, target_velocity_into
 from .task_space import task_control_into, task_errors_into
 
 #: Where a sub-task is evaluated: by the caller (in Python, into ``sub_i``), in the kernel
@@ -261,35 +261,11 @@ def control_step(t, pose, consts, commands, state, out, work, v, g_grav1, g_grav
     for i in range(K):
         outs.xi_d[i] = st.xi_d[i]
 
-    if implicit:  # (32) to the next sample but for F_hat, which enters there; integrals advanced
-        for i in range(N):
-            st.theta_f_hat[i] = theta_f[i] + tf_tilde[i] + dt * u[i]
-    else:
-        for i in range(N):
-            st.theta_f_hat[i] += dt * (u[i] + F_hat[i])                        # (32)
-            st.int_theta_f_tilde[i] += dt * tf_tilde[i]
-        sgn = work.sgn_N
-        signum_into(sgn, tf_tilde, eps)
-        for i in range(N):
-            st.int_sgn_theta_f_tilde[i] += dt * sgn[i]
-    for i in range(K):
-        st.xi_d[i] += dt * xi_dot[i]
-        st.eta_d[i] += dt * eta_dot[i]
-    for i in range(m):
-        st.Phi[i] += dt * phi[i]
-    sgn = work.sgn_K
-    if not implicit:  # (the implicit multipliers are in sgn_K already)
-        signum_into(sgn, s_T, eps)
-    for i in range(K):
-        # anti-windup: no row of (64) grows |F_T_hat| while a limit is reached
-        if frozen and F_T_hat[i] * s_T[i] < 0.0:
-            continue
-        st.int_s_T[i] += dt * s_T[i]
-        st.int_sgn_s_T[i] += dt * sgn[i]
-    if implicit:
-        for i in range(K):
-            st.s_T_prev[i] = s_T[i]
-            st.F_T_hat_prev[i] = F_T_hat[i]
+    joint_observer_advance_into(st.theta_f_hat, st.int_theta_f_tilde, st.int_sgn_theta_f_tilde, work.sgn_N, theta_f,
+                                tf_tilde, u, F_hat, eps, dt, implicit)
+    target_advance_into(st.xi_d, st.eta_d, st.Phi, xi_dot, eta_dot, phi, dt)
+    task_observer_advance_into(st.int_s_T, st.int_sgn_s_T, st.s_T_prev, st.F_T_hat_prev, work.sgn_K, s_T, F_T_hat, eps,
+                               dt, frozen, implicit)
     # a moving coupling kappa K_p moves the coordination rows' force by F_T_1 d(kappa K_p)
     coupling_transfer_into(st.int_s_T, st.F_T_hat_prev, F_T_hat, kp_from, kp_to, rk, rk_dot, kappa, kappa_dot,
                            gains.K_T, on, dt, implicit)

@@ -135,3 +135,42 @@ def rise_implicit_rows_into(F, sigma, s, s_prev, F_prev, beta_a, beta_b, on, dt)
         x = _sat(q / hb) if hb > 0.0 else 0.0
         sigma[i] = x
         F[i] -= dt * b * x
+
+
+@jitable
+def joint_observer_advance_into(theta_f_hat, int_e, int_sgn, sgn, theta_f, e, u, F_hat, eps, dt, implicit):
+    """The joint-space observer's state to the next sample: (32) theta_f_hat += dt (u +
+    F_hat) and the integrals of e = theta_f_tilde and sgn(e) (37) by explicit Euler; with
+    the ``implicit`` discretisation theta_f_hat = theta_f + e + dt u (F_hat enters at the
+    next sample; :func:`rise_implicit_into` advanced the integrals). ``sgn``: scratch."""
+    n = e.shape[0]
+    if implicit:
+        for i in range(n):
+            theta_f_hat[i] = theta_f[i] + e[i] + dt * u[i]
+        return
+    for i in range(n):
+        theta_f_hat[i] += dt * (u[i] + F_hat[i])                        # (32)
+        int_e[i] += dt * e[i]
+    signum_into(sgn, e, eps)
+    for i in range(n):
+        int_sgn[i] += dt * sgn[i]
+
+
+@jitable
+def task_observer_advance_into(int_s, int_sgn, s_prev, F_prev, sgn, s, F_T_hat, eps, dt, frozen, implicit):
+    """The task-space observer's (64) integrals of s = s_T and sgn(s) to the next sample
+    (explicit Euler; ``implicit``: ``sgn`` holds the multipliers already, and the sample's s
+    and F_T_hat are kept for the next solve). Anti-windup: while ``frozen`` (a limit is
+    reached) no row grows |F_T_hat|."""
+    K = s.shape[0]
+    if not implicit:
+        signum_into(sgn, s, eps)
+    for i in range(K):
+        if frozen and F_T_hat[i] * s[i] < 0.0:
+            continue
+        int_s[i] += dt * s[i]
+        int_sgn[i] += dt * sgn[i]
+    if implicit:
+        for i in range(K):
+            s_prev[i] = s[i]
+            F_prev[i] = F_T_hat[i]

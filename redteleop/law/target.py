@@ -30,3 +30,14 @@ def target_acceleration_into(eta_dot, lam, xi_d, eta_d, Phi, F_T_hat, B_T, C_T, 
         lam[i] -= gamma * Phi[i]
     for i in range(xi_d.shape[0]):
         eta_dot[i] = F_T_hat[i] - B_T[i] * eta_d[i] - C_T[i] * lam[i]
+
+
+@jitable
+def target_advance_into(xi_d, eta_d, Phi, xi_dot, eta_dot, phi, dt):
+    """The target system's state to the next sample (explicit Euler): xi_d by (51)'s
+    xi_dot, eta_d by (52)'s eta_dot and Phi, the integral of the field phi (53)."""
+    for i in range(xi_d.shape[0]):
+        xi_d[i] += dt * xi_dot[i]
+        eta_d[i] += dt * eta_dot[i]
+    for i in range(phi.shape[0]):
+        Phi[i] += dt * phi[i]
