@@ -105,7 +105,7 @@ def open_device(args: argparse.Namespace) -> Any:
     person opens it the same way)."""
     from .devices import make_input
 
-    _check_input(args.input)
+    # the name is checked before anything is loaded: teleop() checks it, a site's parser has its choices
     return make_input(args.input, speed=args.speed, angular_speed=args.angular_speed)
 
 

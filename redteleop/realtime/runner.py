@@ -475,6 +475,7 @@ class RealtimeRunner:
         T, Q, V, FF, OUT, HAND, COMMAND = self.T, self.Q, self.V, self.FF, self.OUT, self.HAND, self.COMMAND
         LATE, COMPUTE, CONTROL = self.LATE, self.COMPUTE, self.CONTROL
         record_plant = self._plant_rec.record
+        plant_signals = bool(self._plant_rec.arrays)   # most plants log nothing of their own
         hand, size = self.hand, self.hand.size
         target = self.coupling.target if self.coupling is not None else np.zeros(size)
         device = self.input
@@ -589,7 +590,8 @@ class RealtimeRunner:
                 CONTROL[k] = perf_ns() - c0
                 F = force_into(t, q, v, FF[k])
                 status = advance(q, v, tau, F, dt, vmax, tmax, Q[k + 1], V[k + 1])
-                record_plant(k)
+                if plant_signals:
+                    record_plant(k)
                 if status:
                     self.latest = k
                     raise divergence_error(status, k, t, dt, tau, Q[k + 1], V[k + 1], vmax, tmax, tele,

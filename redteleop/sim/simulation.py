@@ -412,6 +412,7 @@ def simulate(tele: Teleoperator, controller: Any, q0: Any, v0: Any = None, durat
         raise RedteleopError(f"simulate: {err}") from None
     rows.update(plant_rec.arrays)
     step_into, force_into, advance, record_plant = ctrl.step_into, port.force_into, port.advance, plant_rec.record
+    plant_signals = bool(plant_rec.arrays)   # most plants log nothing of their own: no call per step
 
     def meta_now() -> dict[str, Any]:
         return run_meta(tele, ctrl.log_meta(), dt=dt, duration=duration, t0=t0, steps=steps, log_every=every,
@@ -451,7 +452,8 @@ def simulate(tele: Teleoperator, controller: Any, q0: Any, v0: Any = None, durat
             else:
                 q_next, v_next = state[0][(k + 1) & 1], state[1][(k + 1) & 1]
             status = advance(q, v, tau, F, dt, vmax, tmax, q_next, v_next)
-            record_plant(j)
+            if plant_signals:
+                record_plant(j)
             if status != STEP_OK:
                 raise divergence_error(status, k, t, dt, tau, q_next, v_next, vmax, tmax, tele, velocity_factor,
                                        torque_factor)
